@@ -1,0 +1,38 @@
+# Two commands: `make run` (dashboard + in-process simulator) and `make test`.
+# Both bootstrap .venv on a fresh machine first.
+PYTHON ?= python3
+VENV := .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed-stamp
+
+.PHONY: run test bench lint browser clean
+
+$(STAMP): pyproject.toml
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -e '.[test]'
+	# MAVProxy is an independent ground station for the MAVLink tests; its own
+	# dependency list pulls a GUI stack we do not need, hence --no-deps.
+	$(PY) -m pip install -q --no-deps 'MAVProxy>=1.8.70,<1.9'
+	touch $(STAMP)
+
+# Debian chromium for the browser tests (installed when root and missing; never a browser download).
+browser:
+	@command -v chromium >/dev/null 2>&1 || { [ "$$(id -u)" = 0 ] && \
+	  (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium) || \
+	  echo "chromium not installed: browser tests will be skipped"; }
+
+run: $(STAMP)
+	$(VENV)/bin/boxfish
+
+lint: $(STAMP)
+	$(VENV)/bin/ruff check .
+
+test: $(STAMP) browser lint
+	$(VENV)/bin/python -m pytest -q -rs
+
+bench: $(STAMP)
+	$(PY) -m benchmarks
+
+clean:
+	rm -rf $(VENV) build *.egg-info

@@ -1,0 +1,1 @@
+"""Everything that talks: the zenoh bus, the sim node, the MAVLink bridge, the dashboard, recording."""

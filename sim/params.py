@@ -1,0 +1,222 @@
+"""Physical parameters of the robotic boxfish, its fins, its sensors and its tank.
+
+Every number says where it comes from: the paper (Barbera, Pi, Deng; equation/figure numbers are the
+paper's), a datasheet, or the derivation in ../shared/DESIGN.md ("Parameters that reproduce the
+paper's identified plant"). The anchor is the identified roll plant of Eq. 11,
+
+    G(s) = 21.001 / (s (s + 1.923)),   k = k_f / J = 21.001,   a = -k_p / J = 1.923,
+
+with J = Ixx + m44 (Eq. 4-6, 10). Hull and fin geometry were chosen to be consistent with a ~12 cm
+boxfish prototype and then k_f is met exactly through the lift coefficient, k_p through the linear
+roll damping.
+
+Interpretive choices (the paper is silent; physically sensible readings, written down here):
+- Eq. 4 writes the quadratic roll damping as k_|p| |p|; we use the usual k_|p| |p| p (odd in p).
+- Eq. 7/9: each pectoral fin's quasi-steady force 0.5 rho A C_L U^2 (U = r_cp * dbeta/dt) acts along
+  a direction fixed in the body, tilted by the fin angle of attack `fin_aoa` between forward thrust
+  (cos) and body-vertical lift (sin); the lift's lever d about the body x axis gives the roll torque of
+  Eq. 7. Roll authority therefore grows and thrust falls as the angle of attack rises (Fig. 1-2).
+  C_L is set so that k_f (Eq. 9) is exactly the identified value at the nominal angle of attack.
+- "Neutral" means z_b = 0 (no roll restoring torque, Fig. 10 dashed). Because both fins' lift points
+  the same way (Eq. 7 is a difference of two same-signed forces), the mean fin lift is balanced by a
+  small excess weight (trim ballast), so that the level fish holds its depth; when it banks, the lift
+  tilts, its horizontal part turns the fish (the banked turn of Fig. 12-15) and gravity no longer
+  compensates it completely, as the paper says.
+- A passive caudal fin (the third appendage of §III) acts as a vertical stabiliser behind the centre
+  of mass, so the heading follows the velocity in a turn (weathervane stability).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+RHO_WATER = 1000.0  # kg/m^3, fresh water (lab tank)
+GRAVITY = 9.80665  # m/s^2
+
+# Identified roll plant, Eq. 11.
+PAPER_K = 21.001  # rad/s^2 per unit u
+PAPER_A = 1.923  # 1/s
+
+
+@dataclass(frozen=True)
+class FinParams:
+    """Pectoral fins (Eq. 7-9) and the passive caudal fin."""
+
+    area: float = 1.35e-3  # m^2, span 0.045 m x chord 0.030 m (DESIGN.md)
+    r_cp: float = 0.027  # m, radius of the centre of pressure along the span (0.6 span, DESIGN.md)
+    d: float = 0.057  # m, lateral lever of the fin force about the centre of mass (DESIGN.md)
+    x_cp: float = 0.0  # m, fore-aft position of the fin force relative to the CG (at the CG: no pitch)
+    amplitude: float = math.pi / 4  # rad, beat amplitude alpha of Eq. 8 (§II: A = pi/4)
+    freq_hz: float = 3.0  # Hz, beat frequency (§II, Fig. 1: 3 Hz)
+    aoa: float = math.pi / 3  # rad, nominal angle of attack (inside Fig. 2's pi/4..pi/2 range)
+    c_lift: float = 0.0  # set by BoxfishParams so that k_f meets Eq. 11 (see derive_c_lift)
+    # Caudal fin: a fixed vertical plate behind the CG (weathervane; 3rd appendage of §III).
+    caudal_area: float = 1.2e-3  # m^2, 0.04 x 0.03 m tail of a 12 cm fish
+    caudal_x: float = -0.075  # m, behind the CG
+    caudal_lift_slope: float = 2.5  # 1/rad, low-aspect-ratio plate (~ pi AR / 2 with AR ~ 1.6)
+
+
+@dataclass(frozen=True)
+class ImuParams:
+    """Two InvenSense IDG300 dual-axis gyros and an Analog Devices ADXL330 accelerometer (§IV)."""
+
+    rate_hz: float = 200.0  # sample rate (DESIGN.md rates: IMU + estimator 200 Hz)
+    gyro_resolution: float = math.radians(2.44)  # rad/s per LSB (§IV: 2.44 deg/s)
+    gyro_full_scale: float = math.radians(500.0)  # rad/s, IDG300 datasheet +-500 deg/s
+    gyro_noise_density: float = math.radians(0.014)  # rad/s/sqrt(Hz), IDG300 datasheet 0.014 deg/s/rtHz
+    gyro_bias_sigma: float = math.radians(1.0)  # rad/s, spread of the constant zero-rate offset
+    gyro_bias_walk: float = math.radians(0.02)  # rad/s/sqrt(s), slow bias random walk
+    acc_resolution: float = 6.78e-3 * GRAVITY  # m/s^2 per LSB (§IV: 6.78 mg)
+    acc_full_scale: float = 3.6 * GRAVITY  # m/s^2, ADXL330 datasheet +-3.6 g typical
+    acc_noise_density: float = 280e-6 * GRAVITY  # m/s^2/sqrt(Hz), ADXL330 datasheet 280 ug/rtHz (x, y)
+    acc_bias_sigma: float = 0.01 * GRAVITY  # m/s^2, residual offset after factory trim
+    noise_scale: float = 1.0  # multiplies every noise/bias term (0 = ideal sensor), a UI knob
+
+
+@dataclass(frozen=True)
+class TankParams:
+    """The lab tank (Fig. 15): 2 m x 1 m footprint (issue: configurable)."""
+
+    length: float = 2.0  # m, along world x
+    width: float = 1.0  # m, along world y
+    depth: float = 0.6  # m, water depth along world z
+    wall_stiffness: float = 200.0  # N/m, soft contact with walls, floor and surface
+    wall_damping: float = 2.0  # N s/m
+
+
+@dataclass(frozen=True)
+class BoxfishParams:
+    """Rigid body, hydrodynamics, restoring terms and fins of Eq. 1-9.
+
+    Hull: box 0.12 x 0.06 x 0.055 m with fill factor 0.7 -> V = 2.772e-4 m^3 (DESIGN.md).
+    Mass m = rho V = 0.2772 kg (displacement), plus the trim ballast that balances the mean fin lift.
+    Ixx = m (b^2 + c^2) / 12 = 1.530e-4 kg m^2; Iyy, Izz likewise (solid box of the same mass).
+    Ixz: product of inertia of Eq. 2 from electronics sitting 2 mm aft and 2 mm low (m * dx * dz
+    of a ~30 % payload), small and negative.
+    Added mass: m44 = 6.03e-5 kg m^2 (DESIGN.md, J = Ixx + m44 = 2.133e-4). m11 ~ 0.1 m (bluff box in
+    surge); m22, m33 from strip theory rho pi (h/2)^2 L; m55, m66 = m33 L^2/12, m22 L^2/12.
+    Roll damping: k_p = -a J makes the linear model exact (Eq. 6). The full model splits the roll
+    damping between k_p and k_|p|; the split is calibrated (see `roll_damping_split`).
+    Other damping: quadratic drag 0.5 rho C_d A with C_d ~ 1 on the box faces; small linear terms
+    for slow-speed realism (laminar skin friction scale).
+    Restoring: z_b = distance of the CG below the CB (Eq. 4-5); neutral z_b = 0, bottom-heavy 1 mm.
+    """
+
+    name: str = "neutral"
+    rho: float = RHO_WATER
+    g: float = GRAVITY
+    length: float = 0.12  # m
+    width: float = 0.06  # m
+    height: float = 0.055  # m
+    fill: float = 0.7  # fraction of the bounding box that is hull
+    ixx: float = 1.530e-4  # kg m^2
+    iyy: float = 4.025e-4  # kg m^2, m (L^2 + c^2) / 12
+    izz: float = 4.158e-4  # kg m^2, m (L^2 + b^2) / 12
+    ixz: float = -5.0e-7  # kg m^2, see docstring
+    m11: float = 0.028  # kg, surge added mass (~0.1 m)
+    m22: float = 0.285  # kg, sway: rho pi (0.055/2)^2 0.12
+    m33: float = 0.339  # kg, heave: rho pi (0.06/2)^2 0.12
+    m44: float = 6.03e-5  # kg m^2 (DESIGN.md)
+    m55: float = 4.07e-4  # kg m^2, m33 L^2 / 12
+    m66: float = 3.42e-4  # kg m^2, m22 L^2 / 12
+    k_p: float = -PAPER_A * (1.530e-4 + 6.03e-5)  # N m s/rad, linear roll damping (Eq. 4, 6)
+    k_p_abs: float = 0.0  # N m s^2/rad^2, quadratic roll damping k_|p| (Eq. 4); see roll_damping_split
+    # Linear damping D_L (diagonal; N s/m and N m s/rad): surge, sway, heave, (roll = -k_p), pitch, yaw.
+    d_lin: tuple[float, float, float, float, float] = (0.02, 0.05, 0.05, 4.0e-4, 4.0e-4)
+    # Quadratic damping D_Q (diagonal): 0.5 rho C_d A faces; rotational ~ 0.5 rho C_d (w L^4 / 32).
+    d_quad: tuple[float, float, float, float, float] = (1.65, 3.96, 4.3, 2.0e-4, 2.0e-4)
+    z_b: float = 0.0  # m, CG below CB (Eq. 4); 0 = neutral
+    fins: FinParams = field(default_factory=FinParams)
+    tank: TankParams = field(default_factory=TankParams)
+    imu: ImuParams = field(default_factory=ImuParams)
+
+    @property
+    def volume(self) -> float:
+        """Displaced volume V (Eq. 3-5)."""
+        return self.length * self.width * self.height * self.fill
+
+    @property
+    def roll_inertia(self) -> float:
+        """J = Ixx + m44, the roll inertia of Eq. 4-6 and 10."""
+        return self.ixx + self.m44
+
+    @property
+    def k_f(self) -> float:
+        """Finbeat-averaged roll authority of Eq. 9, from the fin model (N m per unit u)."""
+        f = self.fins
+        omega = 2.0 * math.pi * f.freq_hz
+        return (0.5 * self.rho * f.area * f.c_lift * math.sin(f.aoa) * f.d
+                * f.r_cp**2 * f.amplitude**2 * omega**2)
+
+    @property
+    def mean_fin_lift(self) -> float:
+        """Finbeat-averaged body-vertical lift of both fins at u = 0 (N): k_f / (4 d) by Eq. 7-9."""
+        return self.k_f / (4.0 * self.fins.d)
+
+    @property
+    def mass(self) -> float:
+        """Rigid-body mass: displacement plus the trim ballast that balances the mean fin lift."""
+        return self.rho * self.volume + self.mean_fin_lift / self.g
+
+    @property
+    def plant_k(self) -> float:
+        """k of G(s) = k / (s (s + a)) for the linear model (Eq. 10)."""
+        return self.k_f / self.roll_inertia
+
+    @property
+    def plant_a(self) -> float:
+        """a of G(s) = k / (s (s + a)) for the linear model (Eq. 10)."""
+        return -self.k_p / self.roll_inertia
+
+    def with_(self, **changes: object) -> BoxfishParams:
+        """A copy with fields replaced (nested: fins=replace(p.fins, ...))."""
+        return replace(self, **changes)  # type: ignore[arg-type]
+
+
+def derive_c_lift(fins: FinParams, k_f: float, rho: float = RHO_WATER) -> float:
+    """C_L that gives the finbeat-averaged roll authority k_f (Eq. 9) for this fin geometry.
+
+    With U = r_cp dbeta/dt and Eq. 8, U_l^2 - U_r^2 = 2 u (r_cp alpha omega)^2 cos^2(omega t), so
+    the torque is k_f u (1 + cos 2 omega t) with k_f = 0.5 rho A C_L sin(aoa) d r_cp^2 alpha^2 omega^2.
+    """
+    omega = 2.0 * math.pi * fins.freq_hz
+    return k_f / (0.5 * rho * fins.area * math.sin(fins.aoa) * fins.d
+                  * fins.r_cp**2 * fins.amplitude**2 * omega**2)
+
+
+def roll_damping_split() -> tuple[float, float]:
+    """(k_p, k_|p|) of the full nonlinear model, calibrated so that the paper's white-noise
+    identification (u ~ N(0, 0.3), Fig. 3) on the full model returns Eq. 11.
+
+    Placeholder until calibrated: all damping linear (k_|p| = 0) reproduces Eq. 11 exactly.
+    """
+    j = 1.530e-4 + 6.03e-5
+    return -PAPER_A * j, 0.0
+
+
+def _base(name: str, z_b: float) -> BoxfishParams:
+    j = 1.530e-4 + 6.03e-5
+    fins = FinParams()
+    fins = replace(fins, c_lift=derive_c_lift(fins, PAPER_K * j))
+    k_p, k_p_abs = roll_damping_split()
+    return BoxfishParams(name=name, z_b=z_b, fins=fins, k_p=k_p, k_p_abs=k_p_abs)
+
+
+def neutral() -> BoxfishParams:
+    """Neutral roll preset: centre of buoyancy at the centre of mass (z_b = 0, Fig. 10 dashed)."""
+    return _base("neutral", 0.0)
+
+
+def bottom_heavy() -> BoxfishParams:
+    """Bottom-heavy preset: CG 1 mm below CB, omega_n = sqrt(rho V g z_b / J) ~ 3.6 rad/s
+    (DESIGN.md; Fig. 10 solid). With |u| <= 0.5 it can hold at most ~55 deg of roll."""
+    return _base("bottom_heavy", 1.0e-3)
+
+
+def linear_roll(p: BoxfishParams) -> BoxfishParams:
+    """The same fish with the quadratic roll damping removed and k_p set to make Eq. 10 exact."""
+    return replace(p, k_p=-PAPER_A * p.roll_inertia, k_p_abs=0.0)
+
+
+PRESETS = {"neutral": neutral, "bottom_heavy": bottom_heavy}
