@@ -70,6 +70,20 @@ class _Scanner:
         self._dec = dialect.MAVLink(None)
         self.stats = ParseStats()
 
+    def _complete_frame_after(self, buf: bytes | bytearray, start: int) -> bool:
+        """True if a complete, decodable frame of a known message starts at or after `start`."""
+        k = _next_marker(buf, start)
+        while k >= 0:
+            length = _frame_length(buf, k)
+            if length > 0 and k + length <= len(buf):
+                try:
+                    if not isinstance(self._dec.decode(bytearray(buf[k : k + length])), dialect.MAVLink_unknown):
+                        return True
+                except Exception:
+                    pass
+            k = _next_marker(buf, k + 1)
+        return False
+
     def _scan(self, buf: bytes | bytearray, final: bool) -> tuple[list[Frame], int]:
         """Frames in buf; returns them and how many bytes were consumed (all of them if final)."""
         out: list[Frame] = []
@@ -84,9 +98,11 @@ class _Scanner:
             i = j
             length = _frame_length(buf, i)
             if length == 0 or (length > 0 and i + length > n):
-                if not final:
+                if not final and not self._complete_frame_after(buf, i + 1):
                     return out, i  # wait for the rest of this frame
-                st.malformed += 1  # truncated at the end of a datagram
+                # Truncated at the end of a datagram, or a stream candidate that a complete valid
+                # frame starts inside of (so it was garbage): move on.
+                st.malformed += 1
                 i += 1
                 continue
             if length < 0:
@@ -101,11 +117,10 @@ class _Scanner:
                 i += 1
                 continue
             if isinstance(msg, dialect.MAVLink_unknown):
-                # No CRC_EXTRA to check an unknown id: trust the claimed length only when it ends
-                # exactly at the end of the data or at another start marker.
+                # An unknown id has no CRC_EXTRA, so nothing proves this is a frame and not garbage
+                # that overlaps the next real one: count it, then rescan from the next byte.
                 st.unknown += 1
-                end = i + length
-                i = end if end == n or buf[end] in (MAGIC_V1, MAGIC_V2) else i + 1
+                i += 1
                 continue
             st.frames += 1
             out.append(Frame(msg, raw))
