@@ -24,6 +24,11 @@ Interpretive choices (the paper is silent; physically sensible readings, written
   compensates it completely, as the paper says.
 - A passive caudal fin (the third appendage of §III) acts as a vertical stabiliser behind the centre
   of mass, so the heading follows the velocity in a turn (weathervane stability).
+- The carapace itself is given a self-correcting pitching lift (Bartol et al., the paper's [15]-[16])
+  behind the CG; without it the Munk moment makes straight swimming pitch-unstable when z_b = 0.
+- With z_b = 0 nothing restores pitch either, so a banked neutral fish sinks (its lift no longer
+  balances the ballast) and noses down into a descending spiral that steepens with the bank
+  (pitch ~ -30 deg at 60 deg of bank); the bottom-heavy fish keeps its pitch within ~10 deg.
 """
 
 from __future__ import annotations
@@ -51,9 +56,11 @@ class FinParams:
     freq_hz: float = 3.0  # Hz, beat frequency (§II, Fig. 1: 3 Hz)
     aoa: float = math.pi / 3  # rad, nominal angle of attack (inside Fig. 2's pi/4..pi/2 range)
     c_lift: float = 0.0  # set by BoxfishParams so that k_f meets Eq. 11 (see derive_c_lift)
-    # Caudal fin: a fixed vertical plate behind the CG (weathervane; 3rd appendage of §III).
-    caudal_area: float = 1.2e-3  # m^2, 0.04 x 0.03 m tail of a 12 cm fish
-    caudal_x: float = -0.075  # m, behind the CG
+    # Caudal fin: a fixed vertical plate behind the CG (weathervane; 3rd appendage of §III). Its
+    # moment arm x area must beat the hull's destabilising Munk yaw moment (m22 - m11) u v:
+    # 0.5 rho S a |x| = 0.2 kg > m22 - m11 = 0.143 kg, so straight swimming is directionally stable.
+    caudal_area: float = 2.0e-3  # m^2, 0.05 x 0.04 m fan-shaped tail (boxfish caudal fins are broad)
+    caudal_x: float = -0.08  # m, centre of pressure 2 cm behind the 6 cm half-length
     caudal_lift_slope: float = 2.5  # 1/rad, low-aspect-ratio plate (~ pi AR / 2 with AR ~ 1.6)
 
 
@@ -94,10 +101,15 @@ class BoxfishParams:
     Ixx = m (b^2 + c^2) / 12 = 1.530e-4 kg m^2; Iyy, Izz likewise (solid box of the same mass).
     Ixz: product of inertia of Eq. 2 from electronics sitting 2 mm aft and 2 mm low (m * dx * dz
     of a ~30 % payload), small and negative.
-    Added mass: m44 = 6.03e-5 kg m^2 (DESIGN.md, J = Ixx + m44 = 2.133e-4). m11 ~ 0.1 m (bluff box in
-    surge); m22, m33 from strip theory rho pi (h/2)^2 L; m55, m66 = m33 L^2/12, m22 L^2/12.
-    Roll damping: k_p = -a J makes the linear model exact (Eq. 6). The full model splits the roll
-    damping between k_p and k_|p|; the split is calibrated (see `roll_damping_split`).
+    Added mass: m44 = 6.03e-5 kg m^2 (DESIGN.md, J = Ixx + m44 = 2.133e-4). The others use Lamb's
+    k-factors of a prolate spheroid with the hull's length-to-diameter ratio (L = 0.12 m, D from the
+    0.06 x 0.055 m section: L/D = 2.09; k1 = 0.197, k2 = 0.717, k' = 0.267) applied to the displaced
+    mass rho V and its inertia rho V (a^2 + b^2) / 5. (Strip theory, which ignores the 3-D end flow
+    of so short a body, gives ~1.5x the sway/heave and ~6x the pitch/yaw values.) m22 - m11 sets the
+    destabilising Munk moments that the caudal fin (yaw) and the carapace trimming lift (pitch)
+    overcome.
+    Roll damping: k_p = -a J makes the linear model exact (Eq. 6); these field defaults are that
+    all-linear split. The presets use the calibrated split of `roll_damping_split` instead.
     Other damping: quadratic drag 0.5 rho C_d A with C_d ~ 1 on the box faces; small linear terms
     for slow-speed realism (laminar skin friction scale).
     Restoring: z_b = distance of the CG below the CB (Eq. 4-5); neutral z_b = 0, bottom-heavy 1 mm.
@@ -114,18 +126,24 @@ class BoxfishParams:
     iyy: float = 4.025e-4  # kg m^2, m (L^2 + c^2) / 12
     izz: float = 4.158e-4  # kg m^2, m (L^2 + b^2) / 12
     ixz: float = -5.0e-7  # kg m^2, see docstring
-    m11: float = 0.028  # kg, surge added mass (~0.1 m)
-    m22: float = 0.285  # kg, sway: rho pi (0.055/2)^2 0.12
-    m33: float = 0.339  # kg, heave: rho pi (0.06/2)^2 0.12
+    m11: float = 0.055  # kg, surge: k1 rho V, k1 = 0.197 (prolate spheroid, L/D = 2.09)
+    m22: float = 0.198  # kg, sway: k2 rho V, k2 = 0.717
+    m33: float = 0.198  # kg, heave: k2 rho V (near-square section: as sway)
     m44: float = 6.03e-5  # kg m^2 (DESIGN.md)
-    m55: float = 4.07e-4  # kg m^2, m33 L^2 / 12
-    m66: float = 3.42e-4  # kg m^2, m22 L^2 / 12
+    m55: float = 6.5e-5  # kg m^2, pitch: k' rho V (a^2 + b^2) / 5, k' = 0.267
+    m66: float = 6.5e-5  # kg m^2, yaw: as pitch
     k_p: float = -PAPER_A * (1.530e-4 + 6.03e-5)  # N m s/rad, linear roll damping (Eq. 4, 6)
     k_p_abs: float = 0.0  # N m s^2/rad^2, quadratic roll damping k_|p| (Eq. 4); see roll_damping_split
     # Linear damping D_L (diagonal; N s/m and N m s/rad): surge, sway, heave, (roll = -k_p), pitch, yaw.
     d_lin: tuple[float, float, float, float, float] = (0.02, 0.05, 0.05, 4.0e-4, 4.0e-4)
     # Quadratic damping D_Q (diagonal): 0.5 rho C_d A faces; rotational ~ 0.5 rho C_d (w L^4 / 32).
     d_quad: tuple[float, float, float, float, float] = (1.65, 3.96, 4.3, 2.0e-4, 2.0e-4)
+    # Carapace trimming lift (Bartol et al. [15]-[16]): the keels' vortices give the box a
+    # self-correcting pitching moment; modelled as an effective horizontal lifting surface behind the
+    # CG whose moment 0.5 rho S a |x| = 0.1875 kg beats the Munk pitch moment (m33 - m11) u w.
+    keel_area: float = 7.2e-3  # m^2, the 0.12 x 0.06 m ventral planform
+    keel_x: float = -0.04  # m, centre of pressure behind the CG
+    keel_lift_slope: float = 2.5  # 1/rad, as the caudal plate
     z_b: float = 0.0  # m, CG below CB (Eq. 4); 0 = neutral
     fins: FinParams = field(default_factory=FinParams)
     tank: TankParams = field(default_factory=TankParams)
@@ -189,10 +207,27 @@ def roll_damping_split() -> tuple[float, float]:
     """(k_p, k_|p|) of the full nonlinear model, calibrated so that the paper's white-noise
     identification (u ~ N(0, 0.3), Fig. 3) on the full model returns Eq. 11.
 
-    Placeholder until calibrated: all damping linear (k_|p| = 0) reproduces Eq. 11 exactly.
+    Procedure (tools/calibrate_roll_damping.py reproduces it, ~35 s):
+    1. Fix the quadratic share k_|p| = -2.5e-5 N m s^2 (see below).
+    2. Run the white-noise experiment on the full 6-DOF model (neutral preset, flapping fins, all
+       couplings, tank contact): u ~ N(0, 0.3) (0.3 read as the standard deviation) clipped to
+       [-0.5, 0.5], held over each 20 ms control period, 60 s from rest; true roll rate p at 50 Hz.
+       Seeds 0..255, one record each.
+    3. Fit p_dot = -a p + k u (Eq. 6 with the integrator removed) to each record by linear least
+       squares on its exact zero-order-hold discretisation; average a over the records.
+    4. Secant iteration on k_p until the mean a is 1.923.
+    Result: k_p = -3.874e-4 N m s/rad (the all-linear value would be -4.102e-4); mean identified
+    a = 1.923, k = 21.02; on 256 fresh seeds a = 1.929, k = 21.04. One 60 s record scatters by
+    sigma_a ~ 0.14 (7 %): the flapping torque k_f u (1 + cos 2 omega t) sampled against a 50 Hz input
+    acts as input noise, so a single experiment only pins a to ~ +-7 %.
+    Why k_|p| = -2.5e-5: the face-drag estimate of DESIGN.md (C_d = 1 on the four faces rotating as
+    independent plates) gives -8.3e-5, but with that share the roll after a small step (u = 0.02, 3 s)
+    departs 9.5 % from G(s), while the paper found the linear model good for both the white-noise and
+    the slow-sinusoid validation (Fig. 3). -2.5e-5 (an effective C_d ~ 0.3, reasonable for a box whose
+    rotation mostly drags the keels) keeps that departure at 3.3 % (limit 5 %). The split is not
+    unique: any k_|p| in [-4.3e-5, 0] with its calibrated k_p meets both requirements.
     """
-    j = 1.530e-4 + 6.03e-5
-    return -PAPER_A * j, 0.0
+    return -3.874e-4, -2.5e-5
 
 
 def _base(name: str, z_b: float) -> BoxfishParams:

@@ -1,0 +1,383 @@
+"""6-DOF boxfish plant in body frame (Eq. 1-3), fixed-step RK4 at 1 kHz, attitude as a unit quaternion.
+
+Equation of motion (Eq. 3, Fossen form, CG at the body origin):
+
+    M nu_dot + C_RB(nu) nu + C_A(nu) nu + D_L nu + D_Q |nu| nu = g(eta) + tau_fins + tau_caudal
+                                                                   + tau_contact + tau_ext
+
+- M = M_RB + M_A: rigid-body mass and inertia tensor with the product I_xz of Eq. 2, plus diagonal
+  added mass (m11..m66; m44 is the roll added inertia of Eq. 4).
+- C_RB nu = [omega x m v; omega x I omega] (the cross products of Eq. 1, expanded in Eq. 2).
+- C_A nu = [omega x M_A,v v; omega x M_A,w omega + v x M_A,v v] (Eq. 3's C_a; the last term is the
+  Munk moment).
+- D_L, D_Q: diagonal linear and quadratic damping (Eq. 3); in roll they are -k_p and -k_|p| of Eq. 4.
+- g(eta): net weight (m - rho V) R^T g and the buoyancy torque of the centre of buoyancy at
+  (0, 0, -z_b) in body axes, r_B x (-rho V R^T g), which is -rho V g z_b sin(phi) cos(theta) in roll
+  (Eq. 4). (Eq. 3 writes x_b x rho V R^T g with x_b pointing from CB to CG; same torque.)
+- tau_fins: pectoral fins, flapping (Eq. 7-8) or finbeat-averaged (Eq. 9), see `sim.fins`.
+- tau_caudal: passive caudal fin (yaw weathervane) and carapace trimming surface (pitch), part of
+  the hydrodynamic damping (switched with it).
+- tau_contact: soft frictionless tank walls, floor and surface acting on a sphere of radius L/2
+  around the CG, so the fish can never leave the water box.
+
+Kinematics: world position rate R(q) v, quaternion rate 0.5 q (x) (0, omega), normalised each step.
+`reference_derivative` is the readable model; `sim._fastcore` is the compiled copy used by default.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+import numpy.typing as npt
+
+from sim import _fastcore as fc
+from sim import fins as fin_model
+from sim.frames import quat_to_euler
+from sim.params import BoxfishParams
+
+FloatArray = npt.NDArray[np.float64]
+
+FIN_MODES = ("flapping", "averaged")
+BACKENDS = ("numba", "reference")
+
+
+@dataclass(frozen=True)
+class PlantConstants:
+    """Numbers the equations of motion need, derived once from BoxfishParams (and switches)."""
+
+    mass: float  # kg, rigid-body mass incl. trim ballast
+    rho_v_g: float  # N, buoyancy rho V g
+    g: float
+    z_b: float  # m, CG below CB
+    inertia: FloatArray  # 3x3 rigid-body inertia tensor (Eq. 2), element [0, 2] = I_xz
+    added_mass: FloatArray  # (6,) diagonal of M_A
+    mass_matrix: FloatArray  # 6x6 M = M_RB + M_A
+    mass_matrix_inv: FloatArray
+    d_lin: FloatArray  # (6,) positive linear damping coefficients
+    d_quad: FloatArray  # (6,) positive quadratic damping coefficients
+    fin_k: float  # N, K of sim.fins.fin_force_constant
+    aoa: float
+    fin_d: float
+    fin_x_cp: float
+    fin_amplitude: float
+    fin_omega: float
+    caudal_x: float
+    caudal_c: float  # 0.5 rho S a
+    keel_x: float
+    keel_c: float  # 0.5 rho S a of the carapace trimming surface
+    tank: tuple[float, float, float]  # L, W, D
+    wall_k: float
+    wall_c: float
+    hull_radius: float
+    damping: bool
+    fins: bool
+    contact: bool
+    averaged: bool
+
+
+def build_constants(params: BoxfishParams, fin_mode: str = "flapping", *, damping: bool = True,
+                    fins: bool = True, contact: bool = True) -> PlantConstants:
+    """Assemble M, D_L, D_Q and the fin/caudal/tank constants for the model of Eq. 3."""
+    if fin_mode not in FIN_MODES:
+        raise ValueError(f"fin_mode must be one of {FIN_MODES}, got {fin_mode!r}")
+    p = params
+    m = p.mass
+    inertia = np.array([[p.ixx, 0.0, p.ixz], [0.0, p.iyy, 0.0], [p.ixz, 0.0, p.izz]])
+    added = np.array([p.m11, p.m22, p.m33, p.m44, p.m55, p.m66])
+    mm = np.zeros((6, 6))
+    mm[:3, :3] = m * np.eye(3)
+    mm[3:, 3:] = inertia
+    mm += np.diag(added)
+    dl, dq = p.d_lin, p.d_quad
+    d_lin = np.array([dl[0], dl[1], dl[2], -p.k_p, dl[3], dl[4]])
+    d_quad = np.array([dq[0], dq[1], dq[2], -p.k_p_abs, dq[3], dq[4]])
+    f = p.fins
+    t = p.tank
+    return PlantConstants(
+        mass=m, rho_v_g=p.rho * p.volume * p.g, g=p.g, z_b=p.z_b,
+        inertia=inertia, added_mass=added, mass_matrix=mm, mass_matrix_inv=np.linalg.inv(mm),
+        d_lin=d_lin, d_quad=d_quad,
+        fin_k=fin_model.fin_force_constant(f, p.rho), aoa=f.aoa, fin_d=f.d, fin_x_cp=f.x_cp,
+        fin_amplitude=f.amplitude, fin_omega=fin_model.fin_omega(f),
+        caudal_x=f.caudal_x, caudal_c=0.5 * p.rho * f.caudal_area * f.caudal_lift_slope,
+        keel_x=p.keel_x, keel_c=0.5 * p.rho * p.keel_area * p.keel_lift_slope,
+        tank=(t.length, t.width, t.depth), wall_k=t.wall_stiffness, wall_c=t.wall_damping,
+        hull_radius=0.5 * p.length,
+        damping=damping, fins=fins, contact=contact, averaged=fin_mode == "averaged",
+    )
+
+
+def pack_constants(c: PlantConstants) -> FloatArray:
+    """The flat parameter vector of the compiled core (layout in sim._fastcore)."""
+    P = np.zeros(fc.N_PARAMS)
+    P[fc.MASS], P[fc.RHOVG], P[fc.GRAV], P[fc.ZB] = c.mass, c.rho_v_g, c.g, c.z_b
+    P[fc.MINV:fc.MINV + 36] = c.mass_matrix_inv.ravel()
+    P[fc.IXX], P[fc.IYY], P[fc.IZZ], P[fc.IXZ] = (c.inertia[0, 0], c.inertia[1, 1], c.inertia[2, 2],
+                                                  c.inertia[0, 2])
+    P[fc.MA_LIN:fc.MA_LIN + 3] = c.added_mass[:3]
+    P[fc.MA_ROT:fc.MA_ROT + 3] = c.added_mass[3:]
+    P[fc.DLIN:fc.DLIN + 6] = c.d_lin
+    P[fc.DQUAD:fc.DQUAD + 6] = c.d_quad
+    P[fc.FIN_K], P[fc.COS_AOA], P[fc.SIN_AOA] = c.fin_k, math.cos(c.aoa), math.sin(c.aoa)
+    P[fc.FIN_D], P[fc.FIN_XCP], P[fc.FIN_AMP], P[fc.FIN_OMEGA] = (c.fin_d, c.fin_x_cp, c.fin_amplitude,
+                                                                  c.fin_omega)
+    P[fc.CAUDAL_X], P[fc.CAUDAL_C] = c.caudal_x, c.caudal_c
+    P[fc.KEEL_X], P[fc.KEEL_C] = c.keel_x, c.keel_c
+    P[fc.TANK_L], P[fc.TANK_W], P[fc.TANK_D] = c.tank
+    P[fc.TANK_K], P[fc.TANK_C], P[fc.HULL_R] = c.wall_k, c.wall_c, c.hull_radius
+    P[fc.DAMPING_ON], P[fc.FINS_ON] = float(c.damping), float(c.fins)
+    P[fc.CONTACT_ON], P[fc.AVERAGED] = float(c.contact), float(c.averaged)
+    return P
+
+
+def rotation_matrix(q: FloatArray) -> FloatArray:
+    """R(q), body -> world, for q = (w, x, y, z) (sim.frames convention)."""
+    w, x, y, z = q
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+    ])
+
+
+def _wall_force(pos: FloatArray, vel: FloatArray, c: PlantConstants) -> FloatArray:
+    """World-frame unilateral spring-damper push of walls, floor and surface on the hull sphere."""
+    f = np.zeros(3)
+    for i, length in enumerate(c.tank):
+        lo = c.hull_radius - pos[i]
+        if lo > 0.0:
+            f[i] += max(0.0, c.wall_k * lo - c.wall_c * vel[i])
+        hi = pos[i] + c.hull_radius - length
+        if hi > 0.0:
+            f[i] -= max(0.0, c.wall_k * hi + c.wall_c * vel[i])
+    return f
+
+
+def fin_wrench(c: PlantConstants, phase: float, u: float) -> FloatArray:
+    """Pectoral fin wrench: Eq. 7-8 instantaneous (flapping) or the finbeat mean of Eq. 9."""
+    k = c.fin_k
+    cc = 0.5 if c.averaged else math.cos(phase) ** 2  # U^2 / (r_cp alpha omega (0.5 +- u))^2
+    f_l, f_r = k * (0.5 + u) ** 2 * cc, k * (0.5 - u) ** 2 * cc
+    ca, sa = math.cos(c.aoa), math.sin(c.aoa)
+    tot, dif = f_l + f_r, f_l - f_r
+    return np.array([tot * ca, 0.0, -tot * sa, c.fin_d * sa * dif, c.fin_x_cp * sa * tot,
+                     c.fin_d * ca * dif])
+
+
+def tail_wrench(v: FloatArray, w: FloatArray, c: PlantConstants) -> FloatArray:
+    """Passive lifting surfaces behind the CG: the vertical caudal fin (yaw weathervane, see
+    sim.fins.caudal_wrench) and the horizontal carapace trimming surface (pitch, Bartol et al.).
+
+    Each sees its local cross-flow (v + r x for the fin, w - q x for the keel) and gives a force
+    -C |V| v_cross with C = 0.5 rho S a, at lever x behind the CG.
+    """
+    xc = c.caudal_x
+    vy = v[1] + w[2] * xc  # side-slip at the caudal fin
+    fy = -c.caudal_c * math.hypot(v[0], vy) * vy
+    xk = c.keel_x
+    wk = v[2] - w[1] * xk  # vertical cross-flow at the trimming surface
+    fz = -c.keel_c * math.hypot(v[0], wk) * wk
+    return np.array([0.0, fy, fz, 0.0, -xk * fz, xc * fy])
+
+
+def reference_derivative(x: FloatArray, phase: float, u: float, c: PlantConstants,
+                         ext: FloatArray) -> FloatArray:
+    """dx/dt of the 13-state model, written to read like Eq. 1-3 (the readable reference)."""
+    q = x[3:7]
+    v, w = x[7:10], x[10:13]
+    rot = rotation_matrix(q)
+    m_v = np.diag(c.added_mass[:3])  # translational added mass M_A,v
+    m_w = np.diag(c.added_mass[3:])
+
+    # Eq. 1-2: rigid-body Coriolis; Eq. 3: added-mass Coriolis incl. the Munk moment v x M_A,v v
+    coriolis = np.concatenate([
+        np.cross(w, c.mass * v) + np.cross(w, m_v @ v),
+        np.cross(w, c.inertia @ w) + np.cross(w, m_w @ w) + np.cross(v, m_v @ v),
+    ])
+    # Eq. 3 right-hand side: restoring (gravity + buoyancy with CB at (0, 0, -z_b))
+    g_body = rot.T @ np.array([0.0, 0.0, c.g])
+    r_b = np.array([0.0, 0.0, -c.z_b])
+    restoring = np.concatenate([
+        (c.mass - c.rho_v_g / c.g) * g_body,
+        np.cross(r_b, -(c.rho_v_g / c.g) * g_body),
+    ])
+    tau = restoring + ext - coriolis
+    nu = x[7:13]
+    if c.damping:
+        tau = tau - c.d_lin * nu - c.d_quad * np.abs(nu) * nu  # D_L nu + D_Q |nu| nu (Eq. 3-4)
+        tau = tau + tail_wrench(v, w, c)
+    if c.fins:
+        tau = tau + fin_wrench(c, phase, u)
+    pos_dot = rot @ v
+    if c.contact:
+        tau[:3] += rot.T @ _wall_force(x[:3], pos_dot, c)
+
+    qw, qv = q[0], q[1:]
+    q_dot = 0.5 * np.concatenate([[-qv @ w], qw * w + np.cross(qv, w)])  # 0.5 q (x) (0, omega)
+    nu_dot = c.mass_matrix_inv @ tau
+    return np.concatenate([pos_dot, q_dot, nu_dot])
+
+
+def reference_step(x: FloatArray, phase: float, u: float, dt: float, c: PlantConstants,
+                   ext: FloatArray) -> tuple[FloatArray, float]:
+    """One classical RK4 step (fin phase advanced with time), quaternion renormalised."""
+    w = c.fin_omega
+    k1 = reference_derivative(x, phase, u, c, ext)
+    k2 = reference_derivative(x + 0.5 * dt * k1, phase + 0.5 * w * dt, u, c, ext)
+    k3 = reference_derivative(x + 0.5 * dt * k2, phase + 0.5 * w * dt, u, c, ext)
+    k4 = reference_derivative(x + dt * k3, phase + w * dt, u, c, ext)
+    xn = x + dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+    xn[3:7] /= np.linalg.norm(xn[3:7])
+    phase += w * dt
+    if phase >= 2.0 * math.pi:
+        phase -= 2.0 * math.pi
+    return xn, phase
+
+
+class Plant:
+    """The simulated boxfish: state, fixed-step integration and the readouts other modules use.
+
+    step(u, n) advances n steps of dt with u held (clipped to [-0.5, 0.5]). The compiled core runs
+    by default; backend="reference" runs the readable numpy model (slow, for cross-checks).
+    damping / fins / contact switch those model terms off (tests: energy conservation etc.).
+    """
+
+    def __init__(self, params: BoxfishParams, fin_mode: str = "flapping", dt: float = 1e-3,
+                 position: npt.ArrayLike = (1.0, 0.5, 0.3),
+                 attitude_wxyz: npt.ArrayLike = (1.0, 0.0, 0.0, 0.0), seed: int | None = None, *,
+                 backend: Literal["numba", "reference"] = "numba", damping: bool = True,
+                 fins: bool = True, contact: bool = True) -> None:
+        if backend not in BACKENDS:
+            raise ValueError(f"backend must be one of {BACKENDS}")
+        if fin_mode not in FIN_MODES:
+            raise ValueError(f"fin_mode must be one of {FIN_MODES}, got {fin_mode!r}")
+        self.dt = float(dt)
+        self.fin_mode = fin_mode
+        self.backend = backend
+        self.rng = np.random.default_rng(seed)  # reserved for stochastic disturbances; plant is deterministic
+        self._switches = {"damping": damping, "fins": fins, "contact": contact}
+        self.external_wrench = np.zeros(6)
+        self.t = 0.0
+        self.u = 0.0
+        self._phase = 0.0
+        self._x = np.zeros(fc.N_STATE)
+        self._buf = [np.zeros(fc.N_STATE) for _ in range(5)]
+        self.set_params(params)
+        self.set_state(position=position, attitude_wxyz=attitude_wxyz, velocity_body=(0.0, 0.0, 0.0),
+                       omega_body=(0.0, 0.0, 0.0))
+
+    # --- configuration ------------------------------------------------------------------------------
+    def set_params(self, params: BoxfishParams) -> None:
+        """Swap parameters live (angle of attack, beat frequency, preset); state and fin phase carry on."""
+        self.params = params
+        self.constants = build_constants(params, self.fin_mode, **self._switches)
+        self._P = pack_constants(self.constants)
+
+    def set_fin_mode(self, fin_mode: str) -> None:
+        self.fin_mode = fin_mode
+        self.set_params(self.params)
+
+    def set_state(self, position: npt.ArrayLike | None = None, attitude_wxyz: npt.ArrayLike | None = None,
+                  velocity_body: npt.ArrayLike | None = None, omega_body: npt.ArrayLike | None = None) -> None:
+        """Overwrite parts of the state (None keeps that part)."""
+        if position is not None:
+            self._x[0:3] = np.asarray(position, dtype=float)
+        if attitude_wxyz is not None:
+            q = np.asarray(attitude_wxyz, dtype=float)
+            self._x[3:7] = q / np.linalg.norm(q)
+        if velocity_body is not None:
+            self._x[7:10] = np.asarray(velocity_body, dtype=float)
+        if omega_body is not None:
+            self._x[10:13] = np.asarray(omega_body, dtype=float)
+
+    # --- integration --------------------------------------------------------------------------------
+    def step(self, u: float, n: int = 1) -> None:
+        """n RK4 steps of dt with the control u (clipped to [-0.5, 0.5]) held constant."""
+        u = min(0.5, max(-0.5, float(u)))
+        self.u = u
+        ext = np.asarray(self.external_wrench, dtype=float)
+        if self.backend == "numba":
+            b = self._buf
+            self._phase = fc.step_n(self._x, self._phase, u, int(n), self.dt, self._P, ext,
+                                    b[0], b[1], b[2], b[3], b[4])
+        else:
+            for _ in range(int(n)):
+                self._x, self._phase = reference_step(self._x, self._phase, u, self.dt, self.constants, ext)
+        self.t += n * self.dt
+
+    # --- readouts -----------------------------------------------------------------------------------
+    @property
+    def state(self) -> FloatArray:
+        """Copy of the 13-state (position, quaternion wxyz, body velocity, body rates)."""
+        return self._x.copy()
+
+    @property
+    def position(self) -> FloatArray:
+        return self._x[0:3].copy()
+
+    @property
+    def quaternion(self) -> FloatArray:
+        return self._x[3:7].copy()
+
+    @property
+    def euler(self) -> tuple[float, float, float]:
+        """(roll, pitch, yaw) in rad, Z-Y-X."""
+        w, x, y, z = self._x[3:7]
+        return quat_to_euler(float(w), float(x), float(y), float(z))
+
+    @property
+    def velocity_body(self) -> FloatArray:
+        return self._x[7:10].copy()
+
+    @property
+    def omega_body(self) -> FloatArray:
+        return self._x[10:13].copy()
+
+    @property
+    def fin_phase(self) -> float:
+        """Beat phase omega t in [0, 2 pi)."""
+        return self._phase
+
+    @property
+    def fin_angles(self) -> tuple[float, float]:
+        """(beta_l, beta_r) in rad at the current time (Eq. 8) for the last commanded u."""
+        return fin_model.fin_angles(self._phase, self.u, self.params.fins.amplitude)
+
+    @property
+    def in_contact(self) -> bool:
+        """True while the hull sphere touches a wall, the floor or the surface."""
+        c = self.constants
+        pos = self._x[0:3]
+        r = c.hull_radius
+        return bool(np.any(pos < r) or np.any(pos > np.asarray(c.tank) - r))
+
+    def derivative(self) -> FloatArray:
+        """dx/dt at the current state and control."""
+        ext = np.asarray(self.external_wrench, dtype=float)
+        if self.backend == "numba":
+            out = np.empty(fc.N_STATE)
+            fc.derivative(self._x, self._phase, self.u, self._P, ext, out)
+            return out
+        return reference_derivative(self._x, self._phase, self.u, self.constants, ext)
+
+    @property
+    def specific_force_body(self) -> FloatArray:
+        """Ideal accelerometer at the CG: (dv/dt + omega x v) - R^T g, m/s^2 (level at rest: (0, 0, -g))."""
+        dx = self.derivative()
+        v, w = self._x[7:10], self._x[10:13]
+        rot = rotation_matrix(self._x[3:7])
+        return dx[7:10] + np.cross(w, v) - rot.T @ np.array([0.0, 0.0, self.constants.g])
+
+    def energy(self) -> float:
+        """Kinetic (rigid body + added mass) plus gravity/buoyancy potential, J (world z down)."""
+        c = self.constants
+        nu = self._x[7:13]
+        kinetic = 0.5 * nu @ c.mass_matrix @ nu
+        rot = rotation_matrix(self._x[3:7])
+        z = self._x[2]
+        z_cb = z + (rot @ np.array([0.0, 0.0, -c.z_b]))[2]
+        potential = -c.mass * c.g * z + c.rho_v_g * z_cb
+        return float(kinetic + potential)
