@@ -300,10 +300,13 @@ class Bus:
                 self._entities.remove(entity)
 
     # -- publish ------------------------------------------------------------------------------------
-    def publisher(self, key: str, *, express: bool = True,
-                  priority: zenoh.Priority | None = None) -> TypedPublisher[Any]:
-        """A publisher on `key`; express (no batching) by default: 50 Hz telemetry wants latency."""
-        pub = self.session.declare_publisher(key, express=express, priority=priority)
+    def publisher(self, key: str, *, express: bool = True, priority: zenoh.Priority | None = None,
+                  congestion_control: zenoh.CongestionControl | None = None) -> TypedPublisher[Any]:
+        """A publisher on `key`; express (no batching) by default: 50 Hz telemetry wants latency.
+        zenoh's default congestion control drops samples when the link is full (right for telemetry);
+        pass CongestionControl.BLOCK where every sample must arrive."""
+        pub = self.session.declare_publisher(key, express=express, priority=priority,
+                                             congestion_control=congestion_control)
         return TypedPublisher(self, key, self._keep(pub))
 
     def put(self, key: str, msg: Message) -> None:

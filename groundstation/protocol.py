@@ -449,6 +449,12 @@ _ENCODER = msgspec.msgpack.Encoder()
 _PATH_RE = re.compile(r"\$\[(\d+)\]")
 
 
+class _Version(msgspec.Struct):
+    """The one field every map-encoded payload must carry (a missing ``v`` is not "current")."""
+
+    v: int
+
+
 @cache
 def _decoder(cls: type) -> msgspec.msgpack.Decoder:
     return msgspec.msgpack.Decoder(cls, strict=True)
@@ -496,6 +502,8 @@ def decode(payload: object, cls: type[M]) -> M:
         raise ProtocolError(f"{name}: empty payload")
     try:
         msg = _decoder(cls).decode(payload)
+        if not cls.__struct_config__.array_like:  # array-like: v is positional, always present
+            _decoder(_Version).decode(payload)
     except msgspec.ValidationError as e:
         version = _peek_version(payload)
         if isinstance(version, int) and not isinstance(version, bool) and version != SCHEMA_VERSION:
