@@ -14,7 +14,8 @@ import sys
 from collections.abc import Sequence
 
 COMMAND_MODULES: tuple[str, ...] = (
-    "groundstation.cli_sim",  # run, sysid, design
+    "groundstation.cli_sim",  # run
+    "groundstation.cli_design",  # sysid, design
     "groundstation.sim_node",  # sim
     "groundstation.ui.app",  # ui
     "groundstation.mavlink.cli",  # sitl, bridge

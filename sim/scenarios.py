@@ -1,0 +1,327 @@
+"""The paper's experiments as named, runnable scenarios on the full vehicle (plant + IMU + estimator +
+controller), run as fast as the machine allows.
+
+Each scenario returns a ScenarioResult: columns sampled at the control rate (50 Hz) and a dict of
+metrics that the tests and the paper report compare with the paper. Choices where the paper is vague:
+- roll-step and sysid-noise run on the 2-DoF holder of Fig. 6 (tethered: the body rotates but does not
+  translate), as the paper's tethered experiments did; roll-sine, yaw-steps and loops swim freely in
+  6-DOF, because the roll->yaw coupling of Fig. 12-15 needs the fish to move through the water.
+- Time 0 is power-on: the first second is the start-up calibration (u = 0), as in Fig. 2 and 14; the
+  commanded manoeuvre starts at t = 1 s.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+
+from sim.control import Setpoint
+from sim.frames import wrap_angle
+from sim.params import PRESETS, BoxfishParams
+from sim.vehicle import Vehicle, VehicleConfig, VehicleSnapshot
+
+Progress = Callable[[float], None]  # called with the fraction done, 0..1
+
+CALIBRATION_S = 1.0
+SCENARIO_OPTIONS = ("preset", "fin_mode", "seed", "target", "amp", "freq", "tethered", "noise", "aoa",
+                    "tank_length", "tank_width", "sigma")
+
+
+@dataclass
+class ScenarioResult:
+    """Columns at the control rate (lists of floats/strings) and summary metrics."""
+
+    name: str
+    columns: dict[str, list[Any]] = field(default_factory=dict)
+    metrics: dict[str, Any] = field(default_factory=dict)
+    imu: list[tuple[float, tuple[float, float, float], tuple[float, float, float]]] = field(default_factory=list)
+
+    def add(self, snap: VehicleSnapshot, **extra: float) -> None:
+        for key, value in snap.__dict__.items():
+            if isinstance(value, tuple):
+                continue
+            self.columns.setdefault(key, []).append(value)
+        for key, value in extra.items():
+            self.columns.setdefault(key, []).append(value)
+
+    def array(self, name: str) -> np.ndarray:
+        return np.asarray(self.columns[name], dtype=float)
+
+
+def make_vehicle(opts: dict[str, Any], params: dict[str, float] | None = None, *,
+                 tethered: bool = False) -> Vehicle:
+    """A vehicle from scenario options (preset, fin_mode, seed, tank size, noise) and onboard params."""
+    base: BoxfishParams = PRESETS[str(opts.get("preset", "neutral"))]()
+    if "tank_length" in opts or "tank_width" in opts:
+        tank = replace(base.tank, length=float(opts.get("tank_length", base.tank.length)),
+                       width=float(opts.get("tank_width", base.tank.width)))
+        base = replace(base, tank=tank)
+    cfg = VehicleConfig(fin_mode=str(opts.get("fin_mode", "flapping")), seed=int(opts.get("seed", 0)),
+                        tethered=bool(opts.get("tethered", tethered)), calibration_s=CALIBRATION_S)
+    veh = Vehicle(base, cfg)
+    if "noise" in opts:
+        veh.set_noise_scale(float(opts["noise"]))
+    if "aoa" in opts:
+        veh.set_param("FIN_AOA", float(opts["aoa"]))
+    for name, value in (params or {}).items():
+        veh.set_param(name, value)
+    return veh
+
+
+def _run(veh: Vehicle, res: ScenarioResult, duration: float, sp_at: Callable[[float], Setpoint | None],
+         progress: Progress | None, keep_imu: bool = False) -> None:
+    """Step the vehicle at the control rate, applying setpoints returned by sp_at(t) when not None."""
+    dt = 1.0 / veh.config.control_hz
+    n = int(round(duration / dt))
+    report_every = max(1, n // 100)
+    for i in range(n):
+        sp = sp_at(veh.t)
+        if sp is not None:
+            veh.set_setpoint(sp)
+        veh.advance(dt)
+        res.add(veh.snapshot())
+        if keep_imu:
+            res.imu.extend(veh.drain_imu())
+        if progress is not None and i % report_every == 0:
+            progress(i / n)
+    if progress is not None:
+        progress(1.0)
+
+
+def step_metrics(t: np.ndarray, y: np.ndarray, target: float, t0: float, tol: float = 0.02) -> dict[str, float]:
+    """Overshoot (%), 2 % settling time and 10-90 % rise time of a step from y(t0) to target."""
+    sel = t >= t0
+    t, y = t[sel] - t0, y[sel]
+    y0 = float(y[0])
+    span = target - y0
+    out: dict[str, float] = {"final_error_deg": math.degrees(abs(float(np.mean(y[-25:])) - target))}
+    if abs(span) < 1e-6:
+        out.update(overshoot_percent=0.0, settling_s=0.0, rise_s=0.0,
+                   max_deviation_deg=math.degrees(float(np.max(np.abs(y - target)))))
+        return out
+    norm = (y - y0) / span
+    out["overshoot_percent"] = max(0.0, float(np.max(norm)) - 1.0) * 100.0
+    band = np.abs(y - target) > tol * abs(span)
+    out["settling_s"] = float(t[np.nonzero(band)[0][-1] + 1]) if band.any() and band[-1] == 0 else (
+        0.0 if not band.any() else float("inf"))
+    try:
+        t10 = float(t[np.nonzero(norm >= 0.1)[0][0]])
+        t90 = float(t[np.nonzero(norm >= 0.9)[0][0]])
+        out["rise_s"] = t90 - t10
+    except IndexError:
+        out["rise_s"] = float("inf")
+    return out
+
+
+# -- the scenarios --------------------------------------------------------------------------------------
+def roll_step(duration: float = 8.0, opts: dict[str, Any] | None = None, params: dict[str, float] | None = None,
+              progress: Progress | None = None) -> ScenarioResult:
+    """Fig. 10-11: hold phi_ref (option `target`, rad, default pi/2) from rest, on the holder."""
+    opts = dict(opts or {})
+    target = float(opts.get("target", math.pi / 2))
+    veh = make_vehicle(opts, params, tethered=True)
+    res = ScenarioResult("roll-step")
+    sent = [False]
+
+    def sp_at(t: float) -> Setpoint | None:
+        if not sent[0] and t >= CALIBRATION_S - 1e-9:
+            sent[0] = True
+            return Setpoint(mode="roll_hold", roll_ref=target)
+        return None
+
+    _run(veh, res, duration, sp_at, progress)
+    t, roll = res.array("t"), res.array("true_roll")
+    m = step_metrics(t, roll, target, CALIBRATION_S)
+    m["target_rad"] = target
+    m["est_rms_error_deg"] = math.degrees(float(np.sqrt(np.mean(
+        (res.array("est_roll") - roll)[t > CALIBRATION_S] ** 2))))
+    res.metrics = m
+    return res
+
+
+def roll_sine(duration: float = 20.0, opts: dict[str, Any] | None = None, params: dict[str, float] | None = None,
+              progress: Progress | None = None) -> ScenarioResult:
+    """Eq. 12 / Fig. 14: track phi_ref = amp sin(2 pi f t), free swimming; RMS error after one period."""
+    opts = dict(opts or {})
+    amp = float(opts.get("amp", math.pi / 2))
+    freq = float(opts.get("freq", 0.2))
+    veh = make_vehicle(opts, params)
+    res = ScenarioResult("roll-sine")
+    sent = [False]
+
+    def sp_at(t: float) -> Setpoint | None:
+        if not sent[0] and t >= CALIBRATION_S - 1e-9:
+            sent[0] = True
+            return Setpoint(mode="roll_sine", sine_amp=amp, sine_freq=freq)
+        return None
+
+    _run(veh, res, duration, sp_at, progress)
+    t = res.array("t")
+    sel = t >= CALIBRATION_S + 1.0 / freq
+    err = res.array("true_roll")[sel] - res.array("roll_ref")[sel]
+    res.metrics = {"rms_error_deg": math.degrees(float(np.sqrt(np.mean(err**2)))),
+                   "max_error_deg": math.degrees(float(np.max(np.abs(err)))),
+                   "amp_rad": amp, "freq_hz": freq,
+                   "ff": float(veh.get_param("ROLL_FF"))}
+    return res
+
+
+YAW_STEP_TARGETS_DEG = (45.0, -45.0, 90.0, -90.0)
+
+
+def yaw_steps(duration: float = 60.0, opts: dict[str, Any] | None = None, params: dict[str, float] | None = None,
+              progress: Progress | None = None) -> ScenarioResult:
+    """Fig. 13: four yaw setpoints in turn, roll saturated at ROLL_SAT (pi/3), free swimming."""
+    opts = dict(opts or {})
+    veh = make_vehicle(opts, params)
+    res = ScenarioResult("yaw-steps")
+    seg = (duration - CALIBRATION_S) / len(YAW_STEP_TARGETS_DEG)
+    starts = [CALIBRATION_S + i * seg for i in range(len(YAW_STEP_TARGETS_DEG))]
+    sent = [-1]
+
+    def sp_at(t: float) -> Setpoint | None:
+        i = max((k for k, s in enumerate(starts) if t >= s - 1e-9), default=-1)
+        if i > sent[0]:
+            sent[0] = i
+            return Setpoint(mode="yaw_hold", yaw_ref=math.radians(YAW_STEP_TARGETS_DEG[i]))
+        return None
+
+    _run(veh, res, duration, sp_at, progress)
+    t, yaw, roll = res.array("t"), res.array("true_yaw"), res.array("true_roll")
+    segments = []
+    for i, target_deg in enumerate(YAW_STEP_TARGETS_DEG):
+        sel = (t >= starts[i]) & (t < starts[i] + seg)
+        err = np.degrees(np.abs([wrap_angle(math.radians(target_deg) - y) for y in yaw[sel]]))
+        rate = np.degrees(np.gradient(np.unwrap(yaw[sel]), t[sel]))
+        sat = np.abs(roll[sel]) > 0.9 * veh.get_param("ROLL_SAT")
+        segments.append({"target_deg": target_deg, "final_error_deg": float(np.mean(err[-25:])),
+                         "saturated_s": float(np.sum(sat)) / veh.config.control_hz,
+                         "yaw_rate_while_saturated_deg_s": float(np.median(np.abs(rate[sat]))) if sat.any() else 0.0})
+    res.metrics = {"segments": segments,
+                   "max_final_error_deg": max(s["final_error_deg"] for s in segments),
+                   "max_abs_roll_deg": math.degrees(float(np.max(np.abs(roll))))}
+    return res
+
+
+def loops(duration: float = 240.0, opts: dict[str, Any] | None = None, params: dict[str, float] | None = None,
+          progress: Progress | None = None) -> ScenarioResult:
+    """Fig. 15: circle the tank with banked turns (yaw reference ramping at LOOP_RATE), fins only."""
+    opts = dict(opts or {})
+    veh = make_vehicle(opts, params)
+    res = ScenarioResult("loops")
+    sent = [False]
+
+    def sp_at(t: float) -> Setpoint | None:
+        if not sent[0] and t >= CALIBRATION_S - 1e-9:
+            sent[0] = True
+            return Setpoint(mode="loops")
+        return None
+
+    _run(veh, res, duration, sp_at, progress)
+    tank = veh.params.tank
+    x, y, z = res.array("x"), res.array("y"), res.array("z")
+    half = 0.5 * veh.params.length
+    yaw = np.unwrap(res.array("true_yaw"))
+    inside = bool(np.all((x > half) & (x < tank.length - half) & (y > half) & (y < tank.width - half)))
+    res.metrics = {"loops_completed": float(abs(yaw[-1] - yaw[0]) / (2 * math.pi)),
+                   "stayed_inside": inside,
+                   "min_wall_clearance_m": float(min(np.min(x) - half, np.min(tank.length - x) - half,
+                                                     np.min(y) - half, np.min(tank.width - y) - half)),
+                   "depth_range_m": [float(np.min(z)), float(np.max(z))],
+                   "mean_speed_m_s": float(np.mean(res.array("speed"))),
+                   "tank_m": [tank.length, tank.width, tank.depth]}
+    return res
+
+
+def sysid_noise(duration: float = 60.0, opts: dict[str, Any] | None = None, params: dict[str, float] | None = None,
+                progress: Progress | None = None) -> ScenarioResult:
+    """Fig. 3: open-loop white-noise input u ~ N(0, SYSID_SIGMA) on the holder; u and roll rate logged."""
+    opts = dict(opts or {})
+    veh = make_vehicle(opts, params, tethered=True)
+    if "sigma" in opts:
+        veh.set_param("SYSID_SIGMA", float(opts["sigma"]))
+    res = ScenarioResult("sysid-noise")
+    sent = [False]
+
+    def sp_at(t: float) -> Setpoint | None:
+        if not sent[0] and t >= CALIBRATION_S - 1e-9:
+            sent[0] = True
+            return Setpoint(mode="sysid")
+        return None
+
+    _run(veh, res, duration + CALIBRATION_S, sp_at, progress)
+    res.metrics = {"sigma": veh.get_param("SYSID_SIGMA"), "duration_s": duration}
+    return res
+
+
+def sysid_experiment(duration: float = 60.0, seed: int = 0, sigma: float = 0.3,
+                     progress: Progress | None = None) -> tuple[np.ndarray, np.ndarray, float]:
+    """(u, measured roll rate, fs) of the white-noise experiment, after calibration, at the control rate.
+
+    The rate is the estimator's bias-corrected gyro (what the robot measures), not the truth.
+    """
+    res = sysid_noise(duration, {"seed": seed, "sigma": sigma}, progress=progress)
+    t = res.array("t")
+    sel = t > CALIBRATION_S + 0.02
+    return res.array("u")[sel], res.array("est_p")[sel], 50.0
+
+
+def estimator_compare(duration: float = 12.0, opts: dict[str, Any] | None = None,
+                      params: dict[str, float] | None = None,
+                      progress: Progress | None = None) -> ScenarioResult:
+    """Fig. 7: the same IMU record through the complementary filter, gyro-only and accel-only."""
+    from sim.estimator import accel_only, estimate, gyro_only
+    from sim.frames import quats_to_euler
+
+    opts = dict(opts or {})
+    opts.setdefault("amp", math.pi / 4)
+    opts.setdefault("freq", 0.2)
+    veh = make_vehicle(opts, params, tethered=True)
+    res = ScenarioResult("estimator-compare")
+    sent = [False]
+
+    def sp_at(t: float) -> Setpoint | None:
+        if not sent[0] and t >= CALIBRATION_S - 1e-9:
+            sent[0] = True
+            return Setpoint(mode="roll_sine", sine_amp=float(opts["amp"]), sine_freq=float(opts["freq"]))
+        return None
+
+    _run(veh, res, duration, sp_at, progress, keep_imu=True)
+    fs = float(veh.config.imu_hz)
+    gyr = np.array([s[1] for s in res.imu])
+    acc = np.array([s[2] for s in res.imu])
+    t_imu = np.array([s[0] for s in res.imu])
+    est = {"fused": estimate(gyr, acc, fs), "gyro_only": gyro_only(gyr, acc, fs),
+           "accel_only": accel_only(gyr, acc, fs)}
+    t = res.array("t")
+    metrics: dict[str, Any] = {}
+    for name, q in est.items():
+        eul = quats_to_euler(q)
+        roll = np.interp(t, t_imu, eul[:, 0])
+        pitch = np.interp(t, t_imu, eul[:, 1])
+        res.columns[f"{name}_roll"] = roll.tolist()
+        res.columns[f"{name}_pitch"] = pitch.tolist()
+        sel = t > CALIBRATION_S
+        err_r = np.degrees([wrap_angle(v) for v in (roll - res.array("true_roll"))[sel]])
+        err_p = np.degrees((pitch - res.array("true_pitch"))[sel])
+        metrics[f"{name}_roll_rms_deg"] = float(np.sqrt(np.mean(err_r**2)))
+        metrics[f"{name}_pitch_rms_deg"] = float(np.sqrt(np.mean(err_p**2)))
+        metrics[f"{name}_final_roll_error_deg"] = float(np.mean(np.abs(err_r[-50:])))
+    res.metrics = metrics
+    return res
+
+
+SCENARIOS: dict[str, Callable[..., ScenarioResult]] = {
+    "roll-step": roll_step,
+    "roll-sine": roll_sine,
+    "yaw-steps": yaw_steps,
+    "loops": loops,
+    "sysid-noise": sysid_noise,
+    "estimator-compare": estimator_compare,
+}
+DEFAULT_DURATION = {"roll-step": 8.0, "roll-sine": 20.0, "yaw-steps": 60.0, "loops": 240.0,
+                    "sysid-noise": 60.0, "estimator-compare": 12.0}
