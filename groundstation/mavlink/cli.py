@@ -40,17 +40,19 @@ def _run_sitl(args: argparse.Namespace) -> int:
 
 
 def _run_bridge(args: argparse.Namespace) -> int:
+    from groundstation.bus import config_from_args
     from groundstation.mavlink.bridge import BridgeConfig, run_bridge
 
-    cfg = BridgeConfig(mavlink=args.mavlink, vehicle_id=args.vehicle, control=args.control,
+    cfg = BridgeConfig(mavlink=args.mavlink, vehicle_id=args.vehicle_id, control=args.control,
                        key=_key(args.signing_key), target_system=args.target_system,
-                       link_timeout=args.link_timeout, connect=args.connect, listen=args.listen,
-                       gs_grace=args.gs_grace)
+                       link_timeout=args.link_timeout, bus=config_from_args(args))
     run_bridge(cfg, _stop_on_signals(), args.duration)
     return 0
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[type-arg]
+    from groundstation.bus import add_bus_arguments
+
     p = subparsers.add_parser("sitl", help="simulated boxfish speaking MAVLink 2 (for the bridge and other GCS)")
     p.add_argument("--mavlink", default="udpout:127.0.0.1:14550", help=ENDPOINT_HELP)
     p.add_argument("--control", choices=("onboard", "ground"), default="onboard",
@@ -68,18 +70,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
 
     b = subparsers.add_parser("bridge", help="MAVLink vehicle <-> zenoh bus (the dashboard on the real robot)")
     b.add_argument("--mavlink", default="udpin:127.0.0.1:14550", help=ENDPOINT_HELP)
-    b.add_argument("--vehicle", default="boxfish1", help="vehicle id on the bus (boxfish/<vid>/...)")
+    b.add_argument("--vehicle-id", default="boxfish1", help="vehicle id on the bus (boxfish/<vid>/...)")
     b.add_argument("--control", choices=("onboard", "ground"), default="onboard",
                    help="onboard: forward setpoints and parameters; ground: run sim's estimator and controller "
                         "here on the vehicle's raw IMU and send fin commands")
     b.add_argument("--signing-key", metavar="FILE", help=KEY_HELP)
     b.add_argument("--target-system", type=int, default=0, help="vehicle system id (0: the first one heard)")
     b.add_argument("--link-timeout", type=float, default=1.2, help="s of vehicle silence before LINK LOST")
-    b.add_argument("--gs-grace", type=float, default=1.0,
-                   help="s with no ground station on the bus before the vehicle's failsafe is commanded")
-    b.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
-                   help="zenoh endpoint to connect to, e.g. tcp/127.0.0.1:7447 (repeatable)")
-    b.add_argument("--listen", action="append", default=[], metavar="ENDPOINT",
-                   help="zenoh endpoint to listen on (repeatable)")
+    add_bus_arguments(b)
     b.add_argument("--duration", type=float, default=None, help="stop after this many seconds")
     b.set_defaults(func=_run_bridge)

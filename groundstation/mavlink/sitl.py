@@ -6,8 +6,8 @@ robot. The message set is vocab.py's. Two placements of control, as on the robot
 - `ground`: the vehicle streams every 200 Hz IMU sample and applies the fin command u of
   SET_ACTUATOR_CONTROL_TARGET (the tethered set-up of the paper, with the loop closed on the
   ground). If fin commands stop for `fin_timeout` the vehicle falls back to its onboard failsafe.
-Vehicle-side failsafe: once a ground station has been heard, no GCS HEARTBEAT for FAILSAFE_S
-seconds (wall clock) while not idle -> `Vehicle.enter_failsafe`.
+Vehicle-side failsafe: once a ground station has been heard, no GCS HEARTBEAT for FAILSAFE_S + 1 s
+(wall clock: FAILSAFE_S after the 1 Hz heartbeat that was due) while not idle -> `Vehicle.enter_failsafe`.
 
 The loop is single-threaded: simulated time follows the wall clock (times `speed`) in 5 ms IMU ticks;
 telemetry is scheduled in simulated time, so a late tick catches up with every sample it owes.
@@ -37,6 +37,7 @@ FTP_OPEN_RO = 4
 FTP_NAK = 129
 FTP_ERR_FILE_NOT_FOUND = 10
 FTP_ERR_UNKNOWN_COMMAND = 7
+GCS_HEARTBEAT_PERIOD = 1.0  # s, MAVLink's usual GCS heartbeat: the loss timeout is FAILSAFE_S after it
 MAX_CATCHUP_TICKS = 40  # at most 0.2 s of simulation per loop turn; beyond that the sim runs slow
 VERSION = (0, 1, 0)
 ImuSample = tuple[float, tuple[float, float, float], tuple[float, float, float]]  # (t, gyro, accel)
@@ -211,7 +212,7 @@ class Sitl:
     def _watchdogs(self, now: float, out: list[d.MAVLink_message]) -> None:
         veh = self.veh
         if self._last_gcs_hb is not None:
-            timeout = veh.get_param("FAILSAFE_S")
+            timeout = veh.get_param("FAILSAFE_S") + GCS_HEARTBEAT_PERIOD
             lost = now - self._last_gcs_hb > timeout
             if lost and not self._gcs_failsafe_latched:
                 self._gcs_failsafe_latched = True
