@@ -16,6 +16,8 @@ Roll loop (§III, designed in sim/design.py on G(s) = k / (s (s + a)), Eq. 10-11
 
 Yaw loop (Fig. 13): phi_ref = sat(K_psi wrap(psi_ref - psi), +-roll_sat); a positive roll (starboard
 down) banks the fish into a starboard turn (positive yaw rate), so psi_ref > psi asks for positive roll.
+Default K_psi = 2 (the paper gives none): on a toy yaw model psi' = c sin(phi), 45-90 deg yaw steps
+settle within 5 deg in 15 s for c from 0.15 to 1 rad/s, while K_psi c stays below the ~4 rad/s roll loop.
 Loops (Fig. 15): psi_ref ramps at loop_rate (IMU only: the robot has no position sensor), the bank
 saturates likewise and the fish circles.
 Sysid (Fig. 3): u = clip(N(0, sigma), +-u_max), a new sample every control period (zero-order hold),
@@ -59,7 +61,7 @@ class ControlGains:
     kd: float = DEFAULT_KD  # s/rad
     ki: float = 0.0  # 1/(rad s); 0 = the paper's PD. sim.design.integral_gain(kp, wc) ~ 0.32
     ff: float = 0.0  # feedforward weight: 0 = off, 1 = full model inverse
-    yaw_kp: float = 1.0  # rad of roll per rad of yaw error (Fig. 13): saturates at errors > roll_sat
+    yaw_kp: float = 2.0  # rad of roll per rad of yaw error (Fig. 13): bank saturates for errors > 30 deg
     yaw_kd: float = 0.0  # rad of roll per rad/s of yaw rate (outer-loop damping, beyond the paper)
     roll_sat: float = math.pi / 3  # rad, outer-loop bank limit phi_sat (Fig. 13)
     u_max: float = U_LIMIT

@@ -163,7 +163,7 @@ def test_sine_reference_derivatives_and_phase_start() -> None:
     assert ctrl.roll_ref_eff == pytest.approx(amp, rel=1e-9)
 
 
-@pytest.mark.parametrize("c_yaw", [0.5, 1.5])
+@pytest.mark.parametrize("c_yaw", [0.25, 1.0])
 def test_yaw_steps_saturate_roll_then_settle(c_yaw: float) -> None:
     """Fig. 13: four yaw setpoints; bank saturated at pi/3 -> constant yaw rate, then the setpoint."""
     gains = ControlGains()
