@@ -27,8 +27,12 @@ Interpretive choices (the paper is silent; physically sensible readings, written
 - The carapace itself is given a self-correcting pitching lift (Bartol et al., the paper's [15]-[16])
   behind the CG; without it the Munk moment makes straight swimming pitch-unstable when z_b = 0.
 - With z_b = 0 nothing restores pitch either, so a banked neutral fish sinks (its lift no longer
-  balances the ballast) and noses down into a descending spiral that steepens with the bank
-  (pitch ~ -30 deg at 60 deg of bank); the bottom-heavy fish keeps its pitch within ~10 deg.
+  balances the ballast) and noses down into a descending spiral that steepens with the bank.
+  Measured on the full model at nominal beat, roll held by a PD on the true roll (open water):
+  neutral 30 deg bank: yaw rate 0.084 rad/s, 0.084 m/s, radius 1.0 m, pitch +2 deg, sink 8 mm/s;
+  neutral 60 deg: 0.19 rad/s, 0.12 m/s, radius 0.6 m, pitch -28 deg, sink 7 cm/s. The bottom-heavy
+  fish needs u ~ sin(phi) to hold a bank, and that u's differential thrust (d cos(aoa) (F_l - F_r))
+  adds yaw torque: 30 deg: 0.45 rad/s, radius 0.23 m, pitch -4 deg; 45 deg: radius 0.2 m, -11 deg.
 """
 
 from __future__ import annotations
