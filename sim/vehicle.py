@@ -77,7 +77,8 @@ class VehicleSnapshot:
     speed: float
     roll_ref: float
     yaw_ref: float
-    u: float
+    u: float  # commanded by the controller (50 Hz)
+    u_applied: float  # what the fins execute (latched at each half-beat in flapping mode, Eq. 8)
     u_exc: float
     beta_l: float
     beta_r: float
@@ -107,13 +108,13 @@ def _param_specs(kp: float, kd: float, cf_kp: float, cf_ki: float, p: BoxfishPar
         ParamSpec("ROLL_KD", "s/rad", 0.0, 2.0, kd, "roll PD derivative gain on the measured roll rate"),
         ParamSpec("ROLL_KI", "1/(rad s)", 0.0, 5.0, 0.0, "roll integral gain (anti-windup), for bottom-heavy"),
         ParamSpec("ROLL_FF", "-", 0.0, 1.0, 0.0, "feedforward weight from the identified model (0 off, 1 full)"),
-        ParamSpec("YAW_KP", "rad/rad", 0.0, 5.0, 1.0, "yaw-through-roll gain: roll_ref = YAW_KP * yaw error"),
+        ParamSpec("YAW_KP", "rad/rad", 0.0, 5.0, 2.0, "yaw-through-roll gain: roll_ref = YAW_KP * yaw error"),
         ParamSpec("ROLL_SAT", "rad", 0.0, math.pi / 2, math.pi / 3, "bank limit of the yaw loop (Fig. 13)"),
         ParamSpec("CF_KP", "1/s", 0.0, 50.0, cf_kp, "complementary filter accelerometer correction gain"),
         ParamSpec("CF_KI", "1/s^2", 0.0, 10.0, cf_ki, "complementary filter gyro-bias learning gain"),
         ParamSpec("FIN_FREQ", "Hz", 0.5, 6.0, p.fins.freq_hz, "pectoral fin beat frequency (Eq. 8)"),
         ParamSpec("FIN_AOA", "rad", 0.0, math.pi / 2, p.fins.aoa, "fin angle of attack: thrust vs roll authority"),
-        ParamSpec("LOOP_RATE", "rad/s", -1.0, 1.0, 0.25, "yaw-reference ramp rate of the loops mode (Fig. 15)"),
+        ParamSpec("LOOP_RATE", "rad/s", -1.0, 1.0, 0.3, "yaw-reference ramp rate of the loops mode (Fig. 15)"),
         ParamSpec("SYSID_SIGMA", "-", 0.0, 0.5, 0.3, "white-noise excitation level of the sysid mode (Fig. 3)"),
         ParamSpec("FAILSAFE_S", "s", 0.2, 30.0, 1.0, "ground-station loss timeout before failsafe"),
     )
@@ -324,6 +325,7 @@ class Vehicle:
         beta_l, beta_r = plant.fin_angles
         amp = self._params.fins.amplitude
         u = self._u
+        u_fins = float(getattr(plant, "u_applied", u))
         calibrating = bool(est.calibrating)
         return VehicleSnapshot(
             t=plant.t, mode=self._setpoint.mode,
@@ -334,9 +336,10 @@ class Vehicle:
             speed=float(plant.velocity_body[0]),
             roll_ref=float(getattr(ctl, "roll_ref_eff", 0.0)),
             yaw_ref=float(getattr(ctl, "yaw_ref_eff", 0.0)),
-            u=u, u_exc=0.0 if calibrating else float(getattr(ctl, "u_exc", 0.0)),
+            u=u, u_applied=u_fins,
+            u_exc=0.0 if calibrating else float(getattr(ctl, "u_exc", 0.0)),
             beta_l=float(beta_l), beta_r=float(beta_r),
-            amp_l=amp * (0.5 + u), amp_r=amp * (0.5 - u),
+            amp_l=amp * (0.5 + u_fins), amp_r=amp * (0.5 - u_fins),
             gyro_bias=tuple(float(b) for b in est.gyro_bias),  # type: ignore[arg-type]
             failsafe=self._failsafe, calibrating=calibrating,
             in_contact=bool(plant.in_contact), saturated=bool(getattr(ctl, "saturated", False)),
