@@ -1,0 +1,71 @@
+"""Load the generated boxfish mesh and the palette from web_assets/ (made by make_boxfish_mesh.py).
+
+Why a module: the scene, the plots and the banners all take their colours from one palette file,
+and the meshes are read once per process (viser sends them to each browser as bytes).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from functools import lru_cache
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+ASSET_DIR = Path(__file__).resolve().parents[2] / "web_assets"
+
+
+@dataclass(frozen=True)
+class FinAsset:
+    glb: bytes
+    root: tuple[float, float, float]  # body frame, m
+
+
+@dataclass(frozen=True)
+class BoxfishAssets:
+    body_glb: bytes
+    caudal_glb: bytes
+    fin_starboard: FinAsset
+    fin_port: FinAsset
+    ghost_vertices: npt.NDArray[np.float32]
+    ghost_faces: npt.NDArray[np.uint32]
+    length: float
+
+
+@lru_cache(maxsize=1)
+def palette() -> dict[str, Any]:
+    return json.loads((ASSET_DIR / "colours.json").read_text())
+
+
+def rgb(*path: str) -> tuple[int, int, int]:
+    node: Any = palette()
+    for key in path:
+        node = node[key]
+    return (int(node[0]), int(node[1]), int(node[2]))
+
+
+def css(*path: str) -> str:
+    node: Any = palette()
+    for key in path:
+        node = node[key]
+    return str(node)
+
+
+@lru_cache(maxsize=1)
+def boxfish() -> BoxfishAssets:
+    manifest = json.loads((ASSET_DIR / "boxfish.json").read_text())
+    fins = manifest["fins"]
+    ghost = np.load(ASSET_DIR / manifest["ghost"])
+    return BoxfishAssets(
+        body_glb=(ASSET_DIR / manifest["body"]).read_bytes(),
+        caudal_glb=(ASSET_DIR / manifest["caudal"]).read_bytes(),
+        fin_starboard=FinAsset((ASSET_DIR / fins["starboard"]["file"]).read_bytes(),
+                               tuple(fins["starboard"]["root"])),
+        fin_port=FinAsset((ASSET_DIR / fins["port"]["file"]).read_bytes(), tuple(fins["port"]["root"])),
+        ghost_vertices=np.asarray(ghost["vertices"], dtype=np.float32),
+        ghost_faces=np.asarray(ghost["faces"], dtype=np.uint32),
+        length=float(manifest["dimensions"]["length"]),
+    )

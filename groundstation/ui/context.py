@@ -1,0 +1,43 @@
+"""What every panel gets: the viser server, the bus link, the fleet, the one vehicle selection.
+
+Why: panels are separate modules (later issues add Analysis, Tune, fleet and replay tabs) and must
+all follow the same selection; passing one context keeps their constructors uniform. Blocking bus
+work (parameter queries) goes to `submit`, never to the UI loop or a zenoh callback.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable
+from concurrent.futures import Future, ThreadPoolExecutor
+from dataclasses import dataclass, field
+from typing import Any
+
+from groundstation.ui.link import VehicleLink
+from groundstation.ui.state import Fleet, Selection
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class UiContext:
+    server: Any  # viser.ViserServer
+    link: VehicleLink
+    fleet: Fleet
+    selection: Selection
+    executor: ThreadPoolExecutor = field(default_factory=lambda: ThreadPoolExecutor(4, thread_name_prefix="ui-io"))
+
+    def submit(self, fn: Callable[..., Any], *args: Any) -> Future[Any]:
+        fut = self.executor.submit(fn, *args)
+        fut.add_done_callback(_log_failure)
+        return fut
+
+    @property
+    def vid(self) -> str | None:
+        return self.selection.vid
+
+
+def _log_failure(fut: Future[Any]) -> None:
+    exc = fut.exception()
+    if exc is not None:
+        log.error("background task failed", exc_info=exc)

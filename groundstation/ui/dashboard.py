@@ -1,0 +1,223 @@
+"""The dashboard: layout of scene, plots and panels, plus the UI loop that feeds them.
+
+Data flow (DESIGN.md: the UI never knows what is behind the bus): zenoh callbacks only store the
+latest State and append one ring row (state.py); the UI loop thread reads the selected vehicle at
+`pose_hz` for the scene, at `plot_hz` for the charts and at 10 Hz for the status panels, each batch
+inside `server.atomic()` so a browser applies it as one update.
+Layout: telemetry charts docked left, the 3D tank in the middle, the control panel docked right
+(vehicle and link status on top, then tabs), a banner window over the scene for LINK LOST/FAILSAFE.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+import time
+import warnings
+from dataclasses import dataclass
+from typing import Any
+
+from groundstation.bus import Bus
+from groundstation.protocol import State
+from groundstation.ui.context import UiContext
+from groundstation.ui.link import VehicleLink
+from groundstation.ui.origin_guard import OriginGuard, make_server
+from groundstation.ui.panels.control import ControlPanel
+from groundstation.ui.panels.link_panel import LinkPanel
+from groundstation.ui.panels.simtab import SimPanel
+from groundstation.ui.panels.tuning import TuningPanel
+from groundstation.ui.panels.view import ViewPanel
+from groundstation.ui.plots import WINDOW_S, Plots
+from groundstation.ui.scene import Pose, TankScene
+from groundstation.ui.state import Fleet, Selection
+from sim.frames import euler_to_quat
+from sim.params import TankParams
+
+log = logging.getLogger(__name__)
+# Camera updates for a browser that is just closing are harmless; do not spam the console with them.
+warnings.filterwarnings("ignore", message=r"Queued a .* on a closed connection")
+
+TITLE = "Boxfish ground station"
+
+
+@dataclass(frozen=True)
+class UiConfig:
+    host: str = "127.0.0.1"
+    port: int = 8080
+    pose_hz: float = 50.0
+    plot_hz: float = 20.0
+    status_hz: float = 10.0
+    allowed_hosts: tuple[str, ...] = ()
+    dark: bool = True
+
+
+def pose_of(s: State, tank: TankParams) -> Pose:
+    """Scene pose of a State: estimated attitude; position from the simulator, else the tank centre."""
+    if s.x is not None and s.y is not None and s.z is not None:
+        pos = (float(s.x), float(s.y), float(s.z))
+    else:
+        pos = (tank.length / 2, tank.width / 2, tank.depth / 2)
+    est = euler_to_quat(s.roll, s.pitch, s.yaw)
+    true = None
+    if s.true_roll is not None and s.true_pitch is not None and s.true_yaw is not None:
+        true = euler_to_quat(s.true_roll, s.true_pitch, s.true_yaw)
+    return Pose(position=pos, est_quat=est, true_quat=true, beta_l=s.beta_l, beta_r=s.beta_r)
+
+
+class Dashboard:
+    """Owns the viser server and every panel; `start()` runs the UI loop, `stop()` ends everything."""
+
+    def __init__(self, bus: Bus, gs_id: str, config: UiConfig | None = None, tank: TankParams | None = None
+                 ) -> None:
+        self.config = cfg = config or UiConfig()
+        self.tank = tank or TankParams()
+        self.guard = OriginGuard(bind_host=cfg.host, allowed_hosts=cfg.allowed_hosts)
+        self.server = server = make_server(cfg.host, cfg.port, self.guard, verbose=False)
+        self.fleet = Fleet()
+        self.selection = Selection()
+        self.link = VehicleLink(bus, gs_id, self.fleet)
+        self.ctx = UiContext(server=server, link=self.link, fleet=self.fleet, selection=self.selection)
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self.frames = 0
+        self._build()
+
+    @property
+    def port(self) -> int:
+        return int(self.server.get_port())
+
+    @property
+    def url(self) -> str:
+        host = self.config.host
+        shown = "127.0.0.1" if host in ("0.0.0.0", "", "::") else host
+        return f"http://{shown}:{self.port}"
+
+    # -- layout ---------------------------------------------------------------------------------
+    def _build(self) -> None:
+        server, ctx = self.server, self.ctx
+        gui = server.gui
+        gui.configure_theme(dark_mode=self.config.dark, show_logo=False, show_share_button=False,
+                            control_width="large", brand_color=(40, 110, 190))
+        gui.set_panel_label(TITLE)
+        self.scene = TankScene(server, self.tank)
+        # Left: telemetry charts.
+        self.plot_panel = gui.add_panel()
+        with self.plot_panel.add_tab("Telemetry (last 10 s)"):
+            self.plots = Plots(gui)
+        self.plot_panel.dock_left()
+        self.plot_panel.set_width(470)
+        # Right: the control panel.
+        gui.main_panel.dock_right()
+        gui.main_panel.set_width(380)
+        self.link_panel = LinkPanel(ctx)
+        tabs = gui.add_tab_group()
+        with tabs.add_tab("Control"):
+            self.control = ControlPanel(ctx)
+        with tabs.add_tab("Tuning"):
+            self.tuning = TuningPanel(ctx)
+        with tabs.add_tab("Sim"):
+            self.sim = SimPanel(ctx)
+        with tabs.add_tab("View"):
+            self.view = ViewPanel(ctx, self.scene)
+        self.tabs = tabs
+        self.tuning.on_confirmed(self._on_param)
+        self.sim.on_action.append(self._on_sim_action)
+        self.selection.on_change(lambda _vid: self.scene.clear_trail())
+
+        @server.on_client_connect
+        def _(client: Any) -> None:
+            self.scene.apply_camera(client, "Follow fish")
+
+        @server.on_client_disconnect
+        def _(client: Any) -> None:
+            self.scene.forget_client(client.client_id)
+
+    def _on_sim_action(self, action: str) -> None:
+        if action == "reset":
+            self.scene.clear_trail()
+        if action in ("aoa", "reset"):
+            self.ctx.submit(self._reread, "FIN_AOA")
+
+    def _reread(self, name: str) -> None:
+        time.sleep(0.15)  # the sim applies commands on its next 20 ms tick
+        vid = self.selection.vid
+        if vid is not None:
+            result = self.link.get_param(vid, name)
+            if result.value is not None:
+                self._on_param(name, result.value)
+
+    def _on_param(self, name: str, value: float) -> None:
+        if name == "FIN_AOA":
+            self.scene.set_fin_aoa(value)
+            self.sim.show_aoa(math.degrees(value))
+
+    # -- the UI loop ------------------------------------------------------------------------------
+    def start(self) -> Dashboard:
+        self._thread = threading.Thread(target=self._run, name="ui-loop", daemon=True)
+        self._thread.start()
+        return self
+
+    def _run(self) -> None:
+        cfg = self.config
+        period = 1.0 / cfg.pose_hz
+        plot_every = max(1, round(cfg.pose_hz / cfg.plot_hz))
+        status_every = max(1, round(cfg.pose_hz / cfg.status_hz))
+        follow_every = max(1, round(cfg.pose_hz / 20.0))
+        trail_every = max(1, round(cfg.pose_hz / 5.0))
+        next_t = time.monotonic()
+        last_seq: tuple[str | None, int] = (None, -1)
+        tick = 0
+        while not self._stop.is_set():
+            try:
+                last_seq = self._tick(tick, last_seq, plot_every, status_every, follow_every, trail_every)
+            except Exception:
+                log.exception("UI tick failed")
+            tick += 1
+            next_t += period
+            delay = next_t - time.monotonic()
+            if delay < -0.25:
+                next_t = time.monotonic()
+            elif delay > 0:
+                self._stop.wait(delay)
+
+    def _tick(self, tick: int, last_seq: tuple[str | None, int], plot_every: int, status_every: int,
+              follow_every: int, trail_every: int) -> tuple[str | None, int]:
+        vid = self.selection.vid
+        track = self.fleet.get(vid)
+        s = track.latest if track is not None else None
+        server = self.server
+        with server.atomic():
+            if s is not None and (vid, s.seq) != last_seq:
+                self.scene.update(pose_of(s, self.tank))
+                last_seq = (vid, s.seq)
+                self.frames += 1
+            if track is not None and tick % plot_every == 0:
+                self.plots.update(track.ring.window(WINDOW_S))
+            if tick % status_every == 0:
+                snap = track.snapshot() if track is not None else None
+                self.link_panel.refresh(snap)
+                self.control.refresh(snap)
+                self.sim.refresh(snap)
+            if tick % trail_every == 0:
+                self.scene.flush_trail()
+        if tick % follow_every == 0:
+            self.scene.follow_clients(server.get_clients())
+        return last_seq
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=3.0)
+        self.link.close()
+        self.ctx.executor.shutdown(wait=False, cancel_futures=True)
+        try:
+            self.server.stop()
+        except Exception:
+            log.debug("viser stop failed", exc_info=True)
+
+    def __enter__(self) -> Dashboard:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()

@@ -1,0 +1,129 @@
+"""Control tab: mode, roll/yaw setpoints, sine reference, identification excitation, STOP.
+
+Every change publishes the full setpoint to the selected vehicle at once (slider-to-vehicle latency
+is one bus hop). Interpretive choice: moving the roll slider selects "Roll hold" and moving the yaw
+slider selects "Yaw hold" (the slider is the operator's intent); the sine sliders switch to "Roll
+sine". The readout underneath shows what the vehicle itself reports, not what we asked for.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+from typing import Any
+
+from groundstation.ui.context import UiContext
+from groundstation.ui.link import Desired
+from groundstation.ui.state import LinkSnapshot
+
+MODE_LABELS: dict[str, str] = {
+    "idle": "Idle (fins symmetric)",
+    "roll_hold": "Roll hold",
+    "roll_sine": "Roll sine (Eq. 12)",
+    "yaw_hold": "Yaw hold (banked turn)",
+    "loops": "Loops around the tank",
+    "sysid": "System ID excitation (white noise)",
+}
+LABEL_MODES = {v: k for k, v in MODE_LABELS.items()}
+
+
+class ControlPanel:
+    def __init__(self, ctx: UiContext) -> None:
+        self.ctx = ctx
+        self._lock = threading.Lock()
+        self._desired = Desired()
+        self._quiet = threading.local()  # set while we write GUI values ourselves
+        gui = ctx.server.gui
+        self.mode = gui.add_dropdown("Mode", tuple(MODE_LABELS.values()), initial_value=MODE_LABELS["idle"],
+                                     hint="What the vehicle's controller does")
+        self.roll = gui.add_slider("Roll setpoint [deg]", -90.0, 90.0, 1.0, 0.0,
+                                   marks=((-90, "-90"), (-45, "-45"), (0, "0"), (45, "45"), (90, "90")),
+                                   hint="Roll hold reference; moving it selects Roll hold")
+        self.yaw = gui.add_slider("Yaw setpoint [deg]", -180.0, 180.0, 1.0, 0.0,
+                                  marks=((-180, "-180"), (-90, "-90"), (0, "0"), (90, "90"), (180, "180")),
+                                  hint="Heading reference reached by banking (Fig. 13); selects Yaw hold")
+        with gui.add_folder("Sine reference (Eq. 12)", expand_by_default=True):
+            self.sine_amp = gui.add_slider("Amplitude [deg]", 0.0, 90.0, 1.0, 90.0)
+            self.sine_freq = gui.add_slider("Frequency [Hz]", 0.0, 2.0, 0.01, 0.2)
+        with gui.add_folder("Identification (Fig. 3)", expand_by_default=False):
+            self.sysid_sigma = gui.add_slider("White-noise sigma [u]", 0.0, 0.5, 0.01, 0.3,
+                                              hint="std of u in System ID mode (paper: 0.3)")
+        self.stop = gui.add_button("STOP: idle now", color="red", icon=None,
+                                   hint="Sends mode idle to the selected vehicle")
+        self.readout = gui.add_html(self._readout_html(None))
+        self._last_readout = ""
+
+        self.mode.on_update(lambda _e: self._changed(mode=LABEL_MODES[self.mode.value]))
+        self.roll.on_update(lambda _e: self._changed(roll_ref=math.radians(self.roll.value), mode="roll_hold"))
+        self.yaw.on_update(lambda _e: self._changed(yaw_ref=math.radians(self.yaw.value), mode="yaw_hold"))
+        self.sine_amp.on_update(lambda _e: self._changed(sine_amp=math.radians(self.sine_amp.value),
+                                                         mode="roll_sine"))
+        self.sine_freq.on_update(lambda _e: self._changed(sine_freq=float(self.sine_freq.value), mode="roll_sine"))
+        self.sysid_sigma.on_update(lambda _e: self._changed(sysid_sigma=float(self.sysid_sigma.value)))
+        self.stop.on_click(lambda _e: self._changed(mode="idle"))
+        ctx.selection.on_change(self._on_select)
+        if ctx.vid is not None:
+            self._on_select(ctx.vid)
+
+    @property
+    def desired(self) -> Desired:
+        with self._lock:
+            return self._desired
+
+    def _changed(self, **changes: Any) -> None:
+        """A GUI value changed (browser or Python): update the desired setpoint and publish it."""
+        if getattr(self._quiet, "on", False):
+            return
+        with self._lock:
+            d = self._desired.with_(**changes)
+            self._desired = d
+        label = MODE_LABELS[d.mode]
+        if self.mode.value != label:
+            self._quiet.on = True
+            try:
+                self.mode.value = label
+            finally:
+                self._quiet.on = False
+        vid = self.ctx.vid
+        if vid is not None:
+            self.ctx.link.send_setpoint(vid, d)
+
+    def _on_select(self, vid: str | None) -> None:
+        """A new vehicle: show its current setpoint (from its telemetry) without commanding anything."""
+        track = self.ctx.fleet.get(vid)
+        s = track.latest if track is not None else None
+        if s is None:
+            return
+        with self._lock:
+            d = self._desired.with_(mode=s.mode)
+            if s.mode == "roll_hold":
+                d = d.with_(roll_ref=s.roll_ref)
+            if s.mode == "yaw_hold":
+                d = d.with_(yaw_ref=s.yaw_ref)
+            self._desired = d
+        self._quiet.on = True
+        try:
+            self.mode.value = MODE_LABELS[d.mode]
+            self.roll.value = float(round(math.degrees(d.roll_ref)))
+            self.yaw.value = float(round(math.degrees(math.remainder(d.yaw_ref, 2 * math.pi))))
+        finally:
+            self._quiet.on = False
+
+    # -- readout ------------------------------------------------------------------------------------
+    def _readout_html(self, link: LinkSnapshot | None, roll_ref: float = 0.0, yaw_ref: float = 0.0) -> str:
+        if link is None or link.mode == "?":
+            body = "no telemetry from the selected vehicle yet"
+        else:
+            body = (f"vehicle reports <b>{MODE_LABELS.get(link.mode, link.mode)}</b> &middot; roll ref "
+                    f"<b>{math.degrees(roll_ref):+.1f}&deg;</b> &middot; yaw ref "
+                    f"<b>{math.degrees(yaw_ref):+.1f}&deg;</b>")
+        return f'<div style="font-size:0.8em;opacity:0.85;padding:2px 0 4px 0">{body}</div>'
+
+    def refresh(self, link: LinkSnapshot | None) -> None:
+        """UI-loop tick (a few Hz): update the vehicle-reported readout if it changed."""
+        track = self.ctx.fleet.get(self.ctx.vid)
+        s = track.latest if track is not None else None
+        html = self._readout_html(link, s.roll_ref if s else 0.0, s.yaw_ref if s else 0.0)
+        if html != self._last_readout:
+            self._last_readout = html
+            self.readout.content = html

@@ -1,0 +1,266 @@
+"""The 3D view: tank, boxfish (fins flapping with the reported fin angles), truth ghost, trail.
+
+Coordinates are the project's world frame (sim/frames.py: x along the tank, y across, z down,
+origin at a top corner) shown with viser's up direction set to -z, so no conversion is needed
+anywhere: positions and body->world quaternions from the bus go straight to the scene nodes.
+Why one class: every per-frame update happens here, batched by the caller in `server.atomic()`.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+from collections import deque
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from groundstation.ui import assets
+from sim.params import TankParams
+
+Quat = tuple[float, float, float, float]
+
+GHOST_MODES = ("beside", "overlay", "hidden")
+CAMERA_PRESETS = ("Follow fish", "Tank overview", "Side view")
+GHOST_OFFSET_M = 0.16  # "beside": to the fish's starboard, in the horizontal plane
+TRAIL_SECONDS = 30.0
+TRAIL_SPACING_M = 0.004  # a new trail point once the fish moved this far
+
+
+def quat_mul(a: Quat, b: Quat) -> Quat:
+    aw, ax, ay, az = a
+    bw, bx, by, bz = b
+    return (
+        aw * bw - ax * bx - ay * by - az * bz,
+        aw * bx + ax * bw + ay * bz - az * by,
+        aw * by - ax * bz + ay * bw + az * bx,
+        aw * bz + ax * by - ay * bx + az * bw,
+    )
+
+
+def axis_quat(axis: int, angle: float) -> Quat:
+    h = 0.5 * angle
+    v = [0.0, 0.0, 0.0]
+    v[axis] = math.sin(h)
+    return (math.cos(h), v[0], v[1], v[2])
+
+
+def fin_quats(aoa: float, beta_l: float, beta_r: float) -> tuple[Quat, Quat]:
+    """(port, starboard) fin-frame orientations in the body frame.
+
+    The fin's hinge is the fin frame's x axis, tilted about body y by (aoa - pi/2): at aoa = pi/2 the
+    fins beat up and down about the body x axis (all lift, Fig. 2), at 0 they row fore and aft (all
+    thrust, Fig. 1). Eq. 8 angles: starboard rotates by +beta_r, port by -beta_l, so equal angles
+    flap both fins the same way (symmetric stroke).
+    """
+    tilt = axis_quat(1, aoa - math.pi / 2)
+    return quat_mul(tilt, axis_quat(0, -beta_l)), quat_mul(tilt, axis_quat(0, beta_r))
+
+
+def yaw_of(q: Quat) -> float:
+    w, x, y, z = q
+    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
+@dataclass
+class Pose:
+    position: tuple[float, float, float]
+    est_quat: Quat
+    true_quat: Quat | None
+    beta_l: float
+    beta_r: float
+
+
+class TankScene:
+    """Builds the static scene once and exposes cheap per-frame setters."""
+
+    def __init__(self, server: Any, tank: TankParams | None = None) -> None:
+        self.server = server
+        self.tank = tank or TankParams()
+        self._lock = threading.Lock()
+        self._aoa = math.pi / 3
+        self._ghost_mode = "beside"
+        self._has_truth = False
+        self._trail: deque[tuple[float, float, float]] = deque(maxlen=2000)
+        self._trail_dirty = False
+        self._last_pos: tuple[float, float, float] = (self.tank.length / 2, self.tank.width / 2,
+                                                      self.tank.depth / 2)
+        self._follow: dict[int, bool] = {}
+        scene = server.scene
+        scene.set_up_direction("-z")
+        scene.world_axes.visible = False
+        self._build_tank()
+        self._build_fish()
+        self._trail_handle = scene.add_line_segments(
+            "/trail", points=np.zeros((1, 2, 3), dtype=np.float32), colors=assets.rgb("trail", "new"),
+            thickness=2.0, thickness_units="screen")
+        self._trail_handle.visible = False
+        self._set_initial_camera()
+
+    # ---- static geometry -------------------------------------------------------------------
+
+    def _build_tank(self) -> None:
+        L, W, D = self.tank.length, self.tank.width, self.tank.depth
+        scene = self.server.scene
+        corners = np.array([[x, y, z] for x in (0, L) for y in (0, W) for z in (0, D)], dtype=np.float32)
+        edges = [(0, 1), (2, 3), (4, 5), (6, 7), (0, 2), (1, 3), (4, 6), (5, 7), (0, 4), (1, 5), (2, 6),
+                 (3, 7)]
+        scene.add_line_segments("/tank/edges", points=corners[np.array(edges)], colors=assets.rgb("tank", "edge"),
+                                thickness=1.5, thickness_units="screen")
+        scene.add_box("/tank/water", color=assets.rgb("tank", "water"), dimensions=(L, W, D), opacity=0.10,
+                      side="back", cast_shadow=False, receive_shadow=False, position=(L / 2, W / 2, D / 2))
+        scene.add_grid("/tank/floor", width=L, height=W, plane="xy", cell_size=0.1, section_size=0.5,
+                       cell_color=assets.rgb("tank", "floor_cell"),
+                       section_color=assets.rgb("tank", "floor_section"), plane_color=assets.rgb("tank", "water"),
+                       plane_opacity=0.35, shadow_opacity=0.3, position=(L / 2, W / 2, D))
+        scene.add_label("/tank/label", f"tank {L:g} x {W:g} x {D:g} m", position=(0.0, 0.0, -0.03),
+                        font_screen_scale=0.8)
+        scene.add_light_hemisphere("/light/sky", sky_color=(220, 235, 255), ground_color=(40, 70, 100),
+                                   intensity=1.2)
+        scene.add_light_directional("/light/sun", color=(255, 250, 240), intensity=1.8, cast_shadow=False,
+                                    wxyz=(0.924, 0.383, 0.0, 0.0), position=(L / 2, W / 2, -1.0))
+
+    def _build_fish(self) -> None:
+        a = assets.boxfish()
+        scene = self.server.scene
+        self.fish = scene.add_frame("/fish", show_axes=False, position=self._last_pos)
+        scene.add_glb("/fish/body", a.body_glb)
+        scene.add_glb("/fish/caudal", a.caudal_glb)
+        port_q, stbd_q = fin_quats(self._aoa, 0.0, 0.0)
+        self.fin_port = scene.add_frame("/fish/fin_port", show_axes=False, position=a.fin_port.root, wxyz=port_q)
+        scene.add_glb("/fish/fin_port/mesh", a.fin_port.glb)
+        self.fin_stbd = scene.add_frame("/fish/fin_stbd", show_axes=False, position=a.fin_starboard.root,
+                                        wxyz=stbd_q)
+        scene.add_glb("/fish/fin_stbd/mesh", a.fin_starboard.glb)
+        self.body_axes = scene.add_frame("/fish/axes", show_axes=True, axes_length=0.09, axes_radius=0.0018,
+                                         origin_radius=0.003)
+        self.ghost = scene.add_frame("/ghost", show_axes=False, position=self._last_pos, visible=False)
+        scene.add_mesh_simple("/ghost/hull", a.ghost_vertices, a.ghost_faces, color=assets.rgb("ghost"),
+                              opacity=0.45, cast_shadow=False, receive_shadow=False)
+        scene.add_frame("/ghost/axes", show_axes=True, axes_length=0.07, axes_radius=0.0012,
+                        origin_radius=0.002)
+        self.ghost_label = scene.add_label("/ghost/label", "truth", position=(0.0, 0.0, -0.05),
+                                           font_screen_scale=0.7)
+
+    def _set_initial_camera(self) -> None:
+        pos, look = self._camera_for("Follow fish", self._last_pos)
+        cam = self.server.initial_camera
+        cam.position = pos
+        cam.look_at = look
+        cam.up = (0.0, 0.0, -1.0)
+
+    # ---- per-frame -------------------------------------------------------------------------
+
+    def set_fin_aoa(self, aoa: float) -> None:
+        if math.isfinite(aoa):
+            self._aoa = aoa
+
+    def set_ghost_mode(self, mode: str) -> None:
+        if mode not in GHOST_MODES:
+            raise ValueError(f"ghost mode must be one of {GHOST_MODES}")
+        self._ghost_mode = mode
+        self.ghost.visible = self._has_truth and mode != "hidden"
+
+    def set_body_axes(self, visible: bool) -> None:
+        self.body_axes.visible = visible
+
+    def update(self, pose: Pose) -> None:
+        """Move the fish; call from the UI thread inside server.atomic()."""
+        self.fish.position = pose.position
+        self.fish.wxyz = pose.est_quat
+        port_q, stbd_q = fin_quats(self._aoa, pose.beta_l, pose.beta_r)
+        self.fin_port.wxyz = port_q
+        self.fin_stbd.wxyz = stbd_q
+        has_truth = pose.true_quat is not None
+        if has_truth != self._has_truth:
+            self._has_truth = has_truth
+            self.ghost.visible = has_truth and self._ghost_mode != "hidden"
+        if has_truth and self._ghost_mode != "hidden":
+            assert pose.true_quat is not None
+            p = pose.position
+            if self._ghost_mode == "beside":
+                yaw = yaw_of(pose.est_quat)
+                p = (p[0] - GHOST_OFFSET_M * math.sin(yaw), p[1] + GHOST_OFFSET_M * math.cos(yaw), p[2])
+            self.ghost.position = p
+            self.ghost.wxyz = pose.true_quat
+        with self._lock:
+            last = self._trail[-1] if self._trail else None
+            if last is None or math.dist(last, pose.position) >= TRAIL_SPACING_M:
+                self._trail.append(pose.position)
+                self._trail_dirty = True
+            self._last_pos = pose.position
+
+    def clear_trail(self) -> None:
+        with self._lock:
+            self._trail.clear()
+            self._trail_dirty = True
+
+    def flush_trail(self) -> None:
+        """Re-send the trail polyline (a few Hz is plenty)."""
+        with self._lock:
+            if not self._trail_dirty:
+                return
+            pts = np.asarray(self._trail, dtype=np.float32)
+            self._trail_dirty = False
+        if len(pts) < 2:
+            self._trail_handle.visible = False
+            return
+        seg = np.stack([pts[:-1], pts[1:]], axis=1)
+        age = np.linspace(0.0, 1.0, len(seg), dtype=np.float32)[:, None]  # 0 oldest, 1 newest
+        new = np.asarray(assets.rgb("trail", "new"), dtype=np.float32)
+        old = np.asarray(assets.rgb("trail", "old"), dtype=np.float32)
+        col = (old + (new - old) * age**1.5).astype(np.uint8)
+        self._trail_handle.points = seg
+        self._trail_handle.colors = np.repeat(col[:, None, :], 2, axis=1)
+        self._trail_handle.visible = True
+
+    def trail_points(self) -> npt.NDArray[np.float64]:
+        with self._lock:
+            return np.asarray(self._trail, dtype=float).reshape(-1, 3)
+
+    # ---- cameras -----------------------------------------------------------------------------
+
+    def _camera_for(self, preset: str, fish: tuple[float, float, float]
+                    ) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+        L, W, D = self.tank.length, self.tank.width, self.tank.depth
+        if preset == "Tank overview":
+            return (L / 2 - 0.2, W + 1.35, -1.0), (L / 2, W / 2, D * 0.6)
+        if preset == "Side view":
+            return (fish[0], fish[1] + 0.55, fish[2] - 0.05), fish
+        # Follow: behind-right and above the fish.
+        return (fish[0] - 0.30, fish[1] + 0.26, fish[2] - 0.16), fish
+
+    def apply_camera(self, client: Any, preset: str) -> None:
+        pos, look = self._camera_for(preset, self._last_pos)
+        self._follow[client.client_id] = preset == "Follow fish"
+        with client.atomic():
+            client.camera.up_direction = (0.0, 0.0, -1.0)
+            client.camera.position = pos  # (viser moves look_at along with the position ...)
+            client.camera.look_at = look  # ... so aim afterwards
+
+    def forget_client(self, client_id: int) -> None:
+        self._follow.pop(client_id, None)
+
+    def follows(self, client_id: int) -> bool:
+        return self._follow.get(client_id, True)
+
+    def follow_clients(self, clients: dict[int, Any]) -> None:
+        """Keep each following client's camera offset while the fish moves."""
+        fish = self._last_pos
+        for cid, client in clients.items():
+            if not self._follow.get(cid, True):
+                continue
+            cam = client.camera
+            try:
+                offset = np.asarray(cam.position) - np.asarray(cam.look_at)
+            except AssertionError:  # camera state not reported yet
+                continue
+            if float(np.linalg.norm(np.asarray(cam.look_at) - np.asarray(fish))) < 1e-4:
+                continue
+            if not np.all(np.isfinite(offset)) or float(np.linalg.norm(offset)) < 1e-3:
+                continue
+            with client.atomic():
+                cam.position = tuple(np.asarray(fish) + offset)  # moves look_at by the same step
+                cam.look_at = fish
