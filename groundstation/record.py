@@ -672,7 +672,7 @@ class Replayer:
         probes = [self._bus.session.declare_publisher(protocol.state_key(v)) for v in self.vid_map.values()]
         try:
             deadline = time.monotonic() + timeout
-            while not any(p.matching_status for p in probes):
+            while not any(p.matching_status.matching for p in probes):
                 if time.monotonic() >= deadline or self._stop.is_set():
                     return False
                 time.sleep(0.02)
