@@ -425,7 +425,7 @@ def read_messages(path: str | Path, start_ns: int | None = None,
     """Messages of a recording in log-time order, from start_ns (inclusive) and for some topics."""
     with open(path, "rb") as f:
         reader = make_reader(f)
-        for _schema, channel, msg in reader.iter_messages(start_time=start_ns, log_time_order=True):
+        for _schema, channel, msg in reader.iter_messages(starting_at=start_ns, log_time_order=True):
             if topics is not None and not topics(channel.topic):
                 continue
             yield RecordedMessage(channel.topic, channel.message_encoding, msg.log_time, msg.publish_time,
