@@ -160,7 +160,10 @@ class Bridge:
         self.link = link or MavLink(cfg.mavlink, system_id=cfg.system_id, component_id=cfg.component_id,
                                     key=cfg.key)
         self.mav = self.link.mav
-        self.specs = _param_specs()
+        # The parameter table needs a Vehicle() (python-control import, ~1 s): build it off the start-up path.
+        self._specs: dict[str, Any] | None = None
+        self._specs_thread = threading.Thread(target=self._load_specs, name="param-specs", daemon=True)
+        self._specs_thread.start()
         self.loop = _GroundLoop() if self.ground else None
         self._lock = threading.RLock()
         # vehicle link
@@ -206,6 +209,18 @@ class Bridge:
         self.tel_errors = 0
         self._entities: list[Any] = []
         self._last_hb_sent = -math.inf
+
+    def _load_specs(self) -> None:
+        try:
+            self._specs = _param_specs()
+        except Exception:
+            log.exception("parameter table unavailable: parameters are served without units and ranges")
+            self._specs = {}
+
+    @property
+    def specs(self) -> dict[str, Any]:
+        self._specs_thread.join()
+        return self._specs or {}
 
     # -- lifetime -----------------------------------------------------------------------------------
     def start_bus(self) -> None:

@@ -1,0 +1,287 @@
+"""SITL + bridge + bus end to end, each in its own process, on real UDP and real zenoh (loopback)."""
+
+from __future__ import annotations
+
+import random
+import socket
+import threading
+import time
+
+import pytest
+from conftest import free_port, free_udp_port
+from test_mavlink_support import Child, wait_until
+
+from groundstation import protocol
+from groundstation.bus import Bus, BusConfig, open_session
+from groundstation.mavlink import dialect as d
+from groundstation.mavlink.link import MavLink
+from groundstation.protocol import Flags
+from sim.control import MODES
+
+VID = "boxfish1"
+
+
+class Watch:
+    """The test's view of the bus: every State and vehicle-liveliness change, time-stamped."""
+
+    def __init__(self, bus: Bus, vid: str = VID) -> None:
+        self.bus = bus
+        self.states: list[tuple[float, protocol.State]] = []
+        self.alive: list[tuple[float, bool]] = []
+        self._lock = threading.Lock()
+        bus.subscribe(protocol.state_key(vid), protocol.State, self._on_state)
+        bus.watch_liveliness(protocol.vehicle_alive_key(vid), self._on_alive)
+
+    def _on_state(self, m: protocol.State, key: str) -> None:
+        with self._lock:
+            self.states.append((time.monotonic(), m))
+
+    def _on_alive(self, key: str, alive: bool) -> None:
+        with self._lock:
+            self.alive.append((time.monotonic(), alive))
+
+    def last(self) -> protocol.State | None:
+        with self._lock:
+            return self.states[-1][1] if self.states else None
+
+    def since(self, t: float) -> list[protocol.State]:
+        with self._lock:
+            return [m for ts, m in self.states if ts >= t]
+
+    def is_alive(self) -> bool:
+        with self._lock:
+            return bool(self.alive) and self.alive[-1][1]
+
+    def wait_state(self, pred, timeout: float, after: float | None = None) -> protocol.State | None:
+        start = time.monotonic() if after is None else after
+
+        def check() -> protocol.State | None:
+            return next((m for m in self.since(start) if pred(m)), None)
+
+        return wait_until(check, timeout)
+
+
+class Rig:
+    """Bus session (the test's dashboard) + SITL + bridge as separate processes."""
+
+    def __init__(self, control: str = "onboard", *, key_file: str | None = None,
+                 bridge_key_file: str | None = None) -> None:
+        self.zport = free_port()
+        self.mport = free_udp_port()
+        self.control = control
+        self.key_file = key_file
+        self.bus = open_session(BusConfig(listen=(f"tcp/127.0.0.1:{self.zport}",)))
+        self.watch = Watch(self.bus)
+        self.sitl = self.start_sitl()
+        extra = ["--signing-key", bridge_key_file or key_file] if (bridge_key_file or key_file) else []
+        self.bridge = Child("bridge", "--mavlink", f"udpout:127.0.0.1:{self.mport}", "--control", control,
+                            "--connect", f"tcp/127.0.0.1:{self.zport}", *extra)
+
+    def start_sitl(self) -> Child:
+        extra = ["--signing-key", self.key_file] if self.key_file else []
+        return Child("sitl", "--mavlink", f"udpin:127.0.0.1:{self.mport}", "--control", self.control, *extra)
+
+    def wait_online(self, timeout: float = 40.0) -> None:
+        if not wait_until(lambda: self.watch.is_alive() and self.watch.last() is not None, timeout):
+            pytest.fail(f"vehicle never came online\nSITL:\n{self.sitl.output()}\nbridge:\n{self.bridge.output()}")
+
+    def setpoint(self, **kw) -> None:
+        self.bus.put(protocol.setpoint_key(VID), protocol.Setpoint(gs_id="gs-test", **kw))
+
+    def param(self, name: str, value: float | None = None) -> protocol.ParamValue | str:
+        payload = None if value is None else protocol.ParamSet(value=value, gs_id="gs-test")
+        replies = self.bus.get(protocol.param_key(VID, name), payload=payload, timeout=5.0)
+        assert len(replies) == 1, replies
+        r = replies[0]
+        return r.decode(protocol.ParamValue) if r.ok else str(r.error)
+
+    def close(self) -> None:
+        for c in (self.bridge, self.sitl):
+            c.stop()
+        self.bus.close()
+        for c in (self.bridge, self.sitl):
+            assert "Traceback" not in c.output(), c.output()
+
+
+@pytest.fixture(scope="module")
+def rig():
+    r = Rig()
+    try:
+        r.wait_online()
+        yield r
+    finally:
+        r.close()
+
+
+def test_state_stream_on_the_bus(rig: Rig) -> None:
+    t0 = time.monotonic()
+    time.sleep(3.0)
+    states = rig.watch.since(t0)
+    el = time.monotonic() - t0
+    assert len(states) / el >= 45.0, len(states) / el
+    s = states[-1]
+    assert s.source == "mavlink" and s.vid == VID and s.mode in MODES
+    seqs = [m.seq for m in states]
+    assert seqs == sorted(seqs) and len(set(seqs)) == len(seqs)
+    assert s.true_roll is not None and s.x is not None  # the SITL streams its truth and position
+    assert abs(s.roll - s.true_roll) < 0.05
+    assert rig.bus.alive(protocol.VEHICLE_ALIVE_SELECTOR) == [protocol.vehicle_alive_key(VID)]
+
+
+def test_setpoint_from_the_bus_reaches_the_vehicle_controller(rig: Rig) -> None:
+    pres = rig.bus.announce_ground_station("gs-test")
+    try:
+        t0 = time.monotonic()
+        rig.setpoint(mode="roll_hold", roll_ref=0.35)
+        s = rig.watch.wait_state(lambda m: m.mode == "roll_hold" and abs(m.roll_ref - 0.35) < 1e-3, 3.0, t0)
+        assert s is not None and s.commands >= 1 and s.last_cmd_from == "gs-test"
+        assert rig.watch.wait_state(lambda m: abs(m.true_roll - 0.35) < 0.05, 6.0, t0) is not None
+        # The reference shape travels too: a sine of 0.2 rad at 0.5 Hz.
+        t1 = time.monotonic()
+        rig.setpoint(mode="roll_sine", sine_amp=0.2, sine_freq=0.5)
+        time.sleep(2.5)
+        refs = [m.roll_ref for m in rig.watch.since(t1) if m.mode == "roll_sine"]
+        assert refs and 0.18 < max(refs) < 0.2 + 1e-6 and -0.2 - 1e-6 < min(refs) < -0.18
+
+        # Parameters: a set from the bus reaches the controller. With every gain 0 the roll loop
+        # commands exactly u = 0, although the roll is far from its reference.
+        rig.setpoint(mode="roll_hold", roll_ref=0.3)
+        assert rig.watch.wait_state(lambda m: abs(m.true_roll - 0.3) < 0.08, 6.0) is not None
+        old = {n: rig.param(n).value for n in ("ROLL_KP", "ROLL_KD")}
+        assert isinstance(rig.param("ROLL_KP", 0.0), protocol.ParamValue)
+        pv = rig.param("ROLL_KD", 0.0)
+        assert isinstance(pv, protocol.ParamValue) and pv.value == 0.0 and pv.unit == "s/rad"
+        rig.setpoint(mode="roll_hold", roll_ref=-0.4)
+        time.sleep(0.1)  # States already in flight were computed with the old gains
+        t2 = time.monotonic()
+        time.sleep(0.5)
+        us = [m.u for m in rig.watch.since(t2)]
+        assert us and all(u == 0.0 for u in us)
+        for n, x in old.items():
+            assert rig.param(n, x).value == pytest.approx(x, abs=1e-6)
+        t3 = time.monotonic()
+        assert rig.watch.wait_state(lambda m: abs(m.u) > 0.05, 2.0, t3) is not None
+        # Refused sets answer an error and change nothing.
+        err = rig.param("ROLL_KP", 99.0)
+        assert isinstance(err, str) and "ROLL_KP" in err
+        assert rig.param("ROLL_KP").value == pytest.approx(old["ROLL_KP"], abs=1e-6)
+        listing = rig.bus.get(protocol.param_list_selector(VID), timeout=5.0)
+        names = {r.decode(protocol.ParamValue).name for r in listing}
+        assert {"ROLL_KP", "ROLL_KD", "CF_KP", "FAILSAFE_S"} <= names and len(names) == len(listing)
+    finally:
+        pres.close()
+
+
+def test_ground_station_loss_commands_the_vehicle_failsafe(rig: Rig) -> None:
+    pres = rig.bus.announce_ground_station("gs-test")
+    rig.setpoint(mode="roll_hold", roll_ref=0.2)
+    assert rig.watch.wait_state(lambda m: m.mode == "roll_hold" and not m.flags & Flags.FAILSAFE, 3.0)
+    time.sleep(0.5)
+    t0 = time.monotonic()
+    pres.close()
+    lost = rig.watch.wait_state(lambda m: m.flags & Flags.LINK_LOST, 3.0, t0)
+    assert lost is not None
+    fs = rig.watch.wait_state(lambda m: m.flags & Flags.FAILSAFE, 5.0, t0)
+    assert fs is not None and fs.roll_ref == pytest.approx(0.0, abs=1e-6)
+    # A ground station comes back: a fresh setpoint ends the failsafe.
+    pres = rig.bus.announce_ground_station("gs-test")
+    try:
+        t1 = time.monotonic()
+        rig.setpoint(mode="roll_hold", roll_ref=0.1)
+        ok = rig.watch.wait_state(lambda m: not m.flags & (Flags.FAILSAFE | Flags.LINK_LOST) and m.roll_ref > 0.05,
+                                  3.0, t1)
+        assert ok is not None
+    finally:
+        pres.close()
+
+
+def test_heartbeat_loss_is_link_lost_and_the_vehicle_reconnects(rig: Rig) -> None:
+    assert rig.watch.is_alive()
+    t_kill = time.monotonic()
+    rig.sitl.stop(kill=True)
+    assert wait_until(lambda: not rig.watch.is_alive(), 3.0)
+    t_lost = next(t for t, a in rig.watch.alive if t >= t_kill and not a)
+    assert t_lost - t_kill <= 1.5, t_lost - t_kill
+    assert rig.bus.alive(protocol.VEHICLE_ALIVE_SELECTOR) == []
+    # The vehicle comes back on the same port: nothing else is restarted.
+    rig.sitl = rig.start_sitl()
+    t1 = time.monotonic()
+    assert wait_until(lambda: rig.watch.is_alive(), 40.0), rig.sitl.output()
+    assert rig.watch.wait_state(lambda m: True, 5.0, t1) is not None
+    assert rig.bridge.alive()
+
+
+def test_ground_control_runs_the_loop_in_the_bridge() -> None:
+    rig = Rig("ground")
+    try:
+        rig.wait_online()
+        pres = rig.bus.announce_ground_station("gs-test")
+        t0 = time.monotonic()
+        time.sleep(2.0)
+        states = rig.watch.since(t0)
+        assert len(states) / (time.monotonic() - t0) >= 45.0
+        rig.setpoint(mode="roll_hold", roll_ref=0.3)
+        s = rig.watch.wait_state(lambda m: m.mode == "roll_hold" and abs(m.true_roll - 0.3) < 0.06, 8.0, t0)
+        assert s is not None, rig.watch.last()
+        assert not s.flags & Flags.FAILSAFE and abs(s.roll - s.true_roll) < 0.06
+        # A gain set on the bus reaches the loop that runs here: all gains 0 -> u = 0.
+        for n in ("ROLL_KP", "ROLL_KD"):
+            assert rig.param(n, 0.0).value == 0.0
+        time.sleep(0.1)
+        t1 = time.monotonic()
+        time.sleep(0.4)
+        us = [m.u for m in rig.watch.since(t1)]
+        assert us and all(u == 0.0 for u in us)
+        pres.close()
+    finally:
+        rig.close()
+
+
+def test_garbage_datagrams_cost_no_valid_frames() -> None:
+    """A fake vehicle sends valid telemetry interleaved with random datagrams; the bridge keeps running
+    and turns >= 99 % of the valid ATTITUDE frames into States."""
+    zport, mport = free_port(), free_udp_port()
+    bus = open_session(BusConfig(listen=(f"tcp/127.0.0.1:{zport}",)))
+    watch = Watch(bus)
+    bridge = Child("bridge", "--mavlink", f"udpin:127.0.0.1:{mport}", "--connect", f"tcp/127.0.0.1:{zport}")
+    veh = MavLink(f"udpout:127.0.0.1:{mport}", system_id=1, component_id=1)
+    junk = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    rng = random.Random(3)
+    try:
+        def hb() -> None:
+            veh.send(veh.mav.heartbeat_encode(d.MAV_TYPE_SUBMARINE, d.MAV_AUTOPILOT_GENERIC,
+                                              d.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 0, d.MAV_STATE_STANDBY))
+
+        ok = False
+        end = time.monotonic() + 40.0
+        while time.monotonic() < end and not ok:
+            hb()
+            ok = wait_until(watch.is_alive, 0.5)
+        assert ok, bridge.output()
+        n_valid, sent_junk = 1500, 0
+        t0 = time.monotonic()
+        for i in range(n_valid):
+            if i % 50 == 0:
+                hb()
+            for _ in range(2):  # two random datagrams per valid one; some begin like a frame header
+                head = bytes([0xFD, rng.randrange(256), 0]) if rng.random() < 0.5 else b""
+                junk.sendto(head + rng.randbytes(rng.randrange(1, 280)), ("127.0.0.1", mport))
+                sent_junk += 1
+            msg = veh.mav.attitude_encode(10_000 + i, 0.1, 0.0, 0.0, 0.0, 0.0, 0.0)
+            veh.send(msg)
+            time.sleep(0.002)
+        hb()
+        time.sleep(1.0)
+        got = {round(m.t * 1000) for m in watch.since(t0) if m.t >= 10.0}
+        kept = len(got & set(range(10_000, 10_000 + n_valid))) / n_valid
+        assert kept >= 0.99, kept
+        assert bridge.alive() and watch.is_alive()
+    finally:
+        veh.close()
+        junk.close()
+        bridge.stop()
+        bus.close()
+    out = bridge.output()
+    assert "Traceback" not in out, out
+    # The bridge counted the garbage as malformed (it logs its link statistics on exit).
+    assert "'malformed': 0," not in out and "'garbage_bytes': 0," not in out
