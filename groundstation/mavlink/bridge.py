@@ -54,6 +54,7 @@ PARAM_RETRY_S = 0.3
 PARAM_TRIES = 4
 FLOAT32_MAX = 3.4028234663852886e38
 SIM_STATE_FRESH_S = 0.5  # truth older than this is not reported
+STOPPING = "bridge stopping"
 
 
 @dataclass
@@ -238,7 +239,7 @@ class Bridge:
         for e in reversed(self._entities):
             self.bus.undeclare(e)
         self._entities.clear()
-        self._set_link(False, "bridge stopping")
+        self._set_link(False, STOPPING)
         self.link.close()
 
     def run(self, stop: threading.Event | None = None, duration: float | None = None) -> None:
@@ -274,7 +275,7 @@ class Bridge:
         if up:
             log.info("vehicle %s (MAVLink %d/%d) online", self.vid, self.target_system, self.target_component)
         else:
-            log.warning("vehicle %s: LINK LOST (%s)", self.vid, why)
+            log.log(logging.INFO if why == STOPPING else logging.WARNING, "vehicle %s: LINK LOST (%s)", self.vid, why)
             for w in list(self._param_waits):
                 w.event.set()
 
