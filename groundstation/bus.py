@@ -37,6 +37,7 @@ LOOPBACK_HOSTS = ("127.0.0.1", "localhost", "[::1]")
 DEFAULT_PORT = 7447  # the headless sim's / router's default listen port (zenoh's usual port)
 DEFAULT_PEER_LISTEN = "tcp/127.0.0.1:0"  # an in-process peer: loopback, any free port
 HEARTBEAT_HZ = 10.0
+TX_QUEUE_BATCHES = 16  # zenoh's maximum
 
 
 def loopback_endpoint(port: int = DEFAULT_PORT) -> str:
@@ -98,6 +99,9 @@ class BusConfig:
         c.insert_json5("scouting/multicast/enabled", json.dumps(bool(self.scouting_multicast)))
         c.insert_json5("scouting/gossip/enabled", json.dumps(bool(self.gossip)))
         c.insert_json5("transport/link/tx/lease", json.dumps(int(self.lease_ms)))
+        # Room for a burst of samples (a 50 Hz loop catching up after a stall on a loaded
+        # machine): zenoh's default of 2 batches drops samples 1 ms after the queue fills.
+        c.insert_json5("transport/link/tx/queue/size/data", json.dumps(TX_QUEUE_BATCHES))
         return c
 
 
@@ -300,11 +304,15 @@ class Bus:
                 self._entities.remove(entity)
 
     # -- publish ------------------------------------------------------------------------------------
-    def publisher(self, key: str, *, express: bool = True, priority: zenoh.Priority | None = None,
+    def publisher(self, key: str, *, express: bool = False, priority: zenoh.Priority | None = None,
                   congestion_control: zenoh.CongestionControl | None = None) -> TypedPublisher[Any]:
-        """A publisher on `key`; express (no batching) by default: 50 Hz telemetry wants latency.
-        zenoh's default congestion control drops samples when the link is full (right for telemetry);
-        pass CongestionControl.BLOCK where every sample must arrive."""
+        """A publisher on `key`.
+
+        Batching stays on (express=False): measured here, express samples are dropped when a loop
+        publishes a burst (a 50 Hz loop catching up after a stall), batched ones are not, and the
+        latency at 50 Hz is the same. zenoh's default congestion control drops samples when the link
+        stays full (right for telemetry); pass CongestionControl.BLOCK where every sample must arrive.
+        """
         pub = self.session.declare_publisher(key, express=express, priority=priority,
                                              congestion_control=congestion_control)
         return TypedPublisher(self, key, self._keep(pub))

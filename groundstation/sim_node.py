@@ -47,7 +47,7 @@ log = logging.getLogger(__name__)
 
 TEL_HZ = 50.0
 LINK_LOST_AFTER_S = 0.3  # no sign of a ground station for this long raises LINK_LOST
-RESYNC_AFTER_S = 0.25  # a loop this late skips ahead instead of bursting
+RESYNC_AFTER_S = 1.0  # a loop later than this skips ahead; below it catches up (the rate does not drift)
 
 
 def to_vehicle_setpoint(sp: protocol.Setpoint) -> Any:
