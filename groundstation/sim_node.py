@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import collections
+import copy
 import logging
 import math
 import signal
@@ -240,7 +241,18 @@ class SimNode:
                                    default=float(spec.default), description=spec.description[:protocol.MAX_TEXT])
 
     # -- the loop thread ------------------------------------------------------------------------------------
+    def _warm_up(self) -> None:
+        """Advance a throw-away copy once, so that compiling (or loading) the compiled plant kernels
+        happens before the first deadline rather than as a stall in the middle of the telemetry."""
+        try:
+            with self._lock:
+                scratch = copy.deepcopy(self.vehicle)
+            scratch.advance(1.0 / self._imu_hz)
+        except Exception:
+            log.debug("warm-up skipped", exc_info=True)
+
     def _run(self) -> None:
+        self._warm_up()
         period = 1.0 / self.tel_hz
         next_t = time.monotonic()
         while not self._stop.is_set():
