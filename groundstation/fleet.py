@@ -115,12 +115,14 @@ class VehicleIdTaken(RuntimeError):
 
 
 def _tokens(session: zenoh.Session, selector: str, timeout: float) -> list[str]:
-    keys = []
+    """Keys of the liveliness tokens under `selector`, each once (a session that holds a token can
+    get it twice: its own and the router's copy)."""
+    keys = set()
     for reply in session.liveliness().get(selector, timeout=timeout):
         ok = reply.ok
         if ok is not None:
-            keys.append(str(ok.key_expr))
-    return keys
+            keys.add(str(ok.key_expr))
+    return sorted(keys)
 
 
 def _state_source(session: zenoh.Session, vid: str, wait_s: float) -> str | None:
