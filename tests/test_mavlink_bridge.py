@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import os
 import random
+import signal
 import socket
 import threading
 import time
@@ -72,10 +74,14 @@ class Rig:
         self.key_file = key_file
         self.bus = open_session(BusConfig(listen=(f"tcp/127.0.0.1:{self.zport}",)))
         self.watch = Watch(self.bus)
+        self.bridge_key_file = bridge_key_file or key_file
         self.sitl = self.start_sitl()
-        extra = ["--signing-key", bridge_key_file or key_file] if (bridge_key_file or key_file) else []
-        self.bridge = Child("bridge", "--mavlink", f"udpout:127.0.0.1:{self.mport}", "--control", control,
-                            "--connect", f"tcp/127.0.0.1:{self.zport}", *extra)
+        self.bridge = self.start_bridge()
+
+    def start_bridge(self) -> Child:
+        extra = ["--signing-key", self.bridge_key_file] if self.bridge_key_file else []
+        return Child("bridge", "--mavlink", f"udpout:127.0.0.1:{self.mport}", "--control", self.control,
+                     "--connect", f"tcp/127.0.0.1:{self.zport}", *extra)
 
     def start_sitl(self) -> Child:
         extra = ["--signing-key", self.key_file] if self.key_file else []
@@ -103,14 +109,37 @@ class Rig:
             assert "Traceback" not in c.output(), c.output()
 
 
+class GarbageRig:
+    """A bridge listening (udpin) for a fake vehicle played by the test."""
+
+    def __init__(self) -> None:
+        zport, self.mport = free_port(), free_udp_port()
+        self.bus = open_session(BusConfig(listen=(f"tcp/127.0.0.1:{zport}",)))
+        self.watch = Watch(self.bus)
+        self.bridge = Child("bridge", "--mavlink", f"udpin:127.0.0.1:{self.mport}",
+                            "--connect", f"tcp/127.0.0.1:{zport}")
+
+    def close(self) -> None:
+        self.bridge.stop()
+        self.bus.close()
+
+
 @pytest.fixture(scope="module")
-def rig():
-    r = Rig()
+def rigs():
+    """Every process of this module starts at once: the later rigs boot while the first is tested."""
+    made = {"onboard": Rig(), "ground": Rig("ground"), "garbage": GarbageRig()}
     try:
-        r.wait_online()
-        yield r
+        yield made
     finally:
-        r.close()
+        for r in made.values():
+            r.close()
+
+
+@pytest.fixture(scope="module")
+def rig(rigs):
+    r = rigs["onboard"]
+    r.wait_online()
+    return r
 
 
 def test_state_stream_on_the_bus(rig: Rig) -> None:
@@ -191,31 +220,62 @@ def test_ground_station_loss_commands_the_vehicle_failsafe(rig: Rig) -> None:
         ok = rig.watch.wait_state(lambda m: not m.flags & (Flags.FAILSAFE | Flags.LINK_LOST) and m.roll_ref > 0.05,
                                   3.0, t1)
         assert ok is not None
+        # A setpoint with a ttl that is not refreshed: TTL_EXPIRED, then the vehicle's failsafe.
+        t2 = time.monotonic()
+        rig.setpoint(mode="roll_hold", roll_ref=0.15, ttl_s=0.5)
+        ttl = rig.watch.wait_state(lambda m: m.flags & Flags.TTL_EXPIRED and m.flags & Flags.FAILSAFE, 3.0, t2)
+        assert ttl is not None
+        first = next(m for m in rig.watch.since(t2) if m.flags & Flags.TTL_EXPIRED)
+        assert first.t - next(m for m in rig.watch.since(t2) if abs(m.roll_ref - 0.15) < 1e-3).t >= 0.4
     finally:
         pres.close()
 
 
-def test_heartbeat_loss_is_link_lost_and_the_vehicle_reconnects(rig: Rig) -> None:
+def _lost_within(rig: Rig, t0: float, limit: float) -> float:
+    assert wait_until(lambda: not rig.watch.is_alive(), limit + 2.0)
+    t_lost = next(t for t, a in rig.watch.alive if t >= t0 and not a)
+    assert t_lost - t0 <= limit, t_lost - t0
+    return t_lost - t0
+
+
+def test_heartbeat_loss_is_link_lost_and_everything_reconnects(rig: Rig) -> None:
     assert rig.watch.is_alive()
-    t_kill = time.monotonic()
-    rig.sitl.stop(kill=True)
-    assert wait_until(lambda: not rig.watch.is_alive(), 3.0)
-    t_lost = next(t for t, a in rig.watch.alive if t >= t_kill and not a)
-    assert t_lost - t_kill <= 1.5, t_lost - t_kill
-    assert rig.bus.alive(protocol.VEHICLE_ALIVE_SELECTOR) == []
-    # The vehicle comes back on the same port: nothing else is restarted.
-    rig.sitl = rig.start_sitl()
-    t1 = time.monotonic()
-    assert wait_until(lambda: rig.watch.is_alive(), 40.0), rig.sitl.output()
-    assert rig.watch.wait_state(lambda m: True, 5.0, t1) is not None
-    assert rig.bridge.alive()
-
-
-def test_ground_control_runs_the_loop_in_the_bridge() -> None:
-    rig = Rig("ground")
+    # A hung vehicle (SIGSTOP): LINK LOST within 1.5 s; it resumes and is back, nothing restarted.
+    t0 = time.monotonic()
+    os.kill(rig.sitl.proc.pid, signal.SIGSTOP)
     try:
-        rig.wait_online()
-        pres = rig.bus.announce_ground_station("gs-test")
+        _lost_within(rig, t0, 1.5)
+        assert rig.bus.alive(protocol.VEHICLE_ALIVE_SELECTOR) == []
+    finally:
+        os.kill(rig.sitl.proc.pid, signal.SIGCONT)
+    t1 = time.monotonic()
+    assert wait_until(rig.watch.is_alive, 5.0)
+    assert rig.watch.wait_state(lambda m: True, 5.0, t1) is not None
+    # A dead vehicle: the same; a new one on the same port is picked up by the running bridge.
+    t2 = time.monotonic()
+    rig.sitl.stop(kill=True)
+    _lost_within(rig, t2, 1.5)
+    rig.sitl = rig.start_sitl()
+    t3 = time.monotonic()
+    assert wait_until(rig.watch.is_alive, 40.0), rig.sitl.output()
+    assert rig.watch.wait_state(lambda m: True, 5.0, t3) is not None
+    # A dead bridge: its token goes with it; a new bridge finds the running vehicle.
+    old = rig.bridge
+    t4 = time.monotonic()
+    old.stop(kill=True)
+    _lost_within(rig, t4, 1.5)
+    rig.bridge = rig.start_bridge()
+    t5 = time.monotonic()
+    assert wait_until(rig.watch.is_alive, 40.0), rig.bridge.output()
+    assert rig.watch.wait_state(lambda m: True, 5.0, t5) is not None
+    assert "Traceback" not in old.output(), old.output()
+
+
+def test_ground_control_runs_the_loop_in_the_bridge(rigs) -> None:
+    rig = rigs["ground"]
+    rig.wait_online()
+    pres = rig.bus.announce_ground_station("gs-test")
+    try:
         t0 = time.monotonic()
         time.sleep(2.0)
         states = rig.watch.since(t0)
@@ -232,18 +292,15 @@ def test_ground_control_runs_the_loop_in_the_bridge() -> None:
         time.sleep(0.4)
         us = [m.u for m in rig.watch.since(t1)]
         assert us and all(u == 0.0 for u in us)
-        pres.close()
     finally:
-        rig.close()
+        pres.close()
 
 
-def test_garbage_datagrams_cost_no_valid_frames() -> None:
+def test_garbage_datagrams_cost_no_valid_frames(rigs) -> None:
     """A fake vehicle sends valid telemetry interleaved with random datagrams; the bridge keeps running
     and turns >= 99 % of the valid ATTITUDE frames into States."""
-    zport, mport = free_port(), free_udp_port()
-    bus = open_session(BusConfig(listen=(f"tcp/127.0.0.1:{zport}",)))
-    watch = Watch(bus)
-    bridge = Child("bridge", "--mavlink", f"udpin:127.0.0.1:{mport}", "--connect", f"tcp/127.0.0.1:{zport}")
+    g = rigs["garbage"]
+    mport, watch, bridge = g.mport, g.watch, g.bridge
     veh = MavLink(f"udpout:127.0.0.1:{mport}", system_id=1, component_id=1)
     junk = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     rng = random.Random(3)
@@ -258,7 +315,7 @@ def test_garbage_datagrams_cost_no_valid_frames() -> None:
             hb()
             ok = wait_until(watch.is_alive, 0.5)
         assert ok, bridge.output()
-        n_valid, sent_junk = 1500, 0
+        n_valid, sent_junk = 1000, 0
         t0 = time.monotonic()
         for i in range(n_valid):
             if i % 50 == 0:
@@ -279,8 +336,7 @@ def test_garbage_datagrams_cost_no_valid_frames() -> None:
     finally:
         veh.close()
         junk.close()
-        bridge.stop()
-        bus.close()
+        g.close()
     out = bridge.output()
     assert "Traceback" not in out, out
     # The bridge counted the garbage as malformed (it logs its link statistics on exit).

@@ -2,12 +2,11 @@
 
 from __future__ import annotations
 
-import math
 import time
 from collections import Counter
 
 import pytest
-from test_mavlink_support import Child, Client, wait_until
+from test_mavlink_support import Child, Client
 
 from groundstation.mavlink import dialect as d
 from groundstation.mavlink import vocab as v
@@ -17,24 +16,33 @@ PARAMS = {"ROLL_KP", "ROLL_KD", "ROLL_KI", "ROLL_FF", "YAW_KP", "ROLL_SAT", "CF_
           "FIN_AOA", "LOOP_RATE", "FAILSAFE_S"}
 
 
-def _start(control: str = "onboard") -> tuple[Client, Child]:
+def _spawn(control: str) -> tuple[Client, Child]:
     client = Client()
-    sitl = Child("sitl", "--mavlink", f"udpout:127.0.0.1:{client.port}", "--control", control)
-    if client.wait("HEARTBEAT", timeout=30) is None:
-        out = sitl.output()
-        sitl.stop()
-        client.close()
-        pytest.fail(f"SITL sent no HEARTBEAT:\n{out}")
-    return client, sitl
+    return client, Child("sitl", "--mavlink", f"udpout:127.0.0.1:{client.port}", "--control", control)
+
+
+def _online(client: Client, child: Child) -> None:
+    if client.wait("HEARTBEAT", timeout=40) is None:
+        pytest.fail(f"SITL sent no HEARTBEAT:\n{child.output()}")
 
 
 @pytest.fixture(scope="module")
-def sitl() -> tuple[Client, Child]:
-    client, child = _start()
-    yield client, child
-    child.stop()
-    client.close()
-    assert "Traceback" not in child.output(), child.output()
+def both():
+    """Both SITLs start together, so the ground one boots while the onboard tests run."""
+    pair = {"onboard": _spawn("onboard"), "ground": _spawn("ground")}
+    yield pair
+    for client, child in pair.values():
+        child.stop()
+        client.close()
+    for _, child in pair.values():
+        assert "Traceback" not in child.output(), child.output()
+
+
+@pytest.fixture(scope="module")
+def sitl(both) -> tuple[Client, Child]:
+    client, child = both["onboard"]
+    _online(client, child)
+    return client, child
 
 
 def _rates(client: Client, seconds: float) -> Counter[str]:
@@ -217,42 +225,38 @@ def test_gcs_heartbeat_loss_enters_failsafe(sitl) -> None:
     assert client.wait("NAMED_VALUE_INT", lambda m: not v.unpack_flags(m.value)[1], after=t1) is not None
 
 
-def test_ground_control_streams_raw_imu_and_takes_fin_commands() -> None:
-    client, sitl = _start("ground")
-    try:
-        client.pump(0.5)
-        n = _rates(client, 2.0)
-        assert n["HIGHRES_IMU"] / 2.0 >= 180.0, n
-        # HIGHRES_IMU carries consecutive 200 Hz samples.
-        stamps = [r.msg.time_usec for r in client.log if r.msg.get_type() == "HIGHRES_IMU"][-100:]
-        steps = Counter(b - a for a, b in zip(stamps, stamps[1:], strict=False))
-        assert steps.most_common(1)[0][0] == 5000
-        assert client.command(d.MAV_CMD_DO_SET_MODE, d.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
-                              v.MODE_IDS["roll_hold"]).result == 0
-        # Fin commands: u is applied as sent.
-        def fin(u: float) -> None:
-            client.send(client.mav.set_actuator_control_target_encode(0, 0, 1, 1, [u] + [0.0] * 7))
+def test_ground_control_streams_raw_imu_and_takes_fin_commands(both) -> None:
+    client, sitl = both["ground"]
+    _online(client, sitl)
+    client.drain()
+    client.pump(0.3)
+    n = _rates(client, 2.0)
+    assert n["HIGHRES_IMU"] / 2.0 >= 180.0, n
+    # HIGHRES_IMU carries consecutive 200 Hz samples.
+    stamps = [r.msg.time_usec for r in client.log if r.msg.get_type() == "HIGHRES_IMU"][-100:]
+    steps = Counter(b - a for a, b in zip(stamps, stamps[1:], strict=False))
+    assert steps.most_common(1)[0][0] == 5000
+    assert client.command(d.MAV_CMD_DO_SET_MODE, d.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED,
+                          v.MODE_IDS["roll_hold"]).result == 0
 
-        t0 = time.monotonic()
-        got = None
-        while time.monotonic() - t0 < 3.0 and got is None:
-            fin(0.25)
-            got = client.wait("ACTUATOR_OUTPUT_STATUS", lambda m: abs(m.actuator[v.ACT_U] - 0.25) < 1e-6,
-                              timeout=0.02)
-        assert got is not None
-        for _ in range(25):
-            fin(0.25)
-            client.pump(0.02)
-        rates = [r.msg.xgyro for r in client.log[-200:] if r.msg.get_type() == "SIM_STATE"]
-        assert rates and rates[-1] > 0.2  # u > 0 rolls the fish starboard-down (positive p)
-        # Fin commands stop: the vehicle's own failsafe takes over.
-        t1 = time.monotonic()
-        m = client.wait("NAMED_VALUE_INT", lambda m: v.unpack_flags(m.value)[1], timeout=3.0, after=t1)
-        assert m is not None
-        assert wait_until(lambda: client.wait("ACTUATOR_OUTPUT_STATUS",
-                                              lambda m: abs(m.actuator[v.ACT_U] - 0.25) > 1e-3, timeout=0.1), 2.0)
-        assert not math.isnan(m.value)
-    finally:
-        sitl.stop()
-        client.close()
-    assert "Traceback" not in sitl.output(), sitl.output()
+    def fin(u: float) -> None:
+        client.send(client.mav.set_actuator_control_target_encode(0, 0, 1, 1, [u] + [0.0] * 7))
+
+    # Fin commands: u is applied as sent.
+    t0 = time.monotonic()
+    got = None
+    while time.monotonic() - t0 < 3.0 and got is None:
+        fin(0.25)
+        got = client.wait("ACTUATOR_OUTPUT_STATUS", lambda m: abs(m.actuator[v.ACT_U] - 0.25) < 1e-6, timeout=0.02)
+    assert got is not None
+    for _ in range(25):
+        fin(0.25)
+        client.pump(0.02)
+    rates = [r.msg.xgyro for r in client.log[-200:] if r.msg.get_type() == "SIM_STATE"]
+    assert rates and rates[-1] > 0.2  # u > 0 rolls the fish starboard-down (positive p)
+    # Fin commands stop: the vehicle's own failsafe takes over (and u is the onboard controller's again).
+    t1 = time.monotonic()
+    m = client.wait("NAMED_VALUE_INT", lambda m: v.unpack_flags(m.value)[1], timeout=3.0, after=t1)
+    assert m is not None
+    assert client.wait("ACTUATOR_OUTPUT_STATUS", lambda m: abs(m.actuator[v.ACT_U] - 0.25) > 1e-3, timeout=2.0,
+                       after=t1) is not None

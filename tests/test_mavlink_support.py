@@ -44,16 +44,20 @@ class Child:
         return self.proc.poll() is None
 
     def stop(self, kill: bool = False) -> None:
+        """SIGTERM and wait for the child's own "... stopped" log line (its clean shutdown), then SIGKILL:
+        the interpreter teardown of numpy/scipy/numba/matplotlib takes seconds on a loaded machine and
+        proves nothing. `kill`: SIGKILL at once (a crash)."""
         if self.proc.poll() is None:
             if kill:
                 self.proc.kill()
             else:
                 self.proc.terminate()
-            try:
-                self.proc.wait(5)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(5)
+                wait_until(lambda: self.proc.poll() is not None or " stopped" in self.output(), 10.0)
+                try:
+                    self.proc.wait(0.3)
+                except subprocess.TimeoutExpired:
+                    self.proc.kill()
+            self.proc.wait(5)
         self._fh.close()
 
     def __repr__(self) -> str:
@@ -98,6 +102,11 @@ class Client:
                 if r.t >= start and r.msg.get_type() == mtype and pred(r.msg):
                     return r.msg
         return None
+
+    def drain(self) -> None:
+        """Discard everything queued in the socket (telemetry that piled up while nobody listened)."""
+        while self.link.poll(0.0):
+            pass
 
     def send(self, *msgs: Any) -> None:
         self.link.send(*msgs)

@@ -161,10 +161,10 @@ class Bridge:
         self.link = link or MavLink(cfg.mavlink, system_id=cfg.system_id, component_id=cfg.component_id,
                                     key=cfg.key)
         self.mav = self.link.mav
-        # The parameter table needs a Vehicle() (python-control import, ~1 s): build it off the start-up path.
+        # The parameter table needs a Vehicle() (which imports python-control, seconds of CPU): built on
+        # the first parameter query, not on the start-up path.
         self._specs: dict[str, Any] | None = None
-        self._specs_thread = threading.Thread(target=self._load_specs, name="param-specs", daemon=True)
-        self._specs_thread.start()
+        self._specs_lock = threading.Lock()
         self.loop = _GroundLoop() if self.ground else None
         self._lock = threading.RLock()
         # vehicle link
@@ -199,6 +199,7 @@ class Bridge:
         self._armed = False
         self._ttl_deadline: float | None = None
         self._ttl_expired = False
+        self._ttl_pending = False
         self._failsafe_sent = -math.inf
         self.failsafe_commands = 0
         # counters
@@ -211,17 +212,16 @@ class Bridge:
         self._entities: list[Any] = []
         self._last_hb_sent = -math.inf
 
-    def _load_specs(self) -> None:
-        try:
-            self._specs = _param_specs()
-        except Exception:
-            log.exception("parameter table unavailable: parameters are served without units and ranges")
-            self._specs = {}
-
     @property
     def specs(self) -> dict[str, Any]:
-        self._specs_thread.join()
-        return self._specs or {}
+        with self._specs_lock:
+            if self._specs is None:
+                try:
+                    self._specs = _param_specs()
+                except Exception:
+                    log.exception("parameter table unavailable: parameters are served without units and ranges")
+                    self._specs = {}
+            return self._specs
 
     # -- lifetime -----------------------------------------------------------------------------------
     def start_bus(self) -> None:
@@ -474,14 +474,18 @@ class Bridge:
             present = [g for g in self._gs_tokens if g not in self._gs_hb or now - self._gs_hb[g] <= hb_timeout]
             if present:
                 self._gs_seen = now
-            reason = ""
             failsafe = self._flags[1]
+            if self._ttl_deadline is not None and now > self._ttl_deadline:
+                self._ttl_expired = True  # flagged until the next setpoint
+                self._ttl_deadline = None
+                self._ttl_pending = True
+            if failsafe:
+                self._ttl_pending = False  # the vehicle is in failsafe: done
+            reason = ""
             if self._armed and now - self._gs_seen > hb_timeout:
                 reason = f"no ground station for {now - self._gs_seen:.2f} s"
-            elif self._ttl_deadline is not None and now > self._ttl_deadline:
+            elif self._ttl_pending:
                 reason = "setpoint ttl expired"
-                self._ttl_expired = True
-                self._ttl_deadline = None
             if not reason or failsafe or now - self._failsafe_sent < 1.0:
                 return
             self._failsafe_sent = now
@@ -555,7 +559,8 @@ class Bridge:
             self._armed = True
             self._gs_seen = max(self._gs_seen, now)
             self._ttl_deadline = now + sp.ttl_s if sp.ttl_s > 0 else None
-            self._ttl_expired = False
+            self._ttl_expired = self._ttl_pending = False
+            self._failsafe_sent = -math.inf  # a fresh setpoint ends a failsafe; the next one is sent at once
         self.link.send(shape, mode, target)
 
     def _on_param_query(self, req: Request) -> None:
@@ -673,4 +678,5 @@ def run_bridge(cfg: BridgeConfig, stop: threading.Event | None = None, duration:
         log.info("bridge: vehicle %s, MAVLink %s, %s control%s", cfg.vehicle_id, bridge.link.endpoint,
                  cfg.control, " (signed)" if cfg.key else "")
         bridge.run(stop, duration)
-        log.info("bridge stopped: %d states, link %s", bridge.seq, bridge.link.stats())
+    log.info("bridge stopped: %d states, %d failsafe commands, link %s", bridge.seq, bridge.failsafe_commands,
+             bridge.link.stats())

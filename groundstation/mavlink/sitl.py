@@ -498,4 +498,5 @@ def run_sitl(cfg: SitlConfig, stop: threading.Event | None = None, duration: flo
         sitl.run(stop, duration)
     finally:
         sitl.link.close()
+    log.info("SITL stopped at t = %.1f s: %s; link %s", sitl.veh.t, sitl.counts, sitl.link.stats())
     return sitl
