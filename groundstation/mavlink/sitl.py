@@ -71,7 +71,7 @@ class SitlConfig:
     speed: float = 1.0  # simulated seconds per wall second
     truth: bool = True  # stream SIM_STATE (simulator truth)
     tethered: bool = False
-    fin_timeout: float = 0.3  # s (wall) without fin commands before the onboard failsafe (ground mode)
+    fin_timeout: float = 0.5  # s (wall) without fin commands before the onboard failsafe (ground mode)
     heartbeat_hz: float = 1.0
 
 

@@ -28,7 +28,13 @@ Ground -> vehicle:
   (hold roll 0, then idle), sent by the bridge when no ground station is left.
 - SET_ACTUATOR_CONTROL_TARGET (--control ground): controls[0] = u, the fin command, at 50 Hz.
 - Parameters: PARAM_REQUEST_LIST / PARAM_REQUEST_READ / PARAM_SET, REAL32 values; the vehicle echoes
-  a PARAM_VALUE after every set, with the old value when it refused the new one.
+  a PARAM_VALUE after every set (to every ground station), with the old value when it refused the new
+  one; unknown names get no answer.
+Also answered: MAV_CMD_SET_MESSAGE_INTERVAL / GET_MESSAGE_INTERVAL / REQUEST_MESSAGE /
+REQUEST_AUTOPILOT_CAPABILITIES (AUTOPILOT_VERSION), COMPONENT_ARM_DISARM (disarm = idle; arming is
+refused: choosing a mode starts the fins), and FILE_TRANSFER_PROTOCOL with a NAK (no MAVFTP server, so
+MAVProxy falls back to the parameter protocol at once). REQUEST_DATA_STREAM is ignored: one ground
+station's stream rates must not starve another's 50 Hz telemetry. Every other command: UNSUPPORTED.
 """
 
 from __future__ import annotations
