@@ -14,9 +14,8 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, replace
-from functools import lru_cache
 
-from sim.control import ControlGains, Controller, Setpoint
+from sim.control import DEFAULT_KD, DEFAULT_KP, ControlGains, Controller, Setpoint
 from sim.dynamics import Plant
 from sim.estimator import ComplementaryFilter
 from sim.frames import quat_to_euler
@@ -93,13 +92,11 @@ class VehicleSnapshot:
     true_quat: tuple[float, float, float, float]
 
 
-@lru_cache(maxsize=8)
-def default_gains(k: float = PAPER_K, a: float = PAPER_A) -> tuple[float, float]:
-    """(Kp, Kd) of the paper's Bode design (45 deg phase margin, Eq. 11 plant, Fig. 4)."""
-    from sim.design import design_pd
-
-    d = design_pd(k, a, pm_deg=45.0)
-    return float(d.kp), float(d.kd)
+def default_gains() -> tuple[float, float]:
+    """(Kp, Kd) of the paper's Bode design (45 deg phase margin on the Eq. 11 plant, Fig. 4); the
+    constants in sim.control are checked against sim.design.design_pd by the tests, so that starting a
+    vehicle does not import python-control."""
+    return DEFAULT_KP, DEFAULT_KD
 
 
 def _param_specs(kp: float, kd: float, cf_kp: float, cf_ki: float, p: BoxfishParams) -> tuple[ParamSpec, ...]:
@@ -177,6 +174,7 @@ class Vehicle:
         self._failsafe = False
         self._failsafe_until = 0.0
         self._kick_until = -1.0
+        self._external_u: float | None = None
         for name in ("FIN_FREQ", "FIN_AOA"):
             self._appliers[name](v[name])
 
@@ -227,6 +225,15 @@ class Vehicle:
         roll, pitch, yaw = self._estimator.euler
         p, q, r = self._estimator.rate
         self._u = self._controller.update(t, roll, pitch, yaw, p, r)
+        if self._external_u is not None and not self._failsafe:
+            self._u = self._external_u
+
+    def set_external_u(self, u: float | None) -> None:
+        """Fin command from outside (ground-side control, the paper's tethered set-up): while set and
+        not in failsafe it replaces the onboard controller's u; None hands control back."""
+        if u is not None and not math.isfinite(u):
+            raise ValueError("external u must be finite")
+        self._external_u = None if u is None else max(-0.5, min(0.5, float(u)))
 
     # -- commands ---------------------------------------------------------------------------------
     @property

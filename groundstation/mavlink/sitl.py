@@ -43,22 +43,6 @@ VERSION = (0, 1, 0)
 ImuSample = tuple[float, tuple[float, float, float], tuple[float, float, float]]  # (t, gyro, accel)
 
 
-class _GroundControlledVehicle(Vehicle):
-    """Vehicle whose fin command may come from the ground (--control ground).
-
-    While `external_u` is set and the vehicle is not in failsafe, the onboard controller still runs
-    (so a failsafe takes over smoothly) but its output is replaced by the ground's u.
-    TODO(lead): a public `Vehicle.set_external_u(u | None)` would remove this override of a private step.
-    """
-
-    external_u: float | None = None
-
-    def _control_step(self) -> None:
-        super()._control_step()
-        if self.external_u is not None and not self.failsafe:
-            self._u = self.external_u
-
-
 @dataclass
 class SitlConfig:
     mavlink: str = "udpout:127.0.0.1:14550"
@@ -99,9 +83,10 @@ class Sitl:
         self.link = link or MavLink(cfg.mavlink, system_id=cfg.system_id, component_id=cfg.component_id,
                                     key=cfg.key)
         self.mav = self.link.mav
-        self.veh = vehicle or _GroundControlledVehicle(
+        self.veh = vehicle or Vehicle(
             params=PRESETS[cfg.preset](), config=VehicleConfig(seed=cfg.seed, tethered=cfg.tethered))
         self.dt = 1.0 / self.veh.config.imu_hz
+        self._ground_u_active = False  # a ground fin command is in force (--control ground)
         specs = self.veh.param_specs()
         self.params = ParamTable([s.name for s in specs], self.veh.get_param, self.veh.set_param)
         sp0 = self.veh.setpoint
@@ -218,9 +203,10 @@ class Sitl:
                 self._gcs_failsafe_latched = True
                 if veh.setpoint.mode != "idle" and not veh.failsafe:
                     self._failsafe(f"no GCS heartbeat for {timeout:.1f} s")
-        if self.ground and isinstance(veh, _GroundControlledVehicle) and veh.external_u is not None:
+        if self.ground and self._ground_u_active:
             if self._last_fin is None or now - self._last_fin > self.cfg.fin_timeout:
-                veh.external_u = None
+                self._ground_u_active = False
+                veh.set_external_u(None)
                 if not veh.failsafe and veh.setpoint.mode != "idle":
                     self._failsafe("fin commands lost")
 
@@ -472,8 +458,8 @@ class Sitl:
             return
         self.counts["fin_commands"] += 1
         self._last_fin = r.t
-        if isinstance(self.veh, _GroundControlledVehicle):
-            self.veh.external_u = max(-0.5, min(0.5, u))
+        self._ground_u_active = True
+        self.veh.set_external_u(u)
 
     def _on_ftp(self, r: Received) -> None:
         """No MAVFTP server: NAK every request at once, so clients fall back to the parameter protocol."""
