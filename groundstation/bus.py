@@ -403,8 +403,12 @@ class Bus:
         if payload is not None and not isinstance(payload, (bytes, bytearray)):
             payload = protocol.encode(payload)
         out: list[Reply] = []
-        for r in self.session.get(selector, payload=None if payload is None else bytes(payload),
-                                  timeout=timeout, target=target):
+        try:
+            replies = self.session.get(selector, payload=None if payload is None else bytes(payload),
+                                       timeout=timeout, target=target)
+        except zenoh.ZError as e:
+            raise ProtocolError(f"cannot query {selector!r}: {e}") from None
+        for r in replies:
             ok = r.ok
             if ok is not None:
                 out.append(Reply(key=str(ok.key_expr), payload=ok.payload.to_bytes()))

@@ -223,8 +223,8 @@ class State(msgspec.Struct, array_like=True, forbid_unknown_fields=True, kw_only
     amp_l: float = 0.0  # rad, left/right beat amplitude
     amp_r: float = 0.0
     speed: float = 0.0  # m/s, forward body velocity
-    rejected: int = 0  # inbound payloads rejected so far
-    commands: int = 0  # commands accepted so far
+    rejected: int = 0  # commands (cmd/*, parameter sets) rejected so far: malformed, invalid or refused
+    commands: int = 0  # commands (cmd/*, parameter sets) accepted so far
     last_cmd_from: str = ""  # gs id of the last accepted setpoint ("" none yet)
     true_roll: float | None = None  # rad, sim truth
     true_pitch: float | None = None

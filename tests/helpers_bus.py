@@ -74,15 +74,19 @@ class Child:
     def signal(self, sig: int) -> None:
         self.proc.send_signal(sig)
 
-    def close(self) -> None:
+    def close(self, graceful: bool = False) -> None:
+        """Kill the child (SIGKILL: tests need no orderly exit); graceful: SIGTERM first, 5 s grace."""
         if self.proc.poll() is None:
             try:
-                os.kill(self.proc.pid, signal.SIGCONT)  # a stopped child cannot die of SIGTERM
-                self.proc.terminate()
-                self.proc.wait(timeout=5)
+                if graceful:
+                    os.kill(self.proc.pid, signal.SIGCONT)  # a stopped child cannot act on SIGTERM
+                    self.proc.terminate()
+                    self.proc.wait(timeout=5)
             except (subprocess.TimeoutExpired, ProcessLookupError):
+                pass
+            if self.proc.poll() is None:
                 self.proc.kill()
-                self.proc.wait(timeout=5)
+            self.proc.wait(timeout=5)
         self._reader.join(timeout=2)
 
     def __enter__(self) -> Child:

@@ -74,6 +74,7 @@ def test_killed_ground_station_triggers_failsafe_within_1_5_s(sim) -> None:
         gs.close()
     assert hit is not None, "no failsafe after the ground station was killed"
     elapsed = hit[0] - t_kill
+    print(f"failsafe {elapsed:.3f} s after SIGKILL")
     assert elapsed <= 1.5, elapsed
     assert elapsed >= 0.7, f"failsafe after {elapsed:.2f} s: the {FAILSAFE_S} s timeout was not waited for"
     s = hit[1]
@@ -91,6 +92,7 @@ def test_hung_ground_station_triggers_failsafe_within_lease_plus_half_a_second(s
     finally:
         gs.close()  # SIGCONT + terminate
     assert hit is not None, "no failsafe after the ground station hung"
+    print(f"failsafe {hit[0] - t_stop:.3f} s after SIGSTOP (heartbeats)")
     assert hit[0] - t_stop <= LEASE_S + 0.5, hit[0] - t_stop
 
 
@@ -106,25 +108,27 @@ def test_hung_token_only_ground_station_is_caught_by_the_lease(sim) -> None:
         gs.close()
     assert hit is not None
     elapsed = hit[0] - t_stop
+    print(f"failsafe {elapsed:.3f} s after SIGSTOP (token only)")
     assert LEASE_S * 0.5 <= elapsed <= LEASE_S + FAILSAFE_S + 0.5, elapsed
 
 
 def test_failsafe_holds_level_then_idles_and_only_a_fresh_setpoint_ends_it(sim) -> None:
     port, bus, log = sim
     gs, gid = ground_station(port, log)
-    gs.close()  # graceful: the token goes at once
+    gs.close()  # the token goes at once
     hit = log.wait(has(Flags.FAILSAFE), 5.0)
     assert hit is not None
-    assert log.wait(lambda s: abs(math.degrees(s.roll)) < 3.0, 5.0) is not None  # levels out
-    assert log.wait(lambda s: s.mode == "idle" and bool(s.flags & Flags.FAILSAFE), 6.0) is not None
-    # a ground station comes back: still in failsafe until it sends a setpoint
+    # a ground station comes back at once: the vehicle stays in failsafe (hold level, then idle)
     me = new_gs_id()
     presence = bus.announce_ground_station(me)
     try:
         assert log.wait(lambda s: not s.flags & Flags.LINK_LOST, 5.0) is not None
-        time.sleep(FAILSAFE_S + 0.3)
-        s = log.latest()
-        assert s is not None and s.flags & Flags.FAILSAFE and s.mode == "idle"
+        assert log.wait(lambda s: abs(math.degrees(s.roll)) < 3.0, 5.0) is not None  # levels out
+        idle = log.wait(lambda s: s.mode == "idle", 6.0)
+        assert idle is not None
+        since = [s for t, s in log.snapshot() if t >= hit[0]]
+        assert all(s.flags & Flags.FAILSAFE for s in since)
+        assert all(s.mode == "roll_hold" and s.roll_ref == 0.0 for s in since if s.mode != "idle")
         bus.put(P.setpoint_key(VID), P.Setpoint(gs_id=me, seq=1, mode="roll_hold", roll_ref=0.2))
         assert log.wait(commanded_by(me), 5.0) is not None
     finally:
@@ -149,6 +153,7 @@ def test_setpoint_ttl_expiry_triggers_failsafe_and_refreshes_prevent_it(sim) -> 
         hit = log.wait(has(Flags.FAILSAFE), 3.0)
         assert hit is not None, "ttl expiry did not trigger the failsafe"
         assert hit[1].flags & Flags.TTL_EXPIRED and not hit[1].flags & Flags.LINK_LOST
+        print(f"failsafe {hit[0] - t_last:.3f} s after the last 0.5 s-ttl setpoint")
         assert 0.3 <= hit[0] - t_last <= 1.5, hit[0] - t_last
         pub.put(P.Setpoint(gs_id=me, seq=seq + 1, mode="roll_hold", roll_ref=0.0))
         assert log.wait(lambda s: not s.flags & (Flags.FAILSAFE | Flags.TTL_EXPIRED), 3.0) is not None

@@ -154,10 +154,9 @@ def params(bus) -> dict[str, float]:
 
 
 def test_fuzz_nothing_acted_on_everything_counted_rate_kept(sim) -> None:
-    from sim.vehicle import Vehicle
-
     child, bus, log = sim
-    specs = {s.name: s for s in Vehicle().param_specs()}
+    specs = {v.name: v for v in (r.decode(P.ParamValue) for r in bus.get(P.param_list_selector(VID)))}
+    assert len(specs) >= 10
     rng = random.Random(20240601)
     param_sets = malformed_param_sets(rng, N_PARAM, specs)
     cmds = malformed_cmds(rng, N_TOTAL - N_PARAM + 200)[: N_TOTAL - N_PARAM]

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import random
 import time
 
 import msgspec
@@ -16,21 +17,17 @@ ENC = msgspec.msgpack.encode
 
 
 def full_state(**over: object) -> P.State:
-    """A State filled the way the sim node fills it, from a real vehicle snapshot."""
-    from sim.control import Setpoint
-    from sim.vehicle import Vehicle
-
-    veh = Vehicle()
-    veh.set_setpoint(Setpoint(mode="roll_sine"))
-    veh.advance(2.0)
-    s = veh.snapshot()
-    fields = dict(
-        vid="boxfish1", source="sim", seq=4_000_000_000, t=s.t + 86_400.0, stamp_ns=time.time_ns(), mode=s.mode,
-        flags=int(P.Flags.FAILSAFE | P.Flags.LINK_LOST), roll=s.est_roll, pitch=s.est_pitch, yaw=s.est_yaw,
-        p=s.est_p, q=s.est_q, r=s.est_r, roll_ref=s.roll_ref, yaw_ref=s.yaw_ref, u=s.u, u_exc=s.u_exc,
-        beta_l=s.beta_l, beta_r=s.beta_r, amp_l=s.amp_l, amp_r=s.amp_r, speed=s.speed, rejected=70_000,
-        commands=70_000, last_cmd_from="gs-3fa2c1", true_roll=s.true_roll, true_pitch=s.true_pitch,
-        true_yaw=s.true_yaw, true_p=s.true_p, true_q=s.true_q, true_r=s.true_r, x=s.x, y=s.y, z=s.z)
+    """A State filled the way the sim node fills it: every optional field set, non-round floats
+    (msgpack spends 9 bytes on any float64), realistic ids and counters."""
+    rng = random.Random(4)
+    floats = {name: rng.uniform(-1.0, 1.0) for name in (
+        "roll", "pitch", "yaw", "p", "q", "r", "roll_ref", "yaw_ref", "u", "u_exc", "beta_l", "beta_r",
+        "amp_l", "amp_r", "speed", "true_roll", "true_pitch", "true_yaw", "true_p", "true_q", "true_r",
+        "x", "y", "z")}
+    fields: dict[str, object] = dict(
+        vid="boxfish1", source="sim", seq=4_000_000_000, t=86_400.123, stamp_ns=time.time_ns(),
+        mode="roll_sine", flags=int(P.Flags.FAILSAFE | P.Flags.LINK_LOST), rejected=70_000, commands=70_000,
+        last_cmd_from="gs-3fa2c1", **floats)
     fields.update(over)
     return P.State(**fields)  # type: ignore[arg-type]
 
