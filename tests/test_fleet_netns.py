@@ -44,6 +44,7 @@ FLEET = {"sim1": ("fish1", "fish2"), "sim2": ("fish3", "fish4")}
 VIDS = [v for vs in FLEET.values() for v in vs]
 MIN_RATE_HZ = 45.0
 FAILSAFE_S = 1.0
+FIGURES: dict[str, Any] = {}  # measured here, written to test-artifacts/fleet_netns.json
 
 
 # ----------------------------------------------------------------------------------------------------
@@ -293,8 +294,11 @@ def fleet(tmp_path_factory: pytest.TempPathFactory) -> Any:
         assert _all_flowing(snap), f"not every vehicle reached the dashboard: {snap}"
         yield f
     finally:
+        created = list(topo.created)
         topo.destroy()
-        assert not [ns for ns in netns.list_namespaces() if ns in topo.created], "namespaces left behind"
+        (ROOT / "test-artifacts").mkdir(exist_ok=True)
+        (ROOT / "test-artifacts" / "fleet_netns.json").write_text(json.dumps(FIGURES, indent=1))
+        assert not set(created) & set(netns.list_namespaces()), "namespaces left behind"
 
 
 def test_addresses_exist_only_inside_the_namespaces(fleet: Fleet) -> None:
@@ -307,6 +311,7 @@ def test_addresses_exist_only_inside_the_namespaces(fleet: Fleet) -> None:
 
 def test_every_vehicle_reaches_the_dashboard_host_at_45_hz(fleet: Fleet) -> None:
     m = fleet.dash.call(cmd="measure", seconds=3.0, timeout=15)
+    FIGURES["rates_hz"], FIGURES["p99_latency_ms"] = m["rates"], m["p99_ms"]
     assert sorted(m["rates"]) == sorted(VIDS), m
     slow = {v: r for v, r in m["rates"].items() if r < MIN_RATE_HZ}
     assert not slow, f"vehicles under {MIN_RATE_HZ} Hz at the dashboard host: {slow} (all: {m['rates']})"
@@ -378,18 +383,23 @@ def test_killing_the_router_fails_safe_and_a_restart_recovers(fleet: Fleet) -> N
         ev = p.events(rf"vehicle {vid}: failsafe", killed_at)
         assert ev, f"{vid} logged no failsafe after the router was killed:\n{p.text()[-2000:]}"
         delay = ev[0][0] - killed_at
+        FIGURES.setdefault("failsafe_after_router_kill_s", {})[vid] = round(delay, 3)
         assert delay <= 1.5, f"{vid} entered failsafe {delay:.2f} s after the router died: {ev[0][1]}"
 
+    restarted = time.monotonic()
     fleet.start_router()  # same endpoints; nobody else restarts
     snap = fleet.dash.wait_vehicles(_all_flowing, 15)
     assert _all_flowing(snap), f"telemetry did not come back after the router restart: {snap}"
+    FIGURES["telemetry_back_after_restart_s"] = round(time.monotonic() - restarted, 2)
     assert all(snap[v]["flags"] & 1 for v in VIDS), f"vehicles should still be in failsafe: {snap}"
     for vid in VIDS:  # a fresh setpoint ends the failsafe
         fleet.dash.call(cmd="setpoint", vid=vid, mode="roll_hold", roll_ref=-0.1)
     snap = fleet.dash.wait_vehicles(lambda s: all(not s[v]["flags"] & 1 and s[v]["roll_ref"] == -0.1
                                                   for v in VIDS), 8)
     assert all(not snap[v]["flags"] & 1 and snap[v]["roll_ref"] == -0.1 for v in VIDS), snap
+    FIGURES["flying_again_after_restart_s"] = round(time.monotonic() - restarted, 2)
     m = fleet.dash.call(cmd="measure", seconds=2.0, timeout=15)
+    FIGURES["rates_after_restart_hz"] = m["rates"]
     assert all(m["rates"][v] >= MIN_RATE_HZ for v in VIDS), m["rates"]
     assert {v: p.p.pid for v, p in fleet.sims.items()} == pids
     assert all(p.p.poll() is None for p in fleet.sims.values()), "a vehicle process died"
