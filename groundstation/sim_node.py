@@ -426,10 +426,17 @@ def run_cli(args: argparse.Namespace) -> int:
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
+    from groundstation.fleet import VehicleIdTaken, claim_vehicle_id
+
     with open_session(cfg) as bus:
+        try:  # one vehicle per id on the network (groundstation.fleet)
+            claim = claim_vehicle_id(bus, args.vehicle_id, source="sim")
+        except VehicleIdTaken as e:
+            print(f"boxfish sim: {e}", file=sys.stderr, flush=True)
+            return 1
         node = SimNode(bus, args.vehicle_id, speed=args.speed, failsafe_s=args.failsafe_s,
                        preset=args.preset, seed=args.seed)
-        with node:
+        with claim, node:
             where = ", ".join(cfg.listen_endpoints()) or "(no listener)"
             conn = ", ".join(cfg.connect)
             print(f"boxfish sim: vehicle {args.vehicle_id} on zenoh {cfg.mode}, listening on {where}"
