@@ -386,8 +386,8 @@ def test_killing_the_router_fails_safe_and_a_restart_recovers(fleet: Fleet) -> N
         FIGURES.setdefault("failsafe_after_router_kill_s", {})[vid] = round(delay, 3)
         assert delay <= 1.5, f"{vid} entered failsafe {delay:.2f} s after the router died: {ev[0][1]}"
 
-    restarted = time.monotonic()
     fleet.start_router()  # same endpoints; nobody else restarts
+    restarted = time.monotonic()  # the new router listens from here
     snap = fleet.dash.wait_vehicles(_all_flowing, 15)
     assert _all_flowing(snap), f"telemetry did not come back after the router restart: {snap}"
     FIGURES["telemetry_back_after_restart_s"] = round(time.monotonic() - restarted, 2)
