@@ -52,6 +52,7 @@ OWNER = "owner"
 OWNER_SELECTOR = f"{protocol.ROOT}/*/{OWNER}/**"  # every owner token of every vehicle
 DEFAULT_TIMEOUT_S = 0.5  # liveliness queries: a router answers from its table in about a millisecond
 DEFAULT_SETTLE_S = 0.3  # >> 2 x propagation delay over a LAN and a router or two
+REORDER_WINDOW = 8  # a state this far behind the last one is a duplicate; further back: a restart
 _CHUNK_RE = re.compile(r"[^A-Za-z0-9._-]")
 
 
@@ -332,7 +333,8 @@ class FleetDirectory:
             self._listeners.append(fn)
 
     def on_state(self, s: State, now_mono: float | None = None, now_ns: int | None = None) -> None:
-        """Account one decoded state (a restart, i.e. a big step back in seq, starts counting anew)."""
+        """Account one decoded state (a step back in seq beyond REORDER_WINDOW is a restarted vehicle:
+        counting goes on from its new seq)."""
         now_mono = time.monotonic() if now_mono is None else now_mono
         now_ns = time.time_ns() if now_ns is None else now_ns
         with self._lock:
@@ -340,7 +342,7 @@ class FleetDirectory:
             if t.last_seq is not None:
                 if s.seq > t.last_seq:
                     t.dropped += s.seq - t.last_seq - 1
-                elif t.last_seq - s.seq < 1000:  # duplicate or reordered
+                elif t.last_seq - s.seq <= REORDER_WINDOW:  # a duplicate (two paths) or reordered
                     return
             t.last_seq = s.seq
             t.state = s

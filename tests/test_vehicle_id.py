@@ -234,3 +234,41 @@ def test_boxfish_sim_refuses_to_start_with_a_taken_id(endpoint: str, client: Cal
     out = r.stdout + r.stderr
     assert r.returncode != 0, f"a second fish6 started:\n{out}"
     assert "vehicle id 'fish6' is already on the bus (first seen from sim on host first" in out, out
+
+
+def test_fleet_directory_accounting_from_fed_states() -> None:
+    fleet = FleetDirectory()
+    changes: list[int] = []
+    fleet.add_listener(lambda: changes.append(fleet.version))
+    t0, ns0 = 1000.0, 1_700_000_000_000_000_000
+
+    def state(seq: int, flags: int = 0) -> protocol.State:
+        return protocol.State(vid="fishA", source="mavlink", seq=seq, t=seq * 0.02, stamp_ns=ns0 + seq * 20_000_000,
+                              mode="roll_hold", flags=flags, last_cmd_from="gs-1")
+
+    fleet.set_present("fishA", True)
+    for seq in range(100):  # 2 s at 50 Hz, 3 ms after publication each
+        if seq in (40, 41):  # two lost
+            continue
+        fleet.on_state(state(seq), now_mono=t0 + seq * 0.02, now_ns=ns0 + seq * 20_000_000 + 3_000_000)
+    fleet.on_state(state(99), now_mono=t0 + 1.99)  # a duplicate is ignored
+    info = fleet.get("fishA", now_mono=t0 + 2.0)
+    assert info is not None and info.received == 98 and info.dropped == 2
+    assert 47.0 <= info.rate_hz <= 50.0, info.rate_hz
+    assert info.latency_ms == pytest.approx(3.0)
+    assert (info.link, info.source, info.mode, info.last_cmd_from) == (LinkState.OK, "mavlink", "roll_hold", "gs-1")
+    assert fleet.get("fishA", now_mono=t0 + 2.6).link == LinkState.STALE  # > 0.5 s without a state
+    fleet.on_state(state(100, flags=int(protocol.Flags.FAILSAFE)), now_mono=t0 + 2.7)
+    assert fleet.get("fishA", now_mono=t0 + 2.7).link == LinkState.FAILSAFE
+    fleet.on_state(state(101, flags=int(protocol.Flags.LINK_LOST)), now_mono=t0 + 2.72)
+    assert fleet.get("fishA", now_mono=t0 + 2.72).link == LinkState.LINK_LOST
+    fleet.on_state(state(0), now_mono=t0 + 3.0)  # a restarted vehicle (big step back) counts anew
+    assert fleet.get("fishA", now_mono=t0 + 3.0).received == 101
+    fleet.set_present("fishA", False)
+    assert fleet.get("fishA", now_mono=t0 + 3.0).link == LinkState.GONE
+    rec = OwnerRecord(vid="fishA", nonce="00000000000000aa", source="mavlink", host="bridge-pc", pid=7, since_ms=1)
+    fleet.on_owner(rec.key, True)
+    fleet.on_owner(OwnerRecord(**{**rec.__dict__, "nonce": "00000000000000bb", "host": "other"}).key, True)
+    info = fleet.get("fishA")
+    assert info.duplicate and info.host == "bridge-pc" and len(info.owners) == 2
+    assert changes == [1, 2, 3, 4]  # appeared, gone, two owners: membership changes only, each once
