@@ -24,6 +24,8 @@ from types import FrameType
 
 import zenoh
 
+from groundstation.bus import is_loopback
+
 log = logging.getLogger(__name__)
 
 DEFAULT_LISTEN = "tcp/127.0.0.1:7447"
@@ -124,6 +126,10 @@ def run_router(
         acl = f", access control from {opts.acl_file}" if opts.acl_file else ""
         say(f"boxfish router {session.info.zid()} listening on {', '.join(opts.listen)}"
             + (f", connecting to {', '.join(opts.connect)}" if opts.connect else "") + acl)
+        exposed = [ep for ep in opts.listen if not is_loopback(ep)]
+        if exposed and opts.acl_file is None:
+            say(f"note: {', '.join(exposed)} is reachable from the network and any host there may command "
+                "the vehicles; see --acl and docs/access-control.md")
         while not stop.wait(0.5):
             pass
     finally:
