@@ -241,6 +241,7 @@ def exp_yaw_try(target_deg: float, duration: float, params: dict[str, float]) ->
     metrics = {"target_deg": target_deg, "final_error_deg": float(np.mean(err[-25:])),
                "within_5deg_after_s": reach,
                "max_abs_roll_deg": math.degrees(float(np.max(np.abs(res.array("true_roll"))))),
+               "max_abs_pitch_deg": math.degrees(float(np.max(np.abs(res.array("true_pitch"))))),
                "roll_sat_deg": math.degrees(veh.get_param("ROLL_SAT"))}
     return {"cols": _cols(res, ROLL_COLS), "metrics": metrics}
 
@@ -471,7 +472,7 @@ def summary_table(s: dict[str, Any]) -> list[tuple[str, str, str, str]]:
         ("estimator convergence (s)", "within \"the first half second\"", _fmt(s["estimator_convergence_s"]),
          f"cold start, fish held at roll {COLD_START_ATTITUDE_DEG[0]:g} / "
          f"pitch {COLD_START_ATTITUDE_DEG[1]:g} "
-         f"deg, |error| < {CONVERGENCE_TOL_DEG:g} deg; "
+         f"deg, error < {CONVERGENCE_TOL_DEG:g} deg; "
          f"with the start-up calibration {_fmt(s['estimator_convergence_calibrated_s'], unit=' s')}"),
     ]
     for key, m in s["roll_step"].items():
@@ -511,7 +512,7 @@ def summary_markdown(s: dict[str, Any]) -> str:
              + ", ".join(f"[Fig. {v['paper_figure']}]({v['file']})" for v in s["figures"].values()), "",
              "| quantity | paper | ours | note |", "|---|---|---|---|"]
     for row in summary_table(s):
-        lines.append("| " + " | ".join(c.replace("|", "/") for c in row) + " |")
+        lines.append("| " + " | ".join(c.replace("|", "\\|") for c in row) + " |")
     lines += ["", "## How the experiments were run", ""]
     doc = __doc__ or ""
     marker = "Choices where the paper is vague (also written into summary.md):"

@@ -73,7 +73,7 @@ def test_summary_holds_every_figure_named_in_the_issue(report) -> None:
     assert "| quantity | paper | ours | note |" in md
     assert len(s["table"]) >= 12 and all(len(row) == 4 for row in s["table"])
     for row in s["table"]:
-        assert "| " + " | ".join(c.replace("|", "/") for c in row) + " |" in md
+        assert "| " + " | ".join(c.replace("|", "\\|") for c in row) + " |" in md
 
 
 def test_the_pipeline_reproduces_what_the_paper_claims(report) -> None:
