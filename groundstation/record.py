@@ -289,6 +289,7 @@ class Recorder:
         self._wake = threading.Event()
         self._stopping = threading.Event()
         self._lock = threading.Lock()
+        self._count_lock = threading.Lock()
         self._closed = False
         self.stats = RecorderStats()
         self.path.parent.mkdir(parents=True, exist_ok=True)
@@ -309,11 +310,12 @@ class Recorder:
     # zenoh callback thread: stamp, copy, go
     def _on_sample(self, key: str, payload: bytes) -> None:
         t = time.time_ns()
-        if len(self._queue) >= self._max_queue:
-            self.stats.dropped += 1
-            return
-        self.stats.received += 1
-        self._queue.append((t, key, payload))
+        with self._count_lock:  # zenoh may call back from several threads (several links)
+            if len(self._queue) >= self._max_queue:
+                self.stats.dropped += 1
+                return
+            self.stats.received += 1
+            self._queue.append((t, key, payload))
         self._wake.set()
 
     def _channel_for(self, topic: str, st: _Stored) -> int:
@@ -345,19 +347,22 @@ class Recorder:
         self.stats.written += 1
         self.stats.by_topic[topic] = n + 1
 
-    def _write_loop(self) -> None:
+    def _drain(self) -> None:
         q = self._queue
+        while q:
+            t, topic, payload = q.popleft()
+            try:
+                self._write_one(t, topic, payload)
+            except Exception:
+                self.stats.errors += 1
+                log.exception("recorder: could not write a sample on %s", topic)
+
+    def _write_loop(self) -> None:
         while True:
             self._wake.wait(0.1)
             self._wake.clear()
-            while q:
-                t, topic, payload = q.popleft()
-                try:
-                    self._write_one(t, topic, payload)
-                except Exception:
-                    self.stats.errors += 1
-                    log.exception("recorder: could not write a sample on %s", topic)
-            if self._stopping.is_set() and not q:
+            self._drain()
+            if self._stopping.is_set() and not self._queue:
                 return
 
     @property
@@ -379,6 +384,7 @@ class Recorder:
         self._stopping.set()
         self._wake.set()
         self._thread.join()
+        self._drain()  # a callback that was already running when the subscriber went away
         self._writer.finish()
         self._file.close()
         log.info("recorded %d samples on %d channels to %s (%d dropped)", self.stats.written,
