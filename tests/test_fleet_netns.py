@@ -240,7 +240,9 @@ class Fleet:
         self.tmp = tmp
         self.router: Proc | None = None
         self.sims: dict[str, Proc] = {}
-        self.router_argv = [PY, "-m", "groundstation.cli", "router", "--acl", str(ROOT / "examples" / "acl.json5")]
+        # `boxfish router` without the rest of the CLI's imports (tests/test_router.py runs the CLI itself):
+        # the restart below is timed, and on a loaded machine those imports take seconds
+        self.router_argv = [PY, "-m", "groundstation.router", "--acl", str(ROOT / "examples" / "acl.json5")]
         for h in topo.hosts.values():
             self.router_argv += ["--listen", f"tcp/{h.hub_addr}:{PORT}"]
 
