@@ -29,7 +29,9 @@ CAUDAL_X, CAUDAL_C = 69, 70  # C = 0.5 rho S a
 TANK_L, TANK_W, TANK_D, TANK_K, TANK_C, HULL_R = 71, 72, 73, 74, 75, 76
 DAMPING_ON, FINS_ON, CONTACT_ON, AVERAGED = 77, 78, 79, 80
 KEEL_X, KEEL_C = 81, 82  # carapace trimming surface, C = 0.5 rho S a
-N_PARAMS = 83
+BALLAST_W, BALLAST_X = 83, 84  # trim ballast weight m_b g (N) and its body x position (m)
+HOLDER_ON, HOLDER_X, HOLDER_Y, HOLDER_Z = 85, 86, 87, 88  # 2-DoF holder of Fig. 6 and its anchor
+N_PARAMS = 89
 
 N_STATE = 13
 
@@ -99,9 +101,10 @@ def derivative(x, phase, u, P, ext, out):  # noqa: ANN001 - numba kernel, arrays
     t1 = wnet * r21 + ext[1] - c1
     t2 = wnet * r22 + ext[2] - c2
     bz = P[ZB] * P[RHOVG]
+    bw = P[BALLAST_W] * P[BALLAST_X]  # trim ballast weight at (x_b, 0, 0): (x_b, 0, 0) x m_b R^T g
     t3 = -bz * r21 + ext[3] - c3
-    t4 = bz * r20 + ext[4] - c4
-    t5 = ext[5] - c5
+    t4 = bz * r20 - bw * r22 + ext[4] - c4
+    t5 = bw * r21 + ext[5] - c5
 
     if P[DAMPING_ON] != 0.0:
         t0 -= (P[DLIN] + P[DQUAD] * abs(vu)) * vu
@@ -157,31 +160,94 @@ def derivative(x, phase, u, P, ext, out):  # noqa: ANN001 - numba kernel, arrays
 
 
 @njit(cache=True)
-def step_n(x, phase, u, n, dt, P, ext, k1, k2, k3, k4, xt):  # noqa: ANN001
-    """Advance x in place by n RK4 steps of dt with u held; returns the new fin phase in [0, 2 pi)."""
+def holder(x, P):  # noqa: ANN001
+    """The 2-DoF holder of Fig. 6: position pinned at the anchor, no translation, pitch held at 0;
+    roll (about the body x axis) and yaw (about the world vertical) stay free.
+
+    Attitude: (phi, psi) kept, theta set to 0. Body rates: p kept, the yaw rate psi_dot = q sin(phi)
+    + r cos(phi) kept, the pitch rate removed (projection onto the holder's two axes).
+    """
+    x[0], x[1], x[2] = P[HOLDER_X], P[HOLDER_Y], P[HOLDER_Z]
+    x[7] = 0.0
+    x[8] = 0.0
+    x[9] = 0.0
+    qw, qx, qy, qz = x[3], x[4], x[5], x[6]
+    phi = math.atan2(2.0 * (qw * qx + qy * qz), 1.0 - 2.0 * (qx * qx + qy * qy))
+    psi = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+    cf, sf = math.cos(0.5 * phi), math.sin(0.5 * phi)
+    cy, sy = math.cos(0.5 * psi), math.sin(0.5 * psi)
+    x[3], x[4], x[5], x[6] = cy * cf, cy * sf, sy * sf, sy * cf  # q_z(psi) (x) q_x(phi)
+    s, c = math.sin(phi), math.cos(phi)
+    psi_dot = x[11] * s + x[12] * c
+    x[11] = psi_dot * s
+    x[12] = psi_dot * c
+
+
+@njit(cache=True)
+def _rk4(x, phase, u, h, P, ext, k1, k2, k3, k4, xt):  # noqa: ANN001
+    """One classical RK4 step of length h in place (fin phase advancing with time, u held)."""
     w = P[FIN_OMEGA]
-    h2 = 0.5 * dt
+    h2 = 0.5 * h
+    derivative(x, phase, u, P, ext, k1)
+    for i in range(N_STATE):
+        xt[i] = x[i] + h2 * k1[i]
+    derivative(xt, phase + w * h2, u, P, ext, k2)
+    for i in range(N_STATE):
+        xt[i] = x[i] + h2 * k2[i]
+    derivative(xt, phase + w * h2, u, P, ext, k3)
+    for i in range(N_STATE):
+        xt[i] = x[i] + h * k3[i]
+    derivative(xt, phase + w * h, u, P, ext, k4)
+    for i in range(N_STATE):
+        x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+
+
+@njit(cache=True)
+def step_n(x, phase, u_cmd, u_lat, n, dt, P, ext, acc, k1, k2, k3, k4, xt):  # noqa: ANN001
+    """Advance x in place by n RK4 steps of dt with the command u_cmd; returns (phase, u_applied).
+
+    acc[0] accumulates the integral of the applied u over time (for interval means of the input).
+
+    Flapping mode: the fins execute u_lat, which takes the value u_cmd at each stroke reversal
+    (sin(omega t) = 0, phase 0 or pi) in (t, t + dt]. A step that contains a reversal is split there
+    into two RK4 sub-steps, so the latch happens exactly at beta = 0 (a phase sitting on a reversal at
+    the start of a step was latched by the step that ended there). Averaged mode: u_applied = u_cmd.
+    """
+    w = P[FIN_OMEGA]
     two_pi = 2.0 * math.pi
+    averaged = P[AVERAGED] != 0.0
     for _ in range(n):
-        derivative(x, phase, u, P, ext, k1)
-        for i in range(N_STATE):
-            xt[i] = x[i] + h2 * k1[i]
-        derivative(xt, phase + w * h2, u, P, ext, k2)
-        for i in range(N_STATE):
-            xt[i] = x[i] + h2 * k2[i]
-        derivative(xt, phase + w * h2, u, P, ext, k3)
-        for i in range(N_STATE):
-            xt[i] = x[i] + dt * k3[i]
-        derivative(xt, phase + w * dt, u, P, ext, k4)
-        for i in range(N_STATE):
-            x[i] += dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+        if averaged or w <= 0.0:
+            u_lat = u_cmd
+            _rk4(x, phase, u_lat, dt, P, ext, k1, k2, k3, k4, xt)
+            acc[0] += u_lat * dt
+            phase += w * dt
+        else:
+            target = math.pi if phase < math.pi else two_pi
+            h1 = (target - phase) / w
+            if h1 <= dt * (1.0 + 1e-9):  # the reversal falls in this step (rounding: at its end)
+                h1 = min(h1, dt)
+                _rk4(x, phase, u_lat, h1, P, ext, k1, k2, k3, k4, xt)
+                acc[0] += u_lat * h1
+                phase = math.pi if target == math.pi else 0.0
+                u_lat = u_cmd
+                h2 = dt - h1
+                if h2 > 1e-12 * dt:
+                    _rk4(x, phase, u_lat, h2, P, ext, k1, k2, k3, k4, xt)
+                    acc[0] += u_lat * h2
+                    phase += w * h2
+            else:
+                _rk4(x, phase, u_lat, dt, P, ext, k1, k2, k3, k4, xt)
+                acc[0] += u_lat * dt
+                phase += w * dt
+        if phase >= two_pi:
+            phase -= two_pi
         nq = math.sqrt(x[3] * x[3] + x[4] * x[4] + x[5] * x[5] + x[6] * x[6])
         for i in range(3, 7):
             x[i] /= nq
-        phase += w * dt
-        if phase >= two_pi:
-            phase -= two_pi
-    return phase
+        if P[HOLDER_ON] != 0.0:
+            holder(x, P)
+    return phase, u_lat
 
 
 def warm_up() -> None:
@@ -192,4 +258,4 @@ def warm_up() -> None:
     for i in range(6):
         P[MINV + 7 * i] = 1.0
     buf = [np.zeros(N_STATE) for _ in range(5)]
-    step_n(x, 0.0, 0.0, 1, 1e-3, P, np.zeros(6), *buf)
+    step_n(x, 0.0, 0.0, 0.0, 1, 1e-3, P, np.zeros(6), np.zeros(1), *buf)

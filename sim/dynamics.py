@@ -14,7 +14,18 @@ Equation of motion (Eq. 3, Fossen form, CG at the body origin):
 - g(eta): net weight (m - rho V) R^T g and the buoyancy torque of the centre of buoyancy at
   (0, 0, -z_b) in body axes, r_B x (-rho V R^T g), which is -rho V g z_b sin(phi) cos(theta) in roll
   (Eq. 4). (Eq. 3 writes x_b x rho V R^T g with x_b pointing from CB to CG; same torque.)
-- tau_fins: pectoral fins, flapping (Eq. 7-8) or finbeat-averaged (Eq. 9), see `sim.fins`.
+  Plus the torque of the trim ballast's weight at r_m = (x_m, 0, 0), r_m x m_b R^T g
+  = m_b g x_m (0, -cos(phi) cos(theta), sin(phi) cos(theta)). The ballast sits under the pectoral
+  fins (x_m = x_cp) and weighs their mean lift L: level, the two cancel; banked by phi, the lift
+  (body-vertical) and the weight (world-vertical) leave the world-frame torque
+  L x_cp (0, -(1 - cos(phi)), sin(phi)): a yaw torque growing with the bank, which turns the fish
+  even on the holder (Fig. 12), and a small nose-down pitch torque. The rigid-body terms keep the
+  CG at the body origin: the ballast (~2 g) moves the true CG 0.2 mm forward and adds 0.5 % to
+  Iyy, Izz, both neglected.
+- tau_fins: pectoral fins, flapping (Eq. 7-8) or finbeat-averaged (Eq. 9), see `sim.fins`. When
+  flapping, the fin driver latches the commanded u at each stroke reversal (sin(omega t) = 0): the
+  integrator splits the RK4 step that contains a reversal there, and `Plant.u_applied` is the
+  latched u the fins execute.
 - tau_caudal: passive caudal fin (yaw weathervane) and carapace trimming surface (pitch), part of
   the hydrodynamic damping (switched with it).
 - tau_contact: soft frictionless tank walls, floor and surface acting on a sphere of radius L/2
@@ -50,6 +61,8 @@ class PlantConstants:
 
     mass: float  # kg, rigid-body mass incl. trim ballast
     rho_v_g: float  # N, buoyancy rho V g
+    ballast_w: float  # N, weight m_b g of the trim ballast
+    ballast_x: float  # m, its body x position (under the pectoral fins)
     g: float
     z_b: float  # m, CG below CB
     inertia: FloatArray  # 3x3 rigid-body inertia tensor (Eq. 2), element [0, 2] = I_xz
@@ -76,11 +89,14 @@ class PlantConstants:
     fins: bool
     contact: bool
     averaged: bool
+    holder: tuple[float, float, float] | None = None  # anchor of the 2-DoF holder (Fig. 6), None: free
 
 
 def build_constants(params: BoxfishParams, fin_mode: str = "flapping", *, damping: bool = True,
-                    fins: bool = True, contact: bool = True) -> PlantConstants:
-    """Assemble M, D_L, D_Q and the fin/caudal/tank constants for the model of Eq. 3."""
+                    fins: bool = True, contact: bool = True,
+                    holder: tuple[float, float, float] | None = None) -> PlantConstants:
+    """Assemble M, D_L, D_Q and the fin/caudal/tank constants for the model of Eq. 3 (holder: the
+    anchor of the 2-DoF holder of Fig. 6, None for free swimming)."""
     if fin_mode not in FIN_MODES:
         raise ValueError(f"fin_mode must be one of {FIN_MODES}, got {fin_mode!r}")
     p = params
@@ -98,6 +114,7 @@ def build_constants(params: BoxfishParams, fin_mode: str = "flapping", *, dampin
     t = p.tank
     return PlantConstants(
         mass=m, rho_v_g=p.rho * p.volume * p.g, g=p.g, z_b=p.z_b,
+        ballast_w=p.ballast_mass * p.g, ballast_x=p.ballast_x,
         inertia=inertia, added_mass=added, mass_matrix=mm, mass_matrix_inv=np.linalg.inv(mm),
         d_lin=d_lin, d_quad=d_quad,
         fin_k=fin_model.fin_force_constant(f, p.rho), aoa=f.aoa, fin_d=f.d, fin_x_cp=f.x_cp,
@@ -107,6 +124,7 @@ def build_constants(params: BoxfishParams, fin_mode: str = "flapping", *, dampin
         tank=(t.length, t.width, t.depth), wall_k=t.wall_stiffness, wall_c=t.wall_damping,
         hull_radius=0.5 * p.length,
         damping=damping, fins=fins, contact=contact, averaged=fin_mode == "averaged",
+        holder=None if holder is None else (float(holder[0]), float(holder[1]), float(holder[2])),
     )
 
 
@@ -126,6 +144,10 @@ def pack_constants(c: PlantConstants) -> FloatArray:
                                                                   c.fin_omega)
     P[fc.CAUDAL_X], P[fc.CAUDAL_C] = c.caudal_x, c.caudal_c
     P[fc.KEEL_X], P[fc.KEEL_C] = c.keel_x, c.keel_c
+    P[fc.BALLAST_W], P[fc.BALLAST_X] = c.ballast_w, c.ballast_x
+    if c.holder is not None:
+        P[fc.HOLDER_ON] = 1.0
+        P[fc.HOLDER_X], P[fc.HOLDER_Y], P[fc.HOLDER_Z] = c.holder
     P[fc.TANK_L], P[fc.TANK_W], P[fc.TANK_D] = c.tank
     P[fc.TANK_K], P[fc.TANK_C], P[fc.HULL_R] = c.wall_k, c.wall_c, c.hull_radius
     P[fc.DAMPING_ON], P[fc.FINS_ON] = float(c.damping), float(c.fins)
@@ -197,12 +219,14 @@ def reference_derivative(x: FloatArray, phase: float, u: float, c: PlantConstant
         np.cross(w, c.mass * v) + np.cross(w, m_v @ v),
         np.cross(w, c.inertia @ w) + np.cross(w, m_w @ w) + np.cross(v, m_v @ v),
     ])
-    # Eq. 3 right-hand side: restoring (gravity + buoyancy with CB at (0, 0, -z_b))
+    # Eq. 3 right-hand side: restoring (gravity + buoyancy with CB at (0, 0, -z_b)) and the torque of
+    # the trim ballast's weight at (x_m, 0, 0)
     g_body = rot.T @ np.array([0.0, 0.0, c.g])
     r_b = np.array([0.0, 0.0, -c.z_b])
+    r_m = np.array([c.ballast_x, 0.0, 0.0])
     restoring = np.concatenate([
         (c.mass - c.rho_v_g / c.g) * g_body,
-        np.cross(r_b, -(c.rho_v_g / c.g) * g_body),
+        np.cross(r_b, -(c.rho_v_g / c.g) * g_body) + np.cross(r_m, (c.ballast_w / c.g) * g_body),
     ])
     tau = restoring + ext - coriolis
     nu = x[7:13]
@@ -221,35 +245,98 @@ def reference_derivative(x: FloatArray, phase: float, u: float, c: PlantConstant
     return np.concatenate([pos_dot, q_dot, nu_dot])
 
 
-def reference_step(x: FloatArray, phase: float, u: float, dt: float, c: PlantConstants,
-                   ext: FloatArray) -> tuple[FloatArray, float]:
-    """One classical RK4 step (fin phase advanced with time), quaternion renormalised."""
+def holder_constrain(x: FloatArray, anchor: tuple[float, float, float]) -> FloatArray:
+    """The 2-DoF holder of Fig. 6 (readable copy of sim._fastcore.holder): position pinned, no
+    translation, pitch held at 0, roll about the body x axis and yaw about the world vertical free.
+
+    Applied after every time step: (phi, psi) kept and theta = 0; of the body rates, p and the yaw rate
+    psi_dot = q sin(phi) + r cos(phi) are kept (orthogonal projection onto the two holder axes, which
+    are perpendicular at theta = 0) and the pitch rate is removed.
+    """
+    x = x.copy()
+    x[0:3] = anchor
+    x[7:10] = 0.0
+    roll, _, yaw = quat_to_euler(*(float(v) for v in x[3:7]))
+    cf, sf = math.cos(0.5 * roll), math.sin(0.5 * roll)
+    cy, sy = math.cos(0.5 * yaw), math.sin(0.5 * yaw)
+    x[3:7] = (cy * cf, cy * sf, sy * sf, sy * cf)  # q_z(psi) (x) q_x(phi)
+    s, c = math.sin(roll), math.cos(roll)
+    psi_dot = x[11] * s + x[12] * c
+    x[11:13] = (psi_dot * s, psi_dot * c)
+    return x
+
+
+def _reference_rk4(x: FloatArray, phase: float, u: float, h: float, c: PlantConstants,
+                   ext: FloatArray) -> FloatArray:
+    """One classical RK4 step of length h (fin phase advancing with time, u held)."""
     w = c.fin_omega
     k1 = reference_derivative(x, phase, u, c, ext)
-    k2 = reference_derivative(x + 0.5 * dt * k1, phase + 0.5 * w * dt, u, c, ext)
-    k3 = reference_derivative(x + 0.5 * dt * k2, phase + 0.5 * w * dt, u, c, ext)
-    k4 = reference_derivative(x + dt * k3, phase + w * dt, u, c, ext)
-    xn = x + dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-    xn[3:7] /= np.linalg.norm(xn[3:7])
-    phase += w * dt
-    if phase >= 2.0 * math.pi:
-        phase -= 2.0 * math.pi
-    return xn, phase
+    k2 = reference_derivative(x + 0.5 * h * k1, phase + 0.5 * w * h, u, c, ext)
+    k3 = reference_derivative(x + 0.5 * h * k2, phase + 0.5 * w * h, u, c, ext)
+    k4 = reference_derivative(x + h * k3, phase + w * h, u, c, ext)
+    return x + h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+
+
+def reference_step(x: FloatArray, phase: float, u_cmd: float, u_applied: float, dt: float,
+                   c: PlantConstants, ext: FloatArray) -> tuple[FloatArray, float, float, float]:
+    """One time step dt; returns (state, phase, u_applied, integral of the applied u over the step).
+    Quaternion renormalised.
+
+    Flapping: the fins take the command u_cmd at a stroke reversal (phase 0 or pi, where Eq. 8 has
+    beta = 0) in (t, t + dt], so a step containing one is split there into two RK4 sub-steps.
+    Averaged: no latch.
+    """
+    w = c.fin_omega
+    two_pi = 2.0 * math.pi
+    if c.averaged or w <= 0.0:
+        u_applied = u_cmd
+        x = _reference_rk4(x, phase, u_applied, dt, c, ext)
+        u_int = u_applied * dt
+        phase += w * dt
+    else:
+        target = math.pi if phase < math.pi else two_pi
+        h1 = (target - phase) / w
+        if h1 <= dt * (1.0 + 1e-9):  # the reversal falls in this step (rounding: at its end)
+            h1 = min(h1, dt)
+            x = _reference_rk4(x, phase, u_applied, h1, c, ext)
+            u_int = u_applied * h1
+            phase = math.pi if target == math.pi else 0.0
+            u_applied = u_cmd
+            h2 = dt - h1
+            if h2 > 1e-12 * dt:
+                x = _reference_rk4(x, phase, u_applied, h2, c, ext)
+                u_int += u_applied * h2
+                phase += w * h2
+        else:
+            x = _reference_rk4(x, phase, u_applied, dt, c, ext)
+            u_int = u_applied * dt
+            phase += w * dt
+    if phase >= two_pi:
+        phase -= two_pi
+    x = x.copy()
+    x[3:7] /= np.linalg.norm(x[3:7])
+    if c.holder is not None:
+        x = holder_constrain(x, c.holder)
+    return x, phase, u_applied, u_int
 
 
 class Plant:
     """The simulated boxfish: state, fixed-step integration and the readouts other modules use.
 
-    step(u, n) advances n steps of dt with u held (clipped to [-0.5, 0.5]). The compiled core runs
+    step(u, n) advances n steps of dt with the command u (clipped to [-0.5, 0.5]); in flapping mode
+    the fins take it up at their next stroke reversal (`u_applied`). The compiled core runs
     by default; backend="reference" runs the readable numpy model (slow, for cross-checks).
     damping / fins / contact switch those model terms off (tests: energy conservation etc.).
+    holder=(x, y, z) mounts the fish on the 2-DoF holder of Fig. 6 (roll and yaw free, no
+    translation, pitch held), enforced after every time step; set_holder(None) frees it.
     """
 
     def __init__(self, params: BoxfishParams, fin_mode: str = "flapping", dt: float = 1e-3,
                  position: npt.ArrayLike = (1.0, 0.5, 0.3),
                  attitude_wxyz: npt.ArrayLike = (1.0, 0.0, 0.0, 0.0), seed: int | None = None, *,
                  backend: Literal["numba", "reference"] = "numba", damping: bool = True,
-                 fins: bool = True, contact: bool = True) -> None:
+                 fins: bool = True, contact: bool = True,
+                 holder: npt.ArrayLike | None = None) -> None:
         if backend not in BACKENDS:
             raise ValueError(f"backend must be one of {BACKENDS}")
         if fin_mode not in FIN_MODES:
@@ -259,24 +346,53 @@ class Plant:
         self.backend = backend
         self.rng = np.random.default_rng(seed)  # reserved for stochastic disturbances; plant is deterministic
         self._switches = {"damping": damping, "fins": fins, "contact": contact}
+        self._holder: tuple[float, float, float] | None = None
         self.external_wrench = np.zeros(6)
         self.t = 0.0
-        self.u = 0.0
+        self.u = 0.0  # last command
+        self.u_applied = 0.0  # what the fins execute: u latched at the last stroke reversal (Eq. 8)
         self._phase = 0.0
+        self._at_start = True  # phase 0 at t = 0 is a reversal: the first command is latched at once
+        self._u_int = np.zeros(1)  # integral of u_applied over time since creation
         self._x = np.zeros(fc.N_STATE)
         self._buf = [np.zeros(fc.N_STATE) for _ in range(5)]
         self.set_params(params)
         self.set_state(position=position, attitude_wxyz=attitude_wxyz, velocity_body=(0.0, 0.0, 0.0),
                        omega_body=(0.0, 0.0, 0.0))
+        if holder is not None:
+            self.set_holder(holder)
 
     # --- configuration ------------------------------------------------------------------------------
     def set_params(self, params: BoxfishParams) -> None:
         """Swap parameters live (angle of attack, beat frequency, preset); state and fin phase carry on."""
         self.params = params
-        self.constants = build_constants(params, self.fin_mode, **self._switches)
+        self.constants = build_constants(params, self.fin_mode, **self._switches, holder=self._holder)
         self._P = pack_constants(self.constants)
 
+    def set_holder(self, anchor: npt.ArrayLike | None) -> None:
+        """Mount on the 2-DoF holder of Fig. 6 at `anchor` (world, m), or free the fish (None).
+
+        Mounting puts the fish at the anchor at once, at rest in translation, pitch 0.
+        """
+        if anchor is None:
+            self._holder = None
+        else:
+            a = np.asarray(anchor, dtype=float).reshape(3)
+            if not np.all(np.isfinite(a)):
+                raise ValueError("holder anchor must be finite")
+            self._holder = (float(a[0]), float(a[1]), float(a[2]))
+        self.set_params(self.params)
+        if self._holder is not None:
+            self._x[:] = holder_constrain(self._x, self._holder)
+
+    @property
+    def holder(self) -> tuple[float, float, float] | None:
+        """Anchor of the 2-DoF holder, None when swimming freely."""
+        return self._holder
+
     def set_fin_mode(self, fin_mode: str) -> None:
+        if fin_mode not in FIN_MODES:
+            raise ValueError(f"fin_mode must be one of {FIN_MODES}, got {fin_mode!r}")
         self.fin_mode = fin_mode
         self.set_params(self.params)
 
@@ -295,20 +411,33 @@ class Plant:
 
     # --- integration --------------------------------------------------------------------------------
     def step(self, u: float, n: int = 1) -> None:
-        """n RK4 steps of dt with the control u (clipped to [-0.5, 0.5]) held constant."""
+        """n steps of dt with the command u (clipped to [-0.5, 0.5]) held; the fins latch it at their
+        next stroke reversal when flapping, at once when averaged."""
         u = min(0.5, max(-0.5, float(u)))
         self.u = u
+        if self._at_start or self.fin_mode == "averaged":
+            self.u_applied = u
+            self._at_start = self.fin_mode != "averaged" and int(n) == 0
         ext = np.asarray(self.external_wrench, dtype=float)
         if self.backend == "numba":
             b = self._buf
-            self._phase = fc.step_n(self._x, self._phase, u, int(n), self.dt, self._P, ext,
-                                    b[0], b[1], b[2], b[3], b[4])
+            self._phase, self.u_applied = fc.step_n(self._x, self._phase, u, self.u_applied, int(n),
+                                                    self.dt, self._P, ext, self._u_int,
+                                                    b[0], b[1], b[2], b[3], b[4])
         else:
             for _ in range(int(n)):
-                self._x, self._phase = reference_step(self._x, self._phase, u, self.dt, self.constants, ext)
+                self._x, self._phase, self.u_applied, du = reference_step(
+                    self._x, self._phase, u, self.u_applied, self.dt, self.constants, ext)
+                self._u_int[0] += du
         self.t += n * self.dt
 
     # --- readouts -----------------------------------------------------------------------------------
+    @property
+    def u_applied_integral(self) -> float:
+        """Integral of the applied u over time since creation (u s): differences over a control
+        period give the mean input the fins really delivered over it (the sysid input)."""
+        return float(self._u_int[0])
+
     @property
     def state(self) -> FloatArray:
         """Copy of the 13-state (position, quaternion wxyz, body velocity, body rates)."""
@@ -343,8 +472,8 @@ class Plant:
 
     @property
     def fin_angles(self) -> tuple[float, float]:
-        """(beta_l, beta_r) in rad at the current time (Eq. 8) for the last commanded u."""
-        return fin_model.fin_angles(self._phase, self.u, self.params.fins.amplitude)
+        """(beta_l, beta_r) in rad at the current time (Eq. 8) for the u the fins execute."""
+        return fin_model.fin_angles(self._phase, self.u_applied, self.params.fins.amplitude)
 
     @property
     def in_contact(self) -> bool:
@@ -355,13 +484,13 @@ class Plant:
         return bool(np.any(pos < r) or np.any(pos > np.asarray(c.tank) - r))
 
     def derivative(self) -> FloatArray:
-        """dx/dt at the current state and control."""
+        """dx/dt at the current state and the u the fins execute."""
         ext = np.asarray(self.external_wrench, dtype=float)
         if self.backend == "numba":
             out = np.empty(fc.N_STATE)
-            fc.derivative(self._x, self._phase, self.u, self._P, ext, out)
+            fc.derivative(self._x, self._phase, self.u_applied, self._P, ext, out)
             return out
-        return reference_derivative(self._x, self._phase, self.u, self.constants, ext)
+        return reference_derivative(self._x, self._phase, self.u_applied, self.constants, ext)
 
     @property
     def specific_force_body(self) -> FloatArray:
@@ -372,12 +501,16 @@ class Plant:
         return dx[7:10] + np.cross(w, v) - rot.T @ np.array([0.0, 0.0, self.constants.g])
 
     def energy(self) -> float:
-        """Kinetic (rigid body + added mass) plus gravity/buoyancy potential, J (world z down)."""
+        """Kinetic (rigid body + added mass) plus gravity/buoyancy potential, J (world z down).
+
+        The hull's weight acts at the origin, the ballast's at (x_m, 0, 0), buoyancy at the CB.
+        """
         c = self.constants
         nu = self._x[7:13]
         kinetic = 0.5 * nu @ c.mass_matrix @ nu
         rot = rotation_matrix(self._x[3:7])
         z = self._x[2]
         z_cb = z + (rot @ np.array([0.0, 0.0, -c.z_b]))[2]
-        potential = -c.mass * c.g * z + c.rho_v_g * z_cb
+        z_m = z + (rot @ np.array([c.ballast_x, 0.0, 0.0]))[2]
+        potential = -(c.mass * c.g - c.ballast_w) * z - c.ballast_w * z_m + c.rho_v_g * z_cb
         return float(kinetic + potential)

@@ -1,5 +1,6 @@
 """Open-loop runs of the plant: constant-u runs, the angle-of-attack sweep of Fig. 1 and the white-noise
-roll experiment of Fig. 3 (used to calibrate the roll damping split, see params.roll_damping_split).
+roll experiment of Fig. 3 on the 2-DoF holder (used to calibrate the roll damping split, see
+params.roll_damping_split).
 
 Everything returns plain column dicts (name -> 1-D array) so callers can write CSV/JSON or plot.
 """
@@ -13,15 +14,17 @@ from dataclasses import replace
 import numpy as np
 import numpy.typing as npt
 
+from sim import sysid
 from sim.dynamics import Plant
 from sim.fins import roll_authority
-from sim.params import BoxfishParams, TankParams
+from sim.params import BoxfishParams, TankParams, trim_ballast
 
 FloatArray = npt.NDArray[np.float64]
 
-OPEN_LOOP_COLUMNS = ("t", "u", "roll", "pitch", "yaw", "p", "q", "r", "x", "y", "z", "u_body",
+OPEN_LOOP_COLUMNS = ("t", "u", "u_applied", "roll", "pitch", "yaw", "p", "q", "r", "x", "y", "z", "u_body",
                      "beta_l", "beta_r")
-OPEN_LOOP_UNITS = {"t": "s", "u": "1 (amplitude split, Eq. 8)", "roll": "rad", "pitch": "rad",
+OPEN_LOOP_UNITS = {"t": "s", "u": "1 (amplitude split, Eq. 8)",
+                   "u_applied": "1 (u the fins execute, latched at stroke reversals)", "roll": "rad", "pitch": "rad",
                    "yaw": "rad", "p": "rad/s", "q": "rad/s", "r": "rad/s", "x": "m", "y": "m",
                    "z": "m (down)", "u_body": "m/s", "beta_l": "rad", "beta_r": "rad"}
 AOA_COLUMNS = ("aoa_rad", "aoa_deg", "forward_speed_m_s", "roll_authority")
@@ -38,7 +41,9 @@ def run_open_loop(params: BoxfishParams, u: float | Callable[[float], float], du
     """Run the plant from rest with u (constant, or a function of t held over each sample period).
 
     Samples at rate_hz (t = 0 included). Columns: OPEN_LOOP_COLUMNS (angles rad, rates rad/s, world
-    position m with z down, u_body = forward body velocity m/s, fin angles rad).
+    position m with z down, u_body = forward body velocity m/s, fin angles rad). u is the command
+    held from this sample to the next; u_applied the value the fins execute at the sample (flapping:
+    the command latched at the last stroke reversal, Eq. 8).
     """
     steps = max(1, int(round(1.0 / (rate_hz * dt))))
     n = int(round(duration / (steps * dt)))
@@ -47,7 +52,6 @@ def run_open_loop(params: BoxfishParams, u: float | Callable[[float], float], du
     u_of_t = u if callable(u) else (lambda _t, _u=float(u): _u)
     for i in range(n + 1):
         u_i = min(0.5, max(-0.5, float(u_of_t(plant.t))))
-        plant.u = u_i  # fin angles reported for the u applied over the next period
         _sample(plant, out, i, u_i)
         if i < n:
             plant.step(u_i, steps)
@@ -59,7 +63,7 @@ def _sample(plant: Plant, out: dict[str, FloatArray], i: int, u: float) -> None:
     w = plant.omega_body
     pos = plant.position
     bl, br = plant.fin_angles
-    vals = (plant.t, u, roll, pitch, yaw, w[0], w[1], w[2], pos[0], pos[1], pos[2],
+    vals = (plant.t, u, plant.u_applied, roll, pitch, yaw, w[0], w[1], w[2], pos[0], pos[1], pos[2],
             plant.velocity_body[0], bl, br)
     for name, v in zip(OPEN_LOOP_COLUMNS, vals, strict=True):
         out[name][i] = v
@@ -83,20 +87,24 @@ def aoa_sweep(params: BoxfishParams, aoas: npt.ArrayLike | None = None, *, fin_m
               settle: float = 15.0, average: float = 10.0) -> dict[str, FloatArray]:
     """Forward speed and roll authority k_f against fin angle of attack (Fig. 1-2), beat 3 Hz, pi/4.
 
-    Only the angle of attack changes (C_L stays that of the nominal fin); the trim ballast follows the
-    mean lift of each setting, as if the fish were re-trimmed for each run.
+    Only the angle of attack changes (C_L stays that of the nominal fin). The trim ballast is re-sized
+    for each setting (`trim_ballast`), as if the fish were re-trimmed before each run of Fig. 1: so the
+    speed measures thrust against drag, not a climb or a dive.
     """
     a = np.linspace(0.0, math.pi / 2, 10) if aoas is None else np.asarray(aoas, dtype=float)
     speed = np.empty(a.size)
     k_f = np.empty(a.size)
     for i, aoa in enumerate(a):
-        p = replace(params, fins=replace(params.fins, aoa=float(aoa)))
+        p = trim_ballast(replace(params, fins=replace(params.fins, aoa=float(aoa))))
         speed[i] = steady_forward_speed(p, fin_mode=fin_mode, settle=settle, average=average)
         k_f[i] = roll_authority(p.fins, p.rho)
     return {"aoa_rad": a, "aoa_deg": np.degrees(a), "forward_speed_m_s": speed, "roll_authority": k_f}
 
 
-# --- white-noise roll identification experiment (Fig. 3) -------------------------------------------
+# --- white-noise roll identification experiment (Fig. 3), on the 2-DoF holder ---------------------
+HOLDER_ANCHOR = (1.0, 0.5, 0.5)  # m, mid-tank (default tank)
+
+
 def white_noise_input(seed: int, duration: float = 60.0, sigma: float = 0.3,
                       control_hz: float = 50.0) -> FloatArray:
     """u ~ N(0, sigma) (sigma read as the standard deviation) clipped to [-0.5, 0.5], one value per
@@ -105,37 +113,41 @@ def white_noise_input(seed: int, duration: float = 60.0, sigma: float = 0.3,
     return np.clip(rng.normal(0.0, sigma, int(round(duration * control_hz))), -0.5, 0.5)
 
 
-def roll_rate_response(params: BoxfishParams, u: FloatArray, *, fin_mode: str = "flapping",
-                       control_hz: float = 50.0, dt: float = 1e-3) -> FloatArray:
-    """True body roll rate p at each control instant (len(u) + 1 samples, from rest) for held u."""
-    steps = int(round(1.0 / (control_hz * dt)))
-    plant = Plant(params, fin_mode=fin_mode, dt=dt)
-    p = np.empty(u.size + 1)
-    p[0] = 0.0
-    for i, u_i in enumerate(u):
-        plant.step(float(u_i), steps)
-        p[i + 1] = plant.omega_body[0]
-    return p
+def holder_roll_record(params: BoxfishParams, u: FloatArray, *, fin_mode: str = "flapping",
+                       control_hz: float = 50.0, dt: float = 1e-3) -> dict[str, FloatArray]:
+    """The plant on the 2-DoF holder (Fig. 6) driven by the commands u, one per control period.
 
-
-def fit_first_order_zoh(u: FloatArray, p: FloatArray, period: float) -> tuple[float, float]:
-    """Least-squares fit of p_dot = -a p + k u (Eq. 6, integrator removed) to sampled data.
-
-    With u held over each period the model is exactly p[i+1] = e^{-a T} p[i] + (k/a)(1 - e^{-a T}) u[i];
-    linear least squares on (p[i], u[i]) -> p[i+1] gives the two coefficients, hence (a, k).
+    Returns len(u) samples: u (command held over [t_n, t_n+1]), u_applied (what the fins execute at
+    t_n: the command latched at the last stroke reversal), u_fins (the mean applied u over
+    [t_n, t_n+1], what the roll really integrates), p (true body roll rate at t_n), roll.
     """
-    x = np.column_stack([p[:-1], u])
-    (phi, gam), *_ = np.linalg.lstsq(x, p[1:], rcond=None)
-    a = -math.log(phi) / period
-    return a, gam * a / (1.0 - phi)
+    steps = int(round(1.0 / (control_hz * dt)))
+    period = steps * dt
+    plant = Plant(params, fin_mode=fin_mode, dt=dt, position=HOLDER_ANCHOR, holder=HOLDER_ANCHOR)
+    n = u.size
+    out = {"u": np.asarray(u, dtype=float).copy(), "u_applied": np.empty(n), "u_fins": np.empty(n),
+           "p": np.empty(n), "roll": np.empty(n)}
+    for i, u_i in enumerate(u):
+        plant.step(float(u_i), 0)  # sets the command (latched at t = 0: a reversal)
+        out["u_applied"][i] = plant.u_applied
+        out["p"][i] = plant.omega_body[0]
+        out["roll"][i] = plant.euler[0]
+        before = plant.u_applied_integral
+        plant.step(float(u_i), steps)
+        out["u_fins"][i] = (plant.u_applied_integral - before) / period
+    return out
 
 
 def identify_roll_plant(params: BoxfishParams, seeds: npt.ArrayLike, *, duration: float = 60.0,
-                        fin_mode: str = "flapping", control_hz: float = 50.0) -> FloatArray:
-    """(a, k) identified from one white-noise experiment per seed: array of shape (len(seeds), 2)."""
+                        fin_mode: str = "flapping", control_hz: float = 50.0,
+                        sigma: float = 0.3) -> FloatArray:
+    """(a, k) identified from one white-noise experiment per seed on the holder, by the flight
+    software's output-error method (sim.sysid.identify, "oe") on the applied input and the true
+    roll rate: array of shape (len(seeds), 2)."""
     rows = []
     for s in np.atleast_1d(seeds):
-        u = white_noise_input(int(s), duration, control_hz=control_hz)
-        p = roll_rate_response(params, u, fin_mode=fin_mode, control_hz=control_hz)
-        rows.append(fit_first_order_zoh(u, p, 1.0 / control_hz))
+        u = white_noise_input(int(s), duration, sigma=sigma, control_hz=control_hz)
+        rec = holder_roll_record(params, u, fin_mode=fin_mode, control_hz=control_hz)
+        res = sysid.identify(rec["u_fins"], rec["p"], control_hz, method="oe")
+        rows.append((res.a, res.k))
     return np.array(rows)

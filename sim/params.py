@@ -55,15 +55,21 @@ class FinParams:
     area: float = 1.35e-3  # m^2, span 0.045 m x chord 0.030 m (DESIGN.md)
     r_cp: float = 0.027  # m, radius of the centre of pressure along the span (0.6 span, DESIGN.md)
     d: float = 0.057  # m, lateral lever of the fin force about the centre of mass (DESIGN.md)
-    x_cp: float = 0.0  # m, fore-aft position of the fin force relative to the CG (at the CG: no pitch)
+    # m, fore-aft position of the fin centre of pressure ahead of the CG. Boxfish pectoral fins sit
+    # just behind the eyes, about a quarter body length ahead of the CG of the 12 cm carapace (Bartol
+    # et al., the paper's [15]-[16]; Fig. 5-6 prototype). With the trim ballast under the fins this
+    # lever is what turns the banked fish (Fig. 12), see BoxfishParams.ballast_x.
+    x_cp: float = 0.03
     amplitude: float = math.pi / 4  # rad, beat amplitude alpha of Eq. 8 (§II: A = pi/4)
     freq_hz: float = 3.0  # Hz, beat frequency (§II, Fig. 1: 3 Hz)
     aoa: float = math.pi / 3  # rad, nominal angle of attack (inside Fig. 2's pi/4..pi/2 range)
     c_lift: float = 0.0  # set by BoxfishParams so that k_f meets Eq. 11 (see derive_c_lift)
     # Caudal fin: a fixed vertical plate behind the CG (weathervane; 3rd appendage of §III). Its
     # moment arm x area must beat the hull's destabilising Munk yaw moment (m22 - m11) u v:
-    # 0.5 rho S a |x| = 0.2 kg > m22 - m11 = 0.143 kg, so straight swimming is directionally stable.
-    caudal_area: float = 2.0e-3  # m^2, 0.05 x 0.04 m fan-shaped tail (boxfish caudal fins are broad)
+    # 0.5 rho S a |x| = 0.4 kg > m22 - m11 = 0.143 kg, so straight swimming is directionally stable.
+    # Its yaw damping (0.5 rho S a |V| x^2) against the carapace's pitch damping sets the pitch of a
+    # banked turn (see BoxfishParams keel_*): the broad tail keeps the neutral fish's turns near level.
+    caudal_area: float = 4.0e-3  # m^2, 0.08 x 0.05 m fan-shaped tail (boxfish caudal fins are broad)
     caudal_x: float = -0.08  # m, centre of pressure 2 cm behind the 6 cm half-length
     caudal_lift_slope: float = 2.5  # 1/rad, low-aspect-ratio plate (~ pi AR / 2 with AR ~ 1.6)
 
@@ -91,7 +97,7 @@ class TankParams:
 
     length: float = 2.0  # m, along world x
     width: float = 1.0  # m, along world y
-    depth: float = 0.6  # m, water depth along world z
+    depth: float = 1.0  # m, water depth along world z
     wall_stiffness: float = 200.0  # N/m, soft contact with walls, floor and surface
     wall_damping: float = 2.0  # N s/m
 
@@ -144,11 +150,23 @@ class BoxfishParams:
     d_quad: tuple[float, float, float, float, float] = (1.65, 3.96, 4.3, 2.0e-4, 2.0e-4)
     # Carapace trimming lift (Bartol et al. [15]-[16]): the keels' vortices give the box a
     # self-correcting pitching moment; modelled as an effective horizontal lifting surface behind the
-    # CG whose moment 0.5 rho S a |x| = 0.1875 kg beats the Munk pitch moment (m33 - m11) u w.
+    # CG whose moment 0.5 rho S a |x| = 0.173 kg beats the Munk pitch moment (m33 - m11) u w = 0.143 kg
+    # (straight swimming is pitch-stable). The keels run the whole carapace, so their effective centre
+    # of pressure sits only 1.5 cm behind the CG: the same moment with little pitch damping
+    # (0.5 rho S a |V| x^2). With z_b = 0 nothing restores pitch, so a banked turn settles where the
+    # pitch torques balance; more keel damping (e.g. x = -0.04 m) noses the neutral fish down to -30 deg
+    # in a 45 deg bank, this one holds it near -12 deg (measured, see the module docstring).
     keel_area: float = 7.2e-3  # m^2, the 0.12 x 0.06 m ventral planform
-    keel_x: float = -0.04  # m, centre of pressure behind the CG
-    keel_lift_slope: float = 2.5  # 1/rad, as the caudal plate
+    keel_x: float = -0.015  # m, centre of pressure behind the CG
+    keel_lift_slope: float = 3.2  # 1/rad, low-aspect-ratio lifting body (~ pi AR / 2 with AR ~ 2)
     z_b: float = 0.0  # m, CG below CB (Eq. 4); 0 = neutral
+    # Trim ballast: hardware, sized once by the presets (trim_ballast) so that its weight balances the
+    # mean lift of the nominal fins; changing the fins live does not change it. It sits under the
+    # pectoral fins (same x as their centre of pressure, at the CG's height so roll stays neutral), so
+    # the level fish has no pitch moment; banked by phi, the body-vertical lift and the world-vertical
+    # weight leave the world-yaw torque m_b g x_b sin(phi) of the banked turn (Fig. 12).
+    ballast_mass: float = 0.0  # kg
+    ballast_x: float = 0.03  # m, body x of the ballast = FinParams.x_cp (design choice, see above)
     fins: FinParams = field(default_factory=FinParams)
     tank: TankParams = field(default_factory=TankParams)
     imu: ImuParams = field(default_factory=ImuParams)
@@ -178,8 +196,8 @@ class BoxfishParams:
 
     @property
     def mass(self) -> float:
-        """Rigid-body mass: displacement plus the trim ballast that balances the mean fin lift."""
-        return self.rho * self.volume + self.mean_fin_lift / self.g
+        """Rigid-body mass: the neutrally buoyant hull (displacement rho V) plus the trim ballast."""
+        return self.rho * self.volume + self.ballast_mass
 
     @property
     def plant_k(self) -> float:
@@ -207,39 +225,62 @@ def derive_c_lift(fins: FinParams, k_f: float, rho: float = RHO_WATER) -> float:
                   * fins.r_cp**2 * fins.amplitude**2 * omega**2)
 
 
-def roll_damping_split() -> tuple[float, float]:
-    """(k_p, k_|p|) of the full nonlinear model, calibrated so that the paper's white-noise
-    identification (u ~ N(0, 0.3), Fig. 3) on the full model returns Eq. 11.
+# Full-model calibration against Eq. 11 (tools/calibrate_roll_damping.py; see roll_damping_split).
+CAL_K_F = 4.62866e-3  # N m per unit u: roll authority k_f of the fish (k_f / J = 21.700)
+CAL_K_P = -4.05963e-4  # N m s/rad: linear roll damping k_p (-k_p / J = 1.9032)
+CAL_K_P_ABS = -1.0e-5  # N m s^2/rad^2: quadratic roll damping k_|p|
 
-    Procedure (tools/calibrate_roll_damping.py reproduces it, ~35 s):
-    1. Fix the quadratic share k_|p| = -2.5e-5 N m s^2 (see below).
-    2. Run the white-noise experiment on the full 6-DOF model (neutral preset, flapping fins, all
-       couplings, tank contact): u ~ N(0, 0.3) (0.3 read as the standard deviation) clipped to
-       [-0.5, 0.5], held over each 20 ms control period, 60 s from rest; true roll rate p at 50 Hz.
-       Seeds 0..255, one record each.
-    3. Fit p_dot = -a p + k u (Eq. 6 with the integrator removed) to each record by linear least
-       squares on its exact zero-order-hold discretisation; average a over the records.
-    4. Secant iteration on k_p until the mean a is 1.923.
-    Result: k_p = -3.874e-4 N m s/rad (the all-linear value would be -4.102e-4); mean identified
-    a = 1.923, k = 21.02; on 256 fresh seeds a = 1.929, k = 21.04. One 60 s record scatters by
-    sigma_a ~ 0.14 (7 %): the flapping torque k_f u (1 + cos 2 omega t) sampled against a 50 Hz input
-    acts as input noise, so a single experiment only pins a to ~ +-7 %.
-    Why k_|p| = -2.5e-5: the face-drag estimate of DESIGN.md (C_d = 1 on the four faces rotating as
-    independent plates) gives -8.3e-5, but with that share the roll after a small step (u = 0.02, 3 s)
-    departs 9.5 % from G(s), while the paper found the linear model good for both the white-noise and
-    the slow-sinusoid validation (Fig. 3). -2.5e-5 (an effective C_d ~ 0.3, reasonable for a box whose
-    rotation mostly drags the keels) keeps that departure at 3.3 % (limit 5 %). The split is not
-    unique: any k_|p| in [-4.3e-5, 0] with its calibrated k_p meets both requirements.
+
+def roll_damping_split() -> tuple[float, float]:
+    """(k_p, k_|p|) of the full nonlinear model; with the roll authority CAL_K_F they are calibrated
+    so that the paper's white-noise identification (u ~ N(0, 0.3), Fig. 3) on the full model
+    returns Eq. 11.
+
+    Procedure (tools/calibrate_roll_damping.py reproduces it, ~90 s):
+    1. Fix the quadratic share k_|p| = -1.0e-5 N m s^2 (see below).
+    2. Run the white-noise experiment on the full 6-DOF model on the 2-DoF holder of Fig. 6 (neutral
+       preset, flapping fins latching u at stroke reversals, all couplings): u ~ N(0, 0.3) (0.3 read
+       as the standard deviation) clipped to [-0.5, 0.5], a new value every 20 ms control period, 60 s
+       from rest. Input: the u the fins applied, averaged over each control period; output: the true
+       roll rate p at 50 Hz. Seeds 0..31, one record each.
+    3. Identify (k, a) of each record with the flight software's output-error method (sim.sysid,
+       "oe", the default of `boxfish sysid`) and average over the records.
+    4. Newton iteration on (k_f, k_p) until the mean identified (k, a) is (21.001, 1.923).
+    Result: k_f = 4.62866e-3 N m (k_f / J = 21.700), k_p = -4.0596e-4 N m s/rad
+    (-k_p / J = 1.903); mean identified k = 21.001, a = 1.923 on the calibration seeds, k = 20.985,
+    a = 1.921 on 32 fresh seeds; one record scatters by sigma_k ~ 0.07 (0.3 %), sigma_a ~ 0.01
+    (0.5 %).
+    Why k_f is not 21.001 J: identifying the averaged model of Eq. 6 from 50 Hz samples of the
+    flapping response (torque k_f u (1 + cos 2 omega t) per half-beat, u latched at the reversals)
+    returns k and a about 3 % below k_f / J and -k_p / J even for an all-linear plant (averaged fins:
+    within 0.3 %). The paper's numbers are what its identification returned, so the fish is the one
+    whose identification returns them. The latch makes one record far more repeatable than u
+    changing mid-stroke did (then sigma_a was 7 %).
+    Why k_|p| = -1.0e-5: the face-drag estimate of DESIGN.md (C_d = 1 on the four faces rotating as
+    independent plates) gives -8.3e-5, but the paper found the linear model good for both the
+    white-noise and the slow-sinusoid validation (Fig. 3); the larger the quadratic share, the
+    smaller the calibrated k_p and the further a small slow step departs from G(s): with -2.5e-5 the
+    roll after u = 0.02 for 3 s departs 7.6 %, with -1.0e-5 (effective C_d ~ 0.1, a box whose
+    rotation mostly drags its keels) departs 3.0 % (limit 5 %).
     """
-    return -3.874e-4, -2.5e-5
+    return CAL_K_P, CAL_K_P_ABS
+
+
+def trim_ballast(p: BoxfishParams) -> BoxfishParams:
+    """The same fish with its trim ballast sized for its current fins: m_b g = mean fin lift at u = 0.
+
+    The presets call it once, at the nominal fins; a ballast is hardware, so live fin changes
+    (FIN_AOA, FIN_FREQ) keep it and the fish then rises or sinks a little.
+    """
+    return replace(p, ballast_mass=p.mean_fin_lift / p.g)
 
 
 def _base(name: str, z_b: float) -> BoxfishParams:
-    j = 1.530e-4 + 6.03e-5
     fins = FinParams()
-    fins = replace(fins, c_lift=derive_c_lift(fins, PAPER_K * j))
+    fins = replace(fins, c_lift=derive_c_lift(fins, CAL_K_F))
     k_p, k_p_abs = roll_damping_split()
-    return BoxfishParams(name=name, z_b=z_b, fins=fins, k_p=k_p, k_p_abs=k_p_abs)
+    return trim_ballast(BoxfishParams(name=name, z_b=z_b, fins=fins, k_p=k_p, k_p_abs=k_p_abs,
+                                      ballast_x=fins.x_cp))
 
 
 def neutral() -> BoxfishParams:
@@ -254,8 +295,10 @@ def bottom_heavy() -> BoxfishParams:
 
 
 def linear_roll(p: BoxfishParams) -> BoxfishParams:
-    """The same fish with the quadratic roll damping removed and k_p set to make Eq. 10 exact."""
-    return replace(p, k_p=-PAPER_A * p.roll_inertia, k_p_abs=0.0)
+    """The fish whose finbeat-averaged roll model is exactly Eq. 10-11: k_f = 21.001 J (C_L), k_p =
+    -1.923 J, no quadratic roll damping (trim ballast re-sized for its lift)."""
+    fins = replace(p.fins, c_lift=derive_c_lift(p.fins, PAPER_K * p.roll_inertia, p.rho))
+    return trim_ballast(replace(p, fins=fins, k_p=-PAPER_A * p.roll_inertia, k_p_abs=0.0))
 
 
 PRESETS = {"neutral": neutral, "bottom_heavy": bottom_heavy}

@@ -1,5 +1,6 @@
-"""The 6-DOF plant (Eq. 1-3): reference vs compiled core, the roll model of Eq. 5-6 and Eq. 11,
-restoring (Eq. 4, Routh argument of §III), energy conservation, the banked turn (Fig. 12), tank."""
+"""The 6-DOF plant (Eq. 1-3): reference vs compiled core, the half-beat latch of the fins (Eq. 8-9),
+the roll model of Eq. 5-6 and Eq. 11, restoring (Eq. 4, Routh argument of §III) and the trim
+ballast, energy conservation, the 2-DoF holder, the banked turn (Fig. 12), tank."""
 
 from __future__ import annotations
 
@@ -10,7 +11,8 @@ import numpy as np
 import pytest
 
 from sim import _fastcore as fc
-from sim.dynamics import Plant, build_constants, pack_constants, reference_derivative
+from sim.dynamics import Plant, build_constants, pack_constants, reference_derivative, rotation_matrix
+from sim.fins import averaged_wrench, fin_angles, mean_lift
 from sim.frames import euler_to_quat
 from sim.openloop import OPEN_WATER, OPEN_WATER_START, identify_roll_plant, run_open_loop
 from sim.params import PAPER_A, PAPER_K, TankParams, bottom_heavy, linear_roll, neutral
@@ -32,7 +34,7 @@ def test_compiled_derivative_matches_reference_at_random_states(mode):
         out = np.empty(fc.N_STATE)
         for i in range(200):
             # every 4th state sits in a wall, the floor or the surface to exercise the contact term
-            pos = (0.03, 0.97, 0.58) if i % 4 == 0 else (1.0, 0.5, 0.3)
+            pos = (0.03, 0.97, 0.98) if i % 4 == 0 else (1.0, 0.5, 0.3)
             x = _random_state(rng, pos)
             phase, u = rng.uniform(0, 2 * math.pi), rng.uniform(-0.5, 0.5)
             ext = rng.normal(0, 1e-3, 6)
@@ -58,6 +60,86 @@ def test_compiled_and_reference_trajectories_agree(mode):
     assert fast.in_contact or ref.in_contact or ref.position[0] < 1.94  # it did move towards the wall
     np.testing.assert_allclose(fast.state, ref.state, rtol=0, atol=1e-9)
     assert fast.fin_phase == pytest.approx(ref.fin_phase, abs=1e-12)
+    assert fast.u_applied == ref.u_applied and fast.u_applied_integral == pytest.approx(ref.u_applied_integral)
+
+
+def test_compiled_and_reference_agree_on_the_holder():
+    plants = [Plant(neutral(), backend=b, holder=(1.0, 0.5, 0.5), attitude_wxyz=euler_to_quat(0.3, 0.2, 0.1))
+              for b in ("reference", "numba")]
+    for k in range(100):
+        for pl in plants:
+            pl.step(0.4 * math.sin(0.1 * k), 5)
+    np.testing.assert_allclose(plants[1].state, plants[0].state, rtol=0, atol=1e-11)
+
+
+# --- fins latch u at stroke reversals (Eq. 8-9) --------------------------------------------------------
+def test_flapping_fins_latch_u_at_stroke_reversals_and_keep_beta_continuous():
+    p = neutral()
+    pl = Plant(p)
+    rng = np.random.default_rng(4)
+    amp, omega = p.fins.amplitude, 2 * math.pi * p.fins.freq_hz
+    prev_beta, prev_u, prev_phase = pl.fin_angles, None, pl.fin_phase
+    latch_phases, worst_jump = [], 0.0
+    for _ in range(3000):  # 3 s, a new command every 1 ms
+        pl.step(rng.uniform(-0.5, 0.5), 1)
+        b = pl.fin_angles
+        worst_jump = max(worst_jump, abs(b[0] - prev_beta[0]), abs(b[1] - prev_beta[1]))
+        if prev_u is not None and pl.u_applied != prev_u:
+            latch_phases.append(prev_phase)  # the step that started here contained the latch
+        prev_beta, prev_u, prev_phase = b, pl.u_applied, pl.fin_phase
+    # one latch per half-beat (every 1/6 s at 3 Hz), each in a step that crosses phase pi or 2 pi
+    assert len(latch_phases) == pytest.approx(3.0 * 2 * p.fins.freq_hz, abs=1)
+    for ph in latch_phases:
+        to_reversal = min(abs(math.pi - ph), abs(2 * math.pi - ph))
+        assert to_reversal <= omega * 1e-3 + 1e-9
+    # beta never jumps: its change per 1 ms step stays below the fastest stroke, amp * omega * dt
+    assert worst_jump <= amp * omega * 1e-3 * 1.0001
+    # while a command that changed mid-stroke (the old model) would have jumped it by up to amp * du
+    assert amp * 0.5 > 10 * worst_jump
+
+
+def test_each_half_beat_delivers_kf_times_the_latched_u():
+    """Eq. 9 per half-beat: the roll torque averages to k_f u_latched over every half-beat."""
+    p = neutral()
+    pl = Plant(p, fins=True, damping=False, contact=False)
+    half = int(round(1000 / (2 * p.fins.freq_hz)))  # ~167 steps
+    rng = np.random.default_rng(5)
+    torques, latched = [], []
+    for _ in range(12 * half):
+        pl.step(rng.uniform(-0.5, 0.5), 1)
+        dx = pl.derivative()
+        torques.append((pl.constants.mass_matrix @ dx[7:])[3])  # body roll torque (rest: no Coriolis)
+        latched.append(pl.u_applied)
+        pl.set_state(velocity_body=(0, 0, 0), omega_body=(0, 0, 0), attitude_wxyz=(1, 0, 0, 0))
+    torques, latched = np.array(torques), np.array(latched)
+    edges = np.nonzero(np.diff(latched) != 0.0)[0] + 1
+    assert len(edges) >= 10
+    for a, b in zip(edges[:-1], edges[1:], strict=True):
+        assert np.ptp(latched[a:b]) == 0.0
+        assert torques[a:b].mean() == pytest.approx(p.k_f * latched[a], rel=0.02, abs=2e-6)
+    # averaged fins: no latch, u is applied at once
+    pl = Plant(p, fin_mode="averaged")
+    pl.step(0.3, 1)
+    assert pl.u_applied == 0.3
+    pl.step(-0.2, 1)
+    assert pl.u_applied == -0.2
+
+
+def test_u_applied_integral_is_the_time_integral_of_the_latched_input():
+    pl = Plant(neutral())
+    rng = np.random.default_rng(6)
+    acc = 0.0
+    for _ in range(2000):
+        u = rng.uniform(-0.5, 0.5)
+        before = pl.u_applied
+        pl.step(u, 1)
+        # within one 1 ms step the value is `before` up to a reversal, then u: bounded by both
+        inc = pl.u_applied_integral - acc
+        lo, hi = sorted((before * 1e-3, pl.u_applied * 1e-3))
+        assert lo - 1e-15 <= inc <= hi + 1e-15
+        acc = pl.u_applied_integral
+    assert acc != 0.0
+    assert fin_angles(math.pi, 0.3, 1.0) == pytest.approx((0.0, 0.0), abs=1e-15)  # latch at beta = 0
 
 
 def test_quaternion_kinematics_preserve_norm_and_plant_keeps_unit_quaternion():
@@ -250,44 +332,129 @@ def test_set_params_live_changes_keep_fin_phase_continuous():
     assert pl.fin_phase == pytest.approx(before + 2 * math.pi * 4.0 * 1e-3)
 
 
-# --- banked turn (Fig. 12) ------------------------------------------------------------------------
-def _steady_turn(roll_deg: float) -> tuple[float, float, bool]:
-    """Hold a roll angle with a PD on the true roll while swimming at nominal thrust, open water.
+# --- trim ballast and the banked-turn torque -------------------------------------------------------
+def test_ballast_is_hardware_live_fin_changes_keep_the_mass():
+    p = neutral()
+    pl = Plant(p)
+    m0 = pl.constants.mass
+    assert m0 == pytest.approx(p.rho * p.volume + mean_lift(0.0, p.fins, p.rho) / p.g, rel=1e-12)
+    for change in ({"aoa": math.pi / 4}, {"freq_hz": 4.0}):
+        pl.set_params(replace(p, fins=replace(p.fins, **change)))
+        assert pl.constants.mass == m0  # the ballast stays; only lift and thrust change
+        lift = mean_lift(0.0, pl.params.fins, p.rho)
+        assert abs(lift - p.ballast_mass * p.g) > 0.05 * lift  # so the fish is no longer trimmed
+    # 4 Hz lifts more than the ballast weighs: the fish rises (world z is down)
+    pl = Plant(replace(p, fins=replace(p.fins, freq_hz=4.0)), fin_mode="averaged", position=(1.0, 0.5, 0.5))
+    pl.step(0.0, 3000)
+    assert pl.position[2] < 0.5 - 0.02
 
-    Returns (mean roll, yaw rate from the unwrapped yaw over the last 10 s of 30 s, touched a wall).
+
+def test_lift_and_ballast_cancel_level_and_leave_a_yaw_torque_when_banked():
+    """Fins' mean lift L at x_cp (body-vertical) and the ballast's weight L at x_cp (world-vertical):
+    level they cancel; banked by phi they leave the world torque L x_cp (0, -(1 - cos phi), sin phi)."""
+    p = neutral()
+    lift = mean_lift(0.0, p.fins, p.rho)
+    x = p.fins.x_cp
+    assert p.ballast_x == x and p.ballast_mass * p.g == pytest.approx(lift, rel=1e-12)
+    for phi_deg in (0.0, 20.0, 45.0, -30.0, 90.0):
+        phi = math.radians(phi_deg)
+        pl = Plant(p, fin_mode="averaged", attitude_wxyz=euler_to_quat(phi, 0.0, 0.0), damping=False)
+        pl.step(0.0, 0)
+        c = pl.constants
+        tau = (c.mass_matrix @ pl.derivative()[7:])[3:] - averaged_wrench(0.0, p.fins, p.rho)[3:]  # ballast
+        rot = rotation_matrix(pl.quaternion)
+        world = rot @ ((c.mass_matrix @ pl.derivative()[7:])[3:])  # total torque (fins + ballast), world
+        np.testing.assert_allclose(world, lift * x * np.array([0.0, -(1 - math.cos(phi)), math.sin(phi)]),
+                                   atol=1e-12)
+        # the ballast alone: (x, 0, 0) x m_b R^T g
+        g_body = rot.T @ np.array([0.0, 0.0, p.g])
+        np.testing.assert_allclose(tau, np.cross([x, 0.0, 0.0], p.ballast_mass * g_body), atol=1e-12)
+
+
+# --- the 2-DoF holder (Fig. 6) -------------------------------------------------------------------------
+def _held_yaw_rate(roll_deg: float, seconds: float = 25.0) -> tuple[float, float, float]:
+    """Hold a roll angle on the holder with a PD on the true roll: (yaw rate over the last 10 s,
+    max |pitch|, max distance from the anchor)."""
+    anchor = (1.0, 0.5, 0.5)
+    pl = Plant(neutral(), holder=anchor)
+    ref = math.radians(roll_deg)
+    t, yaw, pitch, drift = [], [], 0.0, 0.0
+    for _ in range(int(seconds * 50)):
+        pl.step(2.0 * (ref - pl.euler[0]) - 0.3 * pl.omega_body[0], 20)
+        pitch = max(pitch, abs(pl.euler[1]))
+        drift = max(drift, float(np.linalg.norm(pl.position - anchor)), float(np.linalg.norm(pl.velocity_body)))
+        if pl.t > seconds - 10.0:
+            t.append(pl.t)
+            yaw.append(pl.euler[2])
+    return float(np.polyfit(t, np.unwrap(yaw), 1)[0]), pitch, drift
+
+
+def test_on_the_holder_yaw_rate_grows_linearly_with_the_held_roll():
+    """Fig. 12: roll held on the holder, the yaw angle grows linearly at a rate proportional to roll."""
+    angles = np.array([0.0, 10.0, 20.0, 30.0, 45.0, 60.0])
+    res = [_held_yaw_rate(a) for a in angles]
+    rates = np.array([r[0] for r in res])
+    assert max(r[1] for r in res) < 1e-9 and max(r[2] for r in res) < 1e-12  # pinned: no pitch, no motion
+    assert abs(rates[0]) < 1e-6  # level: no yaw (symmetric fins, lift and ballast cancel)
+    assert np.all(np.diff(rates) > 0) and rates[1] > 0.05  # positive roll -> positive yaw rate, growing
+    slope = float(np.sum(rates * angles) / np.sum(angles * angles))  # through the origin
+    resid = rates - slope * angles
+    assert np.max(np.abs(resid[1:])) < 0.15 * rates[-1]  # ~ proportional
+    r_m, _, _ = _held_yaw_rate(-30.0)
+    assert r_m == pytest.approx(-rates[3], rel=0.02)  # the other way round
+
+
+# --- banked turn, free swimming (Fig. 13-15) -----------------------------------------------------------
+def _steady_turn(roll_deg: float, seconds: float = 45.0) -> dict[str, float]:
+    """Swim straight 5 s, roll into the bank over 5 s, hold it (PD on the true roll), open water.
+
+    Returns means over the last 15 s: roll, yaw rate, horizontal speed, radius, pitch (and max |pitch|
+    after the roll-in), sink rate; and whether it touched a wall.
     """
     params = replace(neutral(), tank=OPEN_WATER)
     pl = Plant(params, position=OPEN_WATER_START)
-    ref = math.radians(roll_deg)
-    t, yaw, roll = [], [], []
-    touched = False
-    for _ in range(1500):  # 50 Hz control
-        phi = pl.euler[0]
-        pl.step(2.0 * (ref - phi) - 0.3 * pl.omega_body[0], 20)
+    target = math.radians(roll_deg)
+    t, yaw, roll, pitch, pos = [], [], [], [], []
+    touched, max_pitch = False, 0.0
+    for _ in range(int(seconds * 50)):  # 50 Hz control
+        ref = target * min(1.0, max(0.0, (pl.t - 5.0) / 5.0))
+        pl.step(2.0 * (ref - pl.euler[0]) - 0.3 * pl.omega_body[0], 20)
         touched |= pl.in_contact
-        if pl.t > 20.0:
+        e = pl.euler
+        max_pitch = max(max_pitch, abs(e[1]))
+        if pl.t > seconds - 15.0:
             t.append(pl.t)
-            yaw.append(pl.euler[2])
-            roll.append(pl.euler[0])
-    rate = np.polyfit(t, np.unwrap(yaw), 1)[0]
-    return float(np.mean(roll)), float(rate), touched
+            roll.append(e[0])
+            pitch.append(e[1])
+            yaw.append(e[2])
+            pos.append(pl.position)
+    t_a, pos_a = np.array(t), np.array(pos)
+    rate = float(np.polyfit(t_a, np.unwrap(yaw), 1)[0])
+    speed = float(np.mean(np.hypot(*np.diff(pos_a[:, :2], axis=0).T) / np.diff(t_a)))
+    return {"roll": float(np.mean(roll)), "rate": rate, "speed": speed,
+            "radius": speed / abs(rate) if rate else math.inf, "pitch": float(np.mean(pitch)),
+            "max_pitch": max_pitch, "sink": float(np.polyfit(t_a, pos_a[:, 2], 1)[0]), "touched": touched}
 
 
-def test_banked_turn_yaw_rate_grows_linearly_with_roll():
-    angles = [0.0, 15.0, 30.0, 45.0, 60.0]
-    res = [_steady_turn(a) for a in angles]
-    rolls = np.array([r[0] for r in res])
-    rates = np.array([r[1] for r in res])
-    assert not any(r[2] for r in res)
-    assert abs(rates[0]) < 1e-3 * rates[2]  # no recoil: symmetric fins swim straight (§II)
-    assert np.all(np.diff(rates) > 0) and rates[1] > 0  # yaw rate has the sign of the bank, grows
-    fit = np.polyfit(rolls, rates, 1)
-    r2 = 1.0 - np.sum((rates - np.polyval(fit, rolls)) ** 2) / np.sum((rates - rates.mean()) ** 2)
-    assert r2 > 0.95
-    # banking the other way turns the other way
-    roll_m, rate_m, _ = _steady_turn(-30.0)
-    assert rate_m == pytest.approx(-rates[2], rel=0.02) and roll_m < 0
+def test_banked_turn_is_tight_and_nearly_level():
+    """The neutral fish circles with a small radius (Fig. 15): <= 0.4 m at 45 deg of bank, pitch
+    within +-15 deg in sustained 30-45 deg banks; yaw rate grows with the bank and has its sign."""
+    res = {a: _steady_turn(a) for a in (0.0, 15.0, 30.0, 45.0)}
+    assert not any(r["touched"] for r in res.values())
+    assert abs(res[0.0]["rate"]) < 1e-4 and abs(res[0.0]["pitch"]) < math.radians(1.0)  # straight, level
+    rates = [res[a]["rate"] for a in (15.0, 30.0, 45.0)]
+    assert rates[0] > 0 and np.all(np.diff(rates) > 0)
+    assert res[45.0]["radius"] <= 0.4
+    assert res[30.0]["radius"] <= 0.5
+    for a in (30.0, 45.0):
+        assert abs(res[a]["roll"] - math.radians(a)) < math.radians(3.0)
+        assert res[a]["max_pitch"] <= math.radians(15.0)
+        assert res[a]["sink"] >= 0.0  # banked, the lift no longer balances the ballast: it sinks slowly
+    assert res[45.0]["sink"] < 0.06  # but only a few cm/s
+    left = _steady_turn(-30.0)
+    assert left["rate"] == pytest.approx(-res[30.0]["rate"], rel=0.03)
 
 
 def test_open_water_and_tank_are_distinct():
     assert OPEN_WATER.length > 100 * TankParams().length
+    assert TankParams().depth == 1.0
