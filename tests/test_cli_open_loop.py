@@ -14,7 +14,7 @@ import pytest
 from sim.openloop import OPEN_LOOP_COLUMNS, run_open_loop
 from sim.params import bottom_heavy
 
-EXPECTED_COLUMNS = "t,u,roll,pitch,yaw,p,q,r,x,y,z,u_body,beta_l,beta_r".split(",")
+EXPECTED_COLUMNS = "t,u,u_applied,roll,pitch,yaw,p,q,r,x,y,z,u_body,beta_l,beta_r".split(",")
 
 
 def _boxfish(args, env, timeout=120):
@@ -39,6 +39,7 @@ def test_open_loop_csv_matches_the_in_process_run(tmp_path, subprocess_env):
     col = {n: data[:, i] for i, n in enumerate(header)}
     assert np.all(np.diff(col["t"]) > 0) and col["t"][-1] == pytest.approx(2.0)
     assert np.all(col["u"] == 0.15)
+    assert np.all(col["u_applied"][1:] == 0.15)  # latched at the first stroke reversal (t = 0)
     assert col["p"][50] > 0 and col["roll"][-1] > 0  # u > 0 rolls starboard down
     assert col["x"][-1] > col["x"][0]  # and swims forward
     amp = math.pi / 4

@@ -11,7 +11,7 @@ import pytest
 from sim import fins as F
 from sim.dynamics import Plant
 from sim.openloop import aoa_sweep
-from sim.params import PAPER_K, neutral
+from sim.params import CAL_K_F, PAPER_K, linear_roll, neutral
 
 
 def test_fin_angles_follow_eq8():
@@ -63,10 +63,15 @@ def test_torque_sign_and_no_recoil_at_zero_u():
     assert F.averaged_wrench(0.0, fins)[2] < 0  # and lifts (body -z is up)
 
 
-def test_nominal_roll_authority_is_the_identified_one():
+def test_nominal_roll_authority_is_the_calibrated_one():
+    """k_f (Eq. 9) of the fin model is the full-model calibration (params.CAL_K_F): within a few % of
+    21.001 J, the finbeat-averaged value the paper's identification would return without flapping."""
     p = neutral()
     assert F.roll_authority(p.fins, p.rho) == pytest.approx(p.k_f, rel=1e-12)
-    assert F.roll_authority(p.fins, p.rho) / p.roll_inertia == pytest.approx(PAPER_K, rel=1e-9)
+    assert F.roll_authority(p.fins, p.rho) == pytest.approx(CAL_K_F, rel=1e-9)
+    assert F.roll_authority(p.fins, p.rho) / p.roll_inertia == pytest.approx(PAPER_K, rel=0.05)
+    lin = linear_roll(p)
+    assert F.roll_authority(lin.fins, lin.rho) / lin.roll_inertia == pytest.approx(PAPER_K, rel=1e-9)
     assert F.mean_lift(0.0, p.fins) == pytest.approx(p.mean_fin_lift, rel=1e-12)
     assert p.mass == pytest.approx(p.rho * p.volume + F.mean_lift(0.0, p.fins) / p.g)
 
@@ -93,7 +98,7 @@ def test_forward_speed_falls_and_roll_authority_rises_with_angle_of_attack():
     assert np.all(np.diff(speed) < 0)
     assert np.all(np.diff(k_f) > 0)
     assert 0.03 < speed[4] < 0.15  # ~pi/3 nominal: a few cm/s to 0.1 m/s
-    assert speed[-1] < 1e-3 * speed[0]  # pure lift: no thrust
+    assert speed[-1] < 1e-2 * speed[0]  # pure lift: no thrust (what is left: the lift tilts with pitch)
     assert k_f[0] == 0.0
 
 
