@@ -81,6 +81,8 @@ class Dashboard:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self.frames = 0
+        self._last_drawn: tuple[str | None, int] = (None, -1)
+        self._every: dict[str, int] = {}
         self._build()
 
     @property
@@ -161,16 +163,17 @@ class Dashboard:
     def _run(self) -> None:
         cfg = self.config
         period = 1.0 / cfg.pose_hz
-        plot_every = max(1, round(cfg.pose_hz / cfg.plot_hz))
-        status_every = max(1, round(cfg.pose_hz / cfg.status_hz))
-        follow_every = max(1, round(cfg.pose_hz / 20.0))
-        trail_every = max(1, round(cfg.pose_hz / 5.0))
+
+        def every(hz: float) -> int:
+            return max(1, round(cfg.pose_hz / hz))
+
+        self._every = {"plot": every(cfg.plot_hz), "status": every(cfg.status_hz), "card": every(2.0),
+                       "follow": every(10.0), "trail": every(5.0), "idle_draw": every(2.0)}
         next_t = time.monotonic()
-        last_seq: tuple[str | None, int] = (None, -1)
         tick = 0
         while not self._stop.is_set():
             try:
-                last_seq = self._tick(tick, last_seq, plot_every, status_every, follow_every, trail_every)
+                self._tick(tick)
             except Exception:
                 log.exception("UI tick failed")
             tick += 1
@@ -181,36 +184,45 @@ class Dashboard:
             elif delay > 0:
                 self._stop.wait(delay)
 
-    def _tick(self, tick: int, last_seq: tuple[str | None, int], plot_every: int, status_every: int,
-              follow_every: int, trail_every: int) -> tuple[str | None, int]:
+    def _tick(self, tick: int) -> None:
+        """One UI-loop step: banner/status (always), drawing only while a browser is connected."""
+        ev = self._every
         vid = self.selection.vid
         track = self.fleet.get(vid)
         s = track.latest if track is not None else None
         server = self.server
+        clients = server.get_clients()
+        status_tick = tick % ev["status"] == 0
+        # Nobody looking: keep the scene current at a low rate only (a page that connects starts from
+        # a recent pose and gets full-rate frames from then on); an atomic block wakes viser's loop.
+        draw = bool(clients) or tick % ev["idle_draw"] == 0
+        if not draw and not status_tick:
+            return
         with server.atomic():
-            if s is not None and (vid, s.seq) != last_seq:
-                self.scene.update(pose_of(s, self.tank))
-                last_seq = (vid, s.seq)
-                self.frames += 1
-            if track is not None and tick % plot_every == 0:
-                self.plots.update(track.ring.window(WINDOW_S))
-            if tick % status_every == 0:
+            if status_tick:
                 snap = track.snapshot() if track is not None else None
-                self.link_panel.refresh(snap)
+                self.link_panel.refresh(snap, card=tick % ev["card"] == 0)
                 self.control.refresh(snap)
                 self.sim.refresh(snap)
-            if tick % trail_every == 0:
+            if not draw:
+                return
+            if s is not None and (vid, s.seq) != self._last_drawn:
+                self.scene.update(pose_of(s, self.tank))
+                self._last_drawn = (vid, s.seq)
+                self.frames += 1
+            if track is not None and clients and tick % ev["plot"] == 0:
+                self.plots.update(track.ring.window(WINDOW_S))
+            if tick % ev["trail"] == 0:
                 self.scene.flush_trail()
-        if tick % follow_every == 0:
-            self.scene.follow_clients(server.get_clients())
-        return last_seq
+        if tick % ev["follow"] == 0:
+            self.scene.follow_clients(clients)
 
     def stop(self) -> None:
         self._stop.set()
         if self._thread is not None:
             self._thread.join(timeout=3.0)
+        self.ctx.executor.shutdown(wait=True, cancel_futures=True)  # no GUI writes after the server stops
         self.link.close()
-        self.ctx.executor.shutdown(wait=False, cancel_futures=True)
         try:
             self.server.stop()
         except Exception:

@@ -27,6 +27,8 @@ CAMERA_PRESETS = ("Follow fish", "Tank overview", "Side view")
 GHOST_OFFSET_M = 0.16  # "beside": to the fish's starboard, in the horizontal plane
 TRAIL_SECONDS = 30.0
 TRAIL_SPACING_M = 0.004  # a new trail point once the fish moved this far
+POSITION_EPS_M = 0.0003  # smaller moves are not sent
+FOLLOW_EPS_M = 0.005  # the follow camera re-aims once the fish moved this far
 
 
 def quat_mul(a: Quat, b: Quat) -> Quat:
@@ -88,9 +90,15 @@ class TankScene:
         self._last_pos: tuple[float, float, float] = (self.tank.length / 2, self.tank.width / 2,
                                                       self.tank.depth / 2)
         self._follow: dict[int, bool] = {}
+        self._sent_pos: tuple[float, float, float] = (math.nan, math.nan, math.nan)
+        self._ghost_pos: tuple[float, float, float] = (math.nan, math.nan, math.nan)
         scene = server.scene
         scene.set_up_direction("-z")
         scene.world_axes.visible = False
+        # No shadow maps: viser's default cascaded shadows cost several extra render passes per frame,
+        # which software-rendered browsers (and laptops on battery) feel at 50 Hz; the tank reads fine
+        # without them.
+        scene.configure_default_lights(enabled=True, cast_shadow=False)
         self._build_tank()
         self._build_fish()
         self._trail_handle = scene.add_line_segments(
@@ -167,8 +175,14 @@ class TankScene:
         self.body_axes.visible = visible
 
     def update(self, pose: Pose) -> None:
-        """Move the fish; call from the UI thread inside server.atomic()."""
-        self.fish.position = pose.position
+        """Move the fish; call from the UI thread inside server.atomic().
+
+        Positions that moved less than POSITION_EPS_M are not re-sent (invisible at any zoom the
+        tank allows, and each pose write costs a message to every browser)."""
+        moved = math.dist(pose.position, self._sent_pos) >= POSITION_EPS_M
+        if moved:
+            self.fish.position = pose.position
+            self._sent_pos = pose.position
         self.fish.wxyz = pose.est_quat
         port_q, stbd_q = fin_quats(self._aoa, pose.beta_l, pose.beta_r)
         self.fin_port.wxyz = port_q
@@ -183,7 +197,9 @@ class TankScene:
             if self._ghost_mode == "beside":
                 yaw = yaw_of(pose.est_quat)
                 p = (p[0] - GHOST_OFFSET_M * math.sin(yaw), p[1] + GHOST_OFFSET_M * math.cos(yaw), p[2])
-            self.ghost.position = p
+            if moved or p != self._ghost_pos:
+                self.ghost.position = p
+                self._ghost_pos = p
             self.ghost.wxyz = pose.true_quat
         with self._lock:
             last = self._trail[-1] if self._trail else None
@@ -257,8 +273,8 @@ class TankScene:
                 offset = np.asarray(cam.position) - np.asarray(cam.look_at)
             except AssertionError:  # camera state not reported yet
                 continue
-            if float(np.linalg.norm(np.asarray(cam.look_at) - np.asarray(fish))) < 1e-4:
-                continue
+            if float(np.linalg.norm(np.asarray(cam.look_at) - np.asarray(fish))) < FOLLOW_EPS_M:
+                continue  # the fish hardly moved: leave the camera (and the user's orbit) alone
             if not np.all(np.isfinite(offset)) or float(np.linalg.norm(offset)) < 1e-3:
                 continue
             with client.atomic():

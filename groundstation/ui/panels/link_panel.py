@@ -94,6 +94,7 @@ class LinkPanel:
         self.status = gui.add_html(status_html(None))
         self._last_status = ""
         self._last_banner = ""
+        self._last_state = "ok"
         self._options: tuple[str, ...] = (NO_VEHICLE,)
         self.picker.on_update(lambda _e: self._on_pick())
         ctx.fleet.on_change(self._fleet_changed)
@@ -136,15 +137,17 @@ class LinkPanel:
     def _selection_changed(self, _vid: str | None) -> None:
         self._set_options()
 
-    def refresh(self, link: LinkSnapshot | None) -> str:
-        """UI-loop tick: update the card and the banner (only when their text changed)."""
+    def refresh(self, link: LinkSnapshot | None, card: bool = True) -> str:
+        """UI-loop tick: the banner (and, if `card`, the status card) when their text changed; the card's
+        counters change every tick, so the loop refreshes it at a lower rate than the banner."""
         if link is None and self.ctx.selection.vid is None and self.ctx.fleet.vids():
             self._fleet_changed()
+        state = banner_state(link)
         status = status_html(link)
-        if status != self._last_status:
+        if (card or state != self._last_state) and status != self._last_status:
             self._last_status = status
             self.status.content = status
-        state = banner_state(link)
+        self._last_state = state
         age = link.age_s if link is not None else math.inf
         age = math.floor(age * 2.0) / 2.0 if math.isfinite(age) else age  # re-send twice a second at most
         banner = banner_html(state, link.vid if link is not None else "", age)

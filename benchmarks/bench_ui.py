@@ -1,0 +1,176 @@
+"""Dashboard server CPU with one browser connected, and slider-to-vehicle latency.
+
+Set-up as in the lab: a headless `boxfish sim` (own process, so the simulator's CPU is not counted),
+a `boxfish ui --connect` dashboard at its defaults (pose 50 Hz, 3 uPlot charts at 20 Hz), one
+headless Chromium page. CPU: utime+stime of the dashboard process from /proc/<pid>/stat over
+MEASURE_S, as % of one core. Latency: the page records the wall-clock time of each keydown on the
+roll slider; the benchmark's own zenoh peer records when the resulting Setpoint arrives on
+``cmd/setpoint`` (the vehicle's input) and when the vehicle's State first reports the new roll
+reference (the vehicle applied it). Same machine, same clock.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import signal
+import socket
+import statistics
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+CHROMIUM = "/usr/bin/chromium"
+CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+                 "--disable-background-networking", "--disable-component-update", "--disable-sync",
+                 "--enable-unsafe-swiftshader"]
+MEASURE_S = 10.0
+PRESSES = 15
+URL_RE = re.compile(r"boxfish dashboard: (http://127\.0\.0\.1:\d+)")
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _cpu_s(pid: int) -> float:
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def _cpu_percent(pid: int, seconds: float) -> float:
+    c0, t0 = _cpu_s(pid), time.monotonic()
+    time.sleep(seconds)
+    return 100.0 * (_cpu_s(pid) - c0) / (time.monotonic() - t0)
+
+
+def _spawn(argv: list[str]) -> subprocess.Popen[str]:
+    env = dict(os.environ, PYTHONUNBUFFERED="1",
+               PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    return subprocess.Popen([sys.executable, "-m", "groundstation.cli", *argv], cwd=str(ROOT), env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                            text=True, start_new_session=True)
+
+
+def _stop(proc: subprocess.Popen[str]) -> None:
+    if proc.poll() is None:
+        os.killpg(proc.pid, signal.SIGINT)
+        try:
+            proc.wait(timeout=15)
+        except subprocess.TimeoutExpired:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait(timeout=5)
+
+
+def _wait_line(proc: subprocess.Popen[str], pattern: re.Pattern[str], timeout: float = 120.0) -> re.Match[str]:
+    found: list[re.Match[str]] = []
+    done = threading.Event()
+
+    def read() -> None:
+        assert proc.stdout is not None
+        for line in proc.stdout:
+            m = pattern.search(line)
+            if m and not found:
+                found.append(m)
+                done.set()
+
+    threading.Thread(target=read, daemon=True).start()
+    if not done.wait(timeout):
+        raise RuntimeError(f"no line matching {pattern.pattern!r}")
+    return found[0]
+
+
+def run() -> dict[str, float]:
+    from playwright.sync_api import sync_playwright
+
+    from groundstation import protocol
+    from groundstation.bus import BusConfig, open_session, wait_for
+
+    zenoh_ep = f"tcp/127.0.0.1:{_free_port()}"
+    sim = _spawn(["sim", "--listen", zenoh_ep])
+    ui = None
+    bus = None
+    try:
+        _wait_line(sim, re.compile(r"boxfish sim: vehicle"))
+        ui = _spawn(["ui", "--connect", zenoh_ep, "--port", str(_free_port())])
+        url = _wait_line(ui, URL_RE).group(1)
+        bus = open_session(BusConfig(connect=(zenoh_ep,)))
+        lock = threading.Lock()
+        setpoints: list[tuple[float, float]] = []  # (wall time received, roll_ref)
+        refs: list[tuple[float, float]] = []  # (wall time, State.roll_ref) on changes
+
+        def on_sp(m: protocol.Setpoint, _k: str) -> None:
+            with lock:
+                setpoints.append((time.time(), m.roll_ref))
+
+        def on_state(m: protocol.State, _k: str) -> None:
+            with lock:
+                if not refs or refs[-1][1] != m.roll_ref:
+                    refs.append((time.time(), m.roll_ref))
+
+        bus.subscribe(protocol.setpoint_key("boxfish1"), protocol.Setpoint, on_sp)
+        bus.subscribe(protocol.state_key("boxfish1"), protocol.State, on_state)
+        if not wait_for(lambda: bool(refs), 30.0):
+            raise RuntimeError("no telemetry from the simulator")
+        time.sleep(2.0)
+        idle = _cpu_percent(ui.pid, MEASURE_S / 2)
+
+        with sync_playwright() as p, tempfile.TemporaryDirectory() as profile:
+            ctx = p.chromium.launch_persistent_context(profile, executable_path=CHROMIUM, args=CHROMIUM_ARGS,
+                                                       viewport={"width": 1280, "height": 800})
+            page = ctx.new_page()
+            page.goto(url)
+            page.get_by_text("LINK OK").first.wait_for(timeout=120_000)
+            time.sleep(3.0)  # first replay and shader compiles done
+            busy = _cpu_percent(ui.pid, MEASURE_S)
+
+            ident = page.locator("label", has_text="Roll setpoint [deg]").first.get_attribute("for")
+            thumb = page.locator(f"[id='{ident}'] [role=slider]")
+            page.evaluate("() => { window.__keys = []; document.addEventListener('keydown',"
+                          " () => window.__keys.push(Date.now()), true); }")
+            thumb.focus()
+            to_bus: list[float] = []
+            to_vehicle: list[float] = []
+            for i in range(PRESSES):
+                key = "ArrowRight" if i % 2 == 0 else "ArrowLeft"
+                with lock:
+                    n_sp, n_ref = len(setpoints), len(refs)
+                page.keyboard.press(key)
+                if not wait_for(lambda n=n_sp: len(setpoints) > n, 10.0):
+                    continue
+                wait_for(lambda n=n_ref: len(refs) > n, 5.0)
+                t_key = page.evaluate("() => window.__keys[window.__keys.length - 1]") / 1000.0
+                with lock:
+                    to_bus.append(1000.0 * (setpoints[n_sp][0] - t_key))
+                    if len(refs) > n_ref:
+                        to_vehicle.append(1000.0 * (refs[n_ref][0] - t_key))
+                time.sleep(0.3)
+            ctx.close()
+        if not to_bus:
+            raise RuntimeError("no setpoint reached the bus")
+        q = statistics.quantiles(to_bus, n=10) if len(to_bus) >= 2 else [to_bus[0]] * 9
+        return {
+            "ui_server_cpu_percent": busy,
+            "ui_server_cpu_percent_no_browser": idle,
+            "slider_to_vehicle_ms_p50": statistics.median(to_vehicle) if to_vehicle else float("nan"),
+            "slider_to_bus_ms_p50": statistics.median(to_bus),
+            "slider_to_bus_ms_p90": q[8],
+            "slider_samples": float(len(to_bus)),
+        }
+    finally:
+        if bus is not None:
+            bus.close()
+        if ui is not None:
+            _stop(ui)
+        _stop(sim)
+
+
+if __name__ == "__main__":
+    for k, v in run().items():
+        print(f"{k:40s} {v:.3g}")
