@@ -9,9 +9,9 @@ Choices where the paper is vague (also written into summary.md):
 - Fig. 1: steady forward speed in open water (no walls) after 15 s from rest, averaged over 10 s,
   at 10 angles of attack 0..90 deg (the paper measured it over a 75 cm path).
 - Fig. 2: the roll step to pi/2 on the holder at four angles of attack 45..90 deg.
-- Fig. 3: white noise u ~ N(0, 0.3) (0.3 read as the standard deviation) for 60 s on the holder; the
-  validation sine (0.05 Hz) runs open loop on the holder with amplitude 0.025, so that the roll stays
-  within ~100 deg; its rate is seen through the gyro's 2.44 deg/s quantisation.
+- Fig. 3: white noise u ~ N(0, 0.3) (0.3 read as the standard deviation) for 60 s on the holder, then
+  the validation sine u = 0.1 sin(2 pi 0.05 t) for 40 s (sim.experiments, as `boxfish sysid`); u is
+  what the fins applied (they latch it at each stroke reversal), the rate what the filter measured.
 - Fig. 7 and the "first half second": convergence time = when both roll and pitch errors of the
   complementary filter fall below 2 deg for good, for a fish held still at roll 30 deg / pitch -20 deg
   with the filter started level without its calibration (a cold start). With the start-up calibration
@@ -110,54 +110,25 @@ def exp_aoa(aoa_deg: float, settle: float, average: float) -> dict[str, Any]:
             "k_f": float(out["roll_authority"][0]), "roll_inertia": p.roll_inertia}
 
 
-def holder_sine_run(amp: float, freq: float, duration: float, fs: float) -> dict[str, np.ndarray]:
-    """Open-loop u = amp sin(2 pi f t) held at fs on the 2-DoF holder of Fig. 6: t, u, true p, roll."""
-    from sim.dynamics import Plant
-    from sim.params import neutral
-
-    params = neutral()
-    anchor = (0.5 * params.tank.length, 0.5 * params.tank.width, 0.5 * params.tank.depth)
-    plant = Plant(params, fin_mode="flapping", dt=1e-3, position=anchor)
-    pinned = hasattr(plant, "set_holder")
-    if pinned:
-        plant.set_holder(anchor)
-    steps = int(round(1.0 / (fs * 1e-3)))
-    n = int(round(duration * fs))
-    out = {k: np.empty(n) for k in ("t", "u", "p", "roll")}
-    for i in range(n):
-        t = i / fs
-        u = amp * math.sin(2.0 * math.pi * freq * t)
-        out["t"][i], out["u"][i] = t, u
-        out["p"][i], out["roll"][i] = float(plant.omega_body[0]), plant.euler[0]
-        if pinned:
-            plant.step(u, steps)
-        else:  # older plant without the holder: pin the translation every 5 ms, as sim.vehicle does
-            for _ in range(steps // 5):
-                plant.step(u, 5)
-                plant.set_state(position=anchor, velocity_body=(0.0, 0.0, 0.0))
-    out["roll"] = np.unwrap(out["roll"])
-    return out
-
-
 def exp_sysid(duration: float, validation_s: float, seed: int = 0) -> dict[str, Any]:
-    """Fig. 3: white-noise identification on the vehicle (holder), validated on an open-loop 0.05 Hz sine
-    on the holder seen through the gyro's quantisation."""
-    from sim.scenarios import sysid_experiment
-    from sim.sysid import identify, measure_rate, simulate_rate
+    """Fig. 3: white-noise identification on the holder, validated on the 0.05 Hz sine (sim.experiments:
+    the input is what the fins applied, the rate what the onboard filter measured)."""
+    from sim.experiments import CONTROL_HZ, holder_experiment, sysid_experiment
+    from sim.sysid import identify, simulate_rate, sine_input
 
     u, p, fs = sysid_experiment(duration, seed=seed, sigma=PAPER["sysid_sigma"])
-    amp, freq = 0.025, 0.05
-    val = holder_sine_run(amp, freq, validation_s, fs)
-    uv = val["u"]
-    pv = measure_rate(val["p"], noise_std=math.radians(0.14), seed=seed + 1)
+    amp, freq = 0.1, 0.05
+    val = holder_experiment(sine_input(validation_s, float(CONTROL_HZ), freq=freq, amp=amp), seed=seed + 1)
+    uv, pv = val["u"], val["p_meas"]
     res = identify(u, p, fs, method="oe", validation=(uv, pv))
     model_p = simulate_rate(res.k, res.a, u, fs) + res.offset
     model_pv = simulate_rate(res.k, res.a, uv, fs)
-    model_roll = np.concatenate([[0.0], np.cumsum(model_pv[:-1]) / fs])  # the rate held over each sample
+    roll_v = np.unwrap(val["roll"])
+    model_roll = roll_v[0] + np.concatenate([[0.0], np.cumsum(model_pv[:-1]) / fs])  # rate held per sample
     return {"k": res.k, "a": res.a, "fit_percent": res.fit_percent, "fit_on": res.fit_on,
             "fit_estimation_percent": res.fit_estimation_percent, "offset": res.offset, "fs": fs,
-            "n_samples": res.n_samples, "u": u, "p": p, "model_p": model_p, "t_v": val["t"], "u_v": uv,
-            "p_v": pv, "model_p_v": model_pv, "roll_v": val["roll"], "model_roll_v": model_roll,
+            "n_samples": res.n_samples, "u": u, "p": p, "model_p": model_p, "t_v": val["t"] - val["t"][0],
+            "u_v": uv, "p_v": pv, "model_p_v": model_pv, "roll_v": roll_v, "model_roll_v": model_roll,
             "sine_amp": amp, "sine_freq": freq, "duration_s": duration}
 
 

@@ -32,6 +32,7 @@ C = {"ref": "0.45", "true": "#2ca02c", "est": "black", "pd": "#1f77b4", "ff": "#
      "meas": "#1f77b4", "gyro": "#9467bd", "accel": "#8c564b", "neutral": "#1f77b4",
      "bottom_heavy": "#d62728", "cal": "0.92"}
 CALIBRATION_S = 1.0
+POSES_S = 45.0  # Fig. 15: heading arrows over the first 45 s
 
 
 def _series(n: int) -> list[Any]:
@@ -133,7 +134,7 @@ def fig03(results: dict[str, Any], summary: dict[str, Any], path: Path) -> Path:
     ax.legend(loc="upper right", ncol=2)
     txt = (f"identified G(s) = {s['k']:.3f} / (s (s + {s['a']:.3f}))   paper: 21.001 / (s (s + 1.923))\n"
            f"fit {s['fit_percent']:.1f} % on the {s['fit_on']} record")
-    axes[0].text(0.01, 0.04, txt, transform=axes[0].transAxes, fontsize=8, va="bottom",
+    axes[1].text(0.01, 0.04, txt, transform=axes[1].transAxes, fontsize=8, va="bottom",
                  bbox={"boxstyle": "round", "fc": "white", "ec": "0.7"})
     _title(fig, 3, "model validation of the identified roll plant")
     return _save(fig, path)
@@ -286,7 +287,8 @@ def fig12(results: dict[str, Any], summary: dict[str, Any], path: Path, rolls: t
 
 
 def fig13(results: dict[str, Any], summary: dict[str, Any], path: Path, targets: tuple[int, ...]) -> Path:
-    fig, (ay, ar) = plt.subplots(2, 1, figsize=(7.5, 6.0), sharex=True, layout="constrained")
+    fig, (ay, ar, ap) = plt.subplots(3, 1, figsize=(7.5, 7.4), sharex=True, layout="constrained",
+                                     height_ratios=(1.0, 1.0, 0.6))
     sat = None
     for col, tgt in zip(_series(len(targets)), targets, strict=True):
         r = results[f"yaw_{tgt}"]
@@ -296,16 +298,19 @@ def fig13(results: dict[str, Any], summary: dict[str, Any], path: Path, targets:
                 f"(final error {m['final_error_deg']:.1f}°)")
         ay.axhline(float(tgt), color=col, ls="--", lw=0.9)
         ar.plot(c["t"], _deg(np.unwrap(c["true_roll"])), color=col)
+        ap.plot(c["t"], _deg(c["true_pitch"]), color=col)
     if sat is not None:
         for s in (sat, -sat):
             ar.axhline(s, color=C["ref"], ls=":", lw=1)
         ar.text(0.01, 0.93, f"roll saturation ±{sat:.0f}°", transform=ar.transAxes, fontsize=8,
                 color=C["ref"])
-    for ax in (ay, ar):
+    for ax in (ay, ar, ap):
         _shade_calibration(ax)
     ay.set_ylabel("yaw ψ (deg)")
     ar.set_ylabel("roll φ (deg)")
-    ar.set_xlabel("t (s)")
+    ap.set_ylabel("pitch θ (deg)")
+    ap.set_title("pitch (not in the paper's figure: near ±90° the Euler roll and yaw jump)", fontsize=8)
+    ap.set_xlabel("t (s)")
     _legend_below(fig, [ay], ncol=2)
     _title(fig, 13, "yaw control through roll: four tries, free swimming")
     return _save(fig, path)
@@ -347,9 +352,10 @@ def fig15(results: dict[str, Any], summary: dict[str, Any], path: Path) -> Path:
     cb.set_label("t (s)")
     every = max(1, int(round(3.0 / float(np.median(np.diff(c["t"]))))))  # a frame every 3 s, as Fig. 15
     idx = np.arange(0, len(c["t"]), every)
+    idx = idx[c["t"][idx] <= POSES_S]  # the first loops only: 240 s of arrows would hide the path
     yaw = c["true_yaw"][idx]
     ax.quiver(c["x"][idx], c["y"][idx], np.cos(yaw), np.sin(yaw), color="k", scale=60, width=0.0035,
-              headwidth=3.5, zorder=3, label="pose every 3 s")
+              headwidth=3.5, zorder=3, label=f"heading every 3 s (first {POSES_S:.0f} s)")
     ax.plot(c["x"][0], c["y"][0], "o", color=C["ff"], ms=7, zorder=4, label="start")
     ax.set_xlim(-0.05, length + 0.05)
     ax.set_ylim(width + 0.05, -0.05)  # top view: world y (starboard) points down the page, z into it
