@@ -97,7 +97,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:  # type: ignore[ty
     p = subparsers.add_parser(
         "run", help="run a simulator scenario as fast as possible and write CSV/JSON",
         description="open-loop: constant u from rest, columns " + ",".join(OPEN_LOOP_UNITS)
-        + ". aoa-sweep: columns " + ",".join(AOA_COLUMNS) + " (Fig. 1). Angles in rad.")
+        + " (u_applied: the u the fins execute, latched at stroke reversals). aoa-sweep: columns "
+        + ",".join(AOA_COLUMNS) + " (Fig. 1; the trim ballast re-sized for each angle). Angles in rad.")
     p.add_argument("scenario", choices=sorted(SCENARIOS), metavar="SCENARIO",
                    help="one of: " + ", ".join(sorted(SCENARIOS)))
     p.add_argument("--u", type=float, default=0.1, help="control input in [-0.5, 0.5] (open-loop)")

@@ -9,9 +9,15 @@ lift towards the back of the fish (-z body, i.e. upwards when level). Both fins 
 gives the roll torque of Eq. 7, tau_x = 0.5 rho A C_L d sin(aoa) (U_l^2 - U_r^2), positive (starboard
 down) for u > 0. Raising the angle of attack trades thrust for roll authority (Fig. 1-2).
 
-With u held over a beat, U_l^2 - U_r^2 = 2 u (r_cp alpha omega)^2 cos^2(omega t), so the flapping roll
-torque is k_f u (1 + cos 2 omega t) and its finbeat average is exactly k_f u (Eq. 9). The averaged
-mode replaces every fin force and torque by its finbeat mean.
+Eq. 8 with a u that changes mid-stroke would make beta jump, which a servo cannot do. Reading: the fin
+driver latches the amplitude split u at each stroke reversal / neutral crossing, where sin(omega t) = 0
+and beta = 0 (every half-beat, 1/6 s at 3 Hz), so beta stays continuous and u is constant over each
+half-beat (sim.dynamics integrates up to the reversal, latches, and carries on; `Plant.u_applied` is
+the latched value). Over a half-beat with u held, U_l^2 - U_r^2 = 2 u (r_cp alpha omega)^2 cos^2(omega t),
+so the flapping roll torque is k_f u (1 + cos 2 omega t) and its mean over every half-beat is exactly
+k_f u (Eq. 9 holds per half-beat); the plant sees the command through a half-beat sample-and-hold, the
+"half a finbeat" input delay a controller design can allow for. The averaged mode replaces every fin
+force and torque by its finbeat mean and applies u at once (no latch).
 
 Wrenches are body-frame 6-vectors (f_x, f_y, f_z, tau_x, tau_y, tau_z) about the centre of mass.
 """
@@ -29,13 +35,13 @@ FloatArray = npt.NDArray[np.float64]
 
 
 def fin_angles(phase: float, u: float, amplitude: float) -> tuple[float, float]:
-    """(beta_l, beta_r) in rad, Eq. 8, with phase = omega t and u in [-0.5, 0.5]."""
+    """(beta_l, beta_r) in rad, Eq. 8, with phase = omega t and u in [-0.5, 0.5] (the latched u)."""
     s = math.sin(phase)
     return amplitude * (0.5 + u) * s, amplitude * (0.5 - u) * s
 
 
 def fin_rates(phase: float, u: float, amplitude: float, omega: float) -> tuple[float, float]:
-    """(dbeta_l/dt, dbeta_r/dt) in rad/s for u held constant (the servo follows the amplitude split)."""
+    """(dbeta_l/dt, dbeta_r/dt) in rad/s for u held constant (as it is over each half-beat)."""
     c = omega * math.cos(phase)
     return amplitude * (0.5 + u) * c, amplitude * (0.5 - u) * c
 

@@ -7,8 +7,11 @@ paper's identified plant"). The anchor is the identified roll plant of Eq. 11,
     G(s) = 21.001 / (s (s + 1.923)),   k = k_f / J = 21.001,   a = -k_p / J = 1.923,
 
 with J = Ixx + m44 (Eq. 4-6, 10). Hull and fin geometry were chosen to be consistent with a ~12 cm
-boxfish prototype and then k_f is met exactly through the lift coefficient, k_p through the linear
-roll damping.
+boxfish prototype; then the roll authority k_f (through the lift coefficient) and the roll damping
+(k_p, k_|p|) are calibrated so that the paper's white-noise identification on the full flapping-fin
+model returns Eq. 11 (roll_damping_split): the fish's own finbeat-averaged k_f / J = 21.70 and
+-k_p / J = 1.90 sit ~3 % above what the identification returns. `linear_roll` is the fish whose
+averaged model is exactly Eq. 10-11.
 
 Interpretive choices (the paper is silent; physically sensible readings, written down here):
 - Eq. 4 writes the quadratic roll damping as k_|p| |p|; we use the usual k_|p| |p| p (odd in p).
@@ -16,23 +19,36 @@ Interpretive choices (the paper is silent; physically sensible readings, written
   a direction fixed in the body, tilted by the fin angle of attack `fin_aoa` between forward thrust
   (cos) and body-vertical lift (sin); the lift's lever d about the body x axis gives the roll torque of
   Eq. 7. Roll authority therefore grows and thrust falls as the angle of attack rises (Fig. 1-2).
-  C_L is set so that k_f (Eq. 9) is exactly the identified value at the nominal angle of attack.
+- Eq. 8: the fin driver latches u at each stroke reversal (sin(omega t) = 0), so beta is continuous
+  and each half-beat delivers exactly k_f u_latched on average (sim.fins).
 - "Neutral" means z_b = 0 (no roll restoring torque, Fig. 10 dashed). Because both fins' lift points
   the same way (Eq. 7 is a difference of two same-signed forces), the mean fin lift is balanced by a
-  small excess weight (trim ballast), so that the level fish holds its depth; when it banks, the lift
-  tilts, its horizontal part turns the fish (the banked turn of Fig. 12-15) and gravity no longer
-  compensates it completely, as the paper says.
+  trim ballast (hardware: sized once by the presets at the nominal fins, `trim_ballast`; live fin
+  changes keep it). It sits under the pectoral fins, whose centre of pressure is x_cp = 3 cm ahead of
+  the CG, so the level fish has no pitch moment. Banked by phi, the fins' body-vertical lift L and
+  the ballast's world-vertical weight L no longer cancel ("the gravity force does not completely
+  compensate for it", §IV): they leave a horizontal force L sin(phi) (the centripetal force of the
+  turn), a sinking force L (1 - cos(phi)), and, both acting x_cp ahead of the CG, the world-frame
+  torque L x_cp (0, -(1 - cos(phi)), sin(phi)): a yaw torque that grows with the bank and turns the
+  fish even on the holder (Fig. 12), and a small nose-down pitch torque.
 - A passive caudal fin (the third appendage of §III) acts as a vertical stabiliser behind the centre
   of mass, so the heading follows the velocity in a turn (weathervane stability).
 - The carapace itself is given a self-correcting pitching lift (Bartol et al., the paper's [15]-[16])
   behind the CG; without it the Munk moment makes straight swimming pitch-unstable when z_b = 0.
-- With z_b = 0 nothing restores pitch either, so a banked neutral fish sinks (its lift no longer
-  balances the ballast) and noses down into a descending spiral that steepens with the bank.
-  Measured on the full model at nominal beat, roll held by a PD on the true roll (open water):
-  neutral 30 deg bank: yaw rate 0.084 rad/s, 0.084 m/s, radius 1.0 m, pitch +2 deg, sink 8 mm/s;
-  neutral 60 deg: 0.19 rad/s, 0.12 m/s, radius 0.6 m, pitch -28 deg, sink 7 cm/s. The bottom-heavy
-  fish needs u ~ sin(phi) to hold a bank, and that u's differential thrust (d cos(aoa) (F_l - F_r))
-  adds yaw torque: 30 deg: 0.45 rad/s, radius 0.23 m, pitch -4 deg; 45 deg: radius 0.2 m, -11 deg.
+- Pitch of the neutral fish: with z_b = 0 nothing restores pitch (for a submerged body roll and pitch
+  stiffness both come from the CG-CB offset alone), and the lift/ballast couple at x_cp adds a body
+  pitch torque L x_cp (1 - cos(phi) cos(theta)) that is nose-up for either sign of theta: a banked
+  turn settles nose-down where the pitch torques balance (set by the caudal fin's yaw damping against
+  the carapace's pitch damping, hence keel_x and caudal_area), but a nose-up disturbance is not
+  restored (e.g. the extra lift of a saturated u, 4 L u^2 at x_cp, during a roll-in from low speed).
+  Measured on the full model at nominal beat (tests/test_dynamics.py helpers): roll held by a PD on
+  the true roll; free swimming in open water after a 5 s roll-in from straight swimming:
+  bank 15 deg: yaw rate 0.136 rad/s, 0.084 m/s, radius 0.62 m, pitch -2 deg, sink 5 mm/s;
+  30 deg: 0.262 rad/s, 0.092 m/s, radius 0.35 m, pitch -5 deg, sink 1.6 cm/s;
+  45 deg: 0.399 rad/s, 0.099 m/s, radius 0.25 m, pitch -13 deg, sink 3.8 cm/s;
+  60 deg: 0.586 rad/s, 0.098 m/s, radius 0.17 m, pitch -27 deg, sink 6.8 cm/s.
+  On the 2-DoF holder (no translation, pitch held): yaw rate 0.138, 0.226, 0.314, 0.477, 0.702 rad/s
+  at 10, 20, 30, 45, 60 deg of roll (~0.0105 rad/s per deg, Fig. 12).
 """
 
 from __future__ import annotations
