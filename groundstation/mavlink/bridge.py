@@ -673,7 +673,10 @@ _HANDLERS = {
 
 
 def run_bridge(cfg: BridgeConfig, stop: threading.Event | None = None, duration: float | None = None) -> None:
-    with open_session(cfg.bus) as bus:
+    """Run until stopped; raises groundstation.fleet.VehicleIdTaken if the id is already on the bus."""
+    from groundstation.fleet import claim_vehicle_id
+
+    with open_session(cfg.bus) as bus, claim_vehicle_id(bus, cfg.vehicle_id, source="mavlink"):
         bridge = Bridge(cfg, bus)
         log.info("bridge: vehicle %s, MAVLink %s, %s control%s", cfg.vehicle_id, bridge.link.endpoint,
                  cfg.control, " (signed)" if cfg.key else "")

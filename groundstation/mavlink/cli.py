@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import logging
 import signal
+import sys
 import threading
 
 log = logging.getLogger(__name__)
@@ -46,7 +47,13 @@ def _run_bridge(args: argparse.Namespace) -> int:
     cfg = BridgeConfig(mavlink=args.mavlink, vehicle_id=args.vehicle_id, control=args.control,
                        key=_key(args.signing_key), target_system=args.target_system,
                        link_timeout=args.link_timeout, bus=config_from_args(args))
-    run_bridge(cfg, _stop_on_signals(), args.duration)
+    from groundstation.fleet import VehicleIdTaken
+
+    try:
+        run_bridge(cfg, _stop_on_signals(), args.duration)
+    except VehicleIdTaken as e:
+        print(f"boxfish bridge: {e}", file=sys.stderr, flush=True)
+        return 1
     return 0
 
 
