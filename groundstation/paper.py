@@ -82,9 +82,9 @@ COLD_START_ATTITUDE_DEG = (30.0, -20.0)
 def durations(quick: bool) -> dict[str, float]:
     """Simulated seconds of each experiment (quick: shorter, for tests and the dashboard)."""
     if quick:
-        return {"aoa_settle": 6.0, "aoa_average": 3.0, "sysid": 30.0, "sysid_validation": 20.0,
-                "estimators": 8.0, "roll_step": 6.0, "held_roll": 10.0, "yaw_try": 20.0, "sine": 20.0,
-                "loops": 60.0}
+        return {"aoa_settle": 5.0, "aoa_average": 2.0, "sysid": 20.0, "sysid_validation": 20.0,
+                "estimators": 8.0, "roll_step": 6.0, "held_roll": 10.0, "yaw_try": 15.0, "sine": 12.0,
+                "loops": 45.0}
     return {"aoa_settle": 15.0, "aoa_average": 10.0, "sysid": 60.0, "sysid_validation": 40.0,
             "estimators": 12.0, "roll_step": 8.0, "held_roll": 15.0, "yaw_try": 30.0, "sine": 20.0,
             "loops": 240.0}

@@ -237,13 +237,13 @@ def test_export_writes_one_csv_per_stream_with_exact_values(tmp_path: Path) -> N
 
 # -- the 10-minute recording ---------------------------------------------------------------------------
 def test_ten_minute_recording_at_50hz_state_and_200hz_imu_loses_no_sample(tmp_path: Path) -> None:
-    """600 s of telemetry (30 000 State + 30 000 Imu batches of 4 = 120 000 IMU samples), sent at 60 x
+    """600 s of telemetry (30 000 State + 30 000 Imu batches of 4 = 120 000 IMU samples), sent at 100 x
     real time from another process, through `boxfish record`: every sample is in the file, exactly."""
     ticks = int(600 / TICK_S)
     port = free_port()
     out = tmp_path / "ten_minutes.mcap"
     t_start = time.monotonic()
-    with start_publisher(port, ticks, speed=60.0) as pub, \
+    with start_publisher(port, ticks, speed=100.0) as pub, \
             record_cli(port, out, "--max-messages", str(2 * ticks), "--duration", "300") as rec:
         assert wait_exit(rec, 300.0) == 0, rec.output()
         print(pub.wait_line("published"), "| recorder:", rec.wait_line(" messages on "),
@@ -274,7 +274,7 @@ def test_sigint_finishes_a_valid_file_with_everything_received(tmp_path: Path) -
     with start_publisher(port, ticks=100_000, speed=5.0) as _pub, record_cli(port, out) as rec:
         rec.wait_line("recording")
         assert wait_for(lambda: out.stat().st_size > 0, 30.0)
-        time.sleep(2.0)  # some samples in flight and in the writer's queue
+        time.sleep(1.0)  # some samples in flight and in the writer's queue
         rec.signal(signal.SIGINT)
         assert wait_exit(rec, 60.0) == 0, rec.output()
         line = rec.wait_line(" messages on ")

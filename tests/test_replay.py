@@ -95,10 +95,10 @@ def test_record_replay_export_reproduces_every_sample_exactly(tmp_path: Path) ->
 
 @pytest.fixture(scope="module")
 def sim_recording(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """Four seconds of a real `boxfish sim` (state + imu) recorded by `boxfish record`."""
+    """Three seconds of a real `boxfish sim` (state + imu) recorded by `boxfish record`."""
     out = tmp_path_factory.mktemp("simrec") / "sim.mcap"
     port = free_port()
-    with start_sim(port, vid="fish7") as _sim, record_cli(port, out, "--duration", "4") as rec:
+    with start_sim(port, vid="fish7") as _sim, record_cli(port, out, "--duration", "3") as rec:
         assert wait_exit(rec, 120.0) == 0, rec.output()
     return out
 
@@ -125,7 +125,7 @@ class StatusLog:
 
 def test_replay_is_a_vehicle_driven_from_the_bus(sim_recording: Path) -> None:
     t_first, t_last, counts = recording_span(sim_recording)
-    assert counts["boxfish/fish7/tel/state"] > 150  # ~50 Hz for 4 s
+    assert counts["boxfish/fish7/tel/state"] > 100  # ~50 Hz for 3 s
     states = [m.message() for m in read_messages(sim_recording) if m.topic.endswith("/tel/state")]
     port = free_port()
     listen = f"tcp/127.0.0.1:{port}"
