@@ -158,7 +158,8 @@ def fig04(results: dict[str, Any], summary: dict[str, Any], path: Path) -> Path:
     ap.axhline(-180.0, color=C["ref"], lw=0.8)
     ap.annotate("", xy=(wc, -180.0), xytext=(wc, -180.0 + pm),
                 arrowprops={"arrowstyle": "<->", "color": C["ff"], "lw": 1.5})
-    ap.text(wc * 1.1, -180.0 + pm / 2, f"PM = {pm:.1f}°", color=C["ff"], va="center")
+    ap.text(wc / 1.12, -180.0 + 0.3 * pm, f"PM = {pm:.1f}°", color=C["ff"], va="center", ha="right",
+            bbox={"fc": "white", "ec": "none", "pad": 1.0})
     am.text(wc * 1.1, 5, f"ω_c = {wc:.2f} rad/s", color=C["ref"])
     am.set_ylabel("magnitude (dB)")
     ap.set_ylabel("phase (deg)")
