@@ -404,6 +404,26 @@ def test_on_the_holder_yaw_rate_grows_linearly_with_the_held_roll():
     assert r_m == pytest.approx(-rates[3], rel=0.02)  # the other way round
 
 
+def test_holder_mounts_at_the_anchor_and_set_holder_none_frees_the_fish():
+    pl = Plant(neutral(), position=(1.2, 0.4, 0.6), attitude_wxyz=euler_to_quat(0.4, 0.3, -0.5))
+    pl.set_state(velocity_body=(0.05, 0.01, 0.0), omega_body=(0.2, 0.3, 0.1))
+    pl.set_holder((1.0, 0.5, 0.5))
+    roll, pitch, yaw = pl.euler
+    assert pl.holder == (1.0, 0.5, 0.5) and pitch == pytest.approx(0.0, abs=1e-12)
+    assert (roll, yaw) == (pytest.approx(0.4), pytest.approx(-0.5))
+    np.testing.assert_allclose(pl.position, (1.0, 0.5, 0.5))
+    np.testing.assert_allclose(pl.velocity_body, 0.0)
+    w = pl.omega_body  # pitch rate removed: the body rate lies in span(body x, world z)
+    assert w[1] * math.cos(roll) - w[2] * math.sin(roll) == pytest.approx(0.0, abs=1e-12)
+    pl.step(0.3, 500)
+    np.testing.assert_allclose(pl.position, (1.0, 0.5, 0.5))
+    pl.set_holder(None)
+    pl.step(0.0, 2000)
+    assert np.linalg.norm(pl.position - (1.0, 0.5, 0.5)) > 0.05  # free again: it swims off
+    with pytest.raises(ValueError):
+        pl.set_holder((1.0, math.nan, 0.5))
+
+
 # --- banked turn, free swimming (Fig. 13-15) -----------------------------------------------------------
 def _steady_turn(roll_deg: float, seconds: float = 45.0) -> dict[str, float]:
     """Swim straight 5 s, roll into the bank over 5 s, hold it (PD on the true roll), open water.
