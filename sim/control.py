@@ -47,17 +47,21 @@ MODES = ("idle", "roll_hold", "roll_sine", "yaw_hold", "loops", "sysid")
 U_LIMIT = 0.5  # |u| <= 0.5, the input range of Eq. 8; u_max may lower it, never raise it
 
 
-# The default PD of sim/design.py (pm 45 deg at wc 4 rad/s on Eq. 11), precomputed so that building a
-# controller does not import python-control; tests/test_control.py checks they equal design_pd().
-DEFAULT_KP = 0.7977131498438972
-DEFAULT_KD = 0.06993289769651255
+# The default PD of sim/design.py: pm 45 deg at wc 4 rad/s on Eq. 11, designed with the fins' input
+# delay. The fins take up a new u only at each stroke reversal (every half finbeat, 1/6 s at 3 Hz;
+# sim/fins.py at Eq. 8), a sample-and-hold whose mean delay is a quarter finbeat, 1/12 s. Without it
+# the roll step to pi/2 overshoots ~33 % on the full model instead of ~15 %. Precomputed so that
+# building a controller does not import python-control; tests/test_control.py checks them.
+DEFAULT_DELAY_S = 1.0 / 12.0
+DEFAULT_KP = 0.6622778890800528
+DEFAULT_KD = 0.1313354555026068
 
 
 @dataclass
 class ControlGains:
     """Tunable gains (mutable: the vehicle maps ROLL_KP, ROLL_KD, ROLL_KI, ROLL_FF, YAW_KP, ROLL_SAT here)."""
 
-    kp: float = DEFAULT_KP  # 1/rad, Bode design of sim/design.py (pm 45 deg, wc 4 rad/s)
+    kp: float = DEFAULT_KP  # 1/rad, Bode design of sim/design.py (pm 45 deg, wc 4 rad/s, fin delay)
     kd: float = DEFAULT_KD  # s/rad
     ki: float = 0.0  # 1/(rad s); 0 = the paper's PD. sim.design.integral_gain(kp, wc) ~ 0.32
     ff: float = 0.0  # feedforward weight: 0 = off, 1 = full model inverse

@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from sim.control import Setpoint
+from sim.experiments import sysid_experiment, sysid_validation_experiment  # noqa: F401 (re-exported)
 from sim.frames import wrap_angle
 from sim.params import PRESETS, BoxfishParams
 from sim.vehicle import Vehicle, VehicleConfig, VehicleSnapshot
@@ -28,7 +29,7 @@ Progress = Callable[[float], None]  # called with the fraction done, 0..1
 
 CALIBRATION_S = 1.0
 SCENARIO_OPTIONS = ("preset", "fin_mode", "seed", "target", "amp", "freq", "tethered", "noise", "aoa",
-                    "tank_length", "tank_width", "sigma")
+                    "tank_length", "tank_width", "sigma", "start")
 
 
 @dataclass
@@ -60,8 +61,10 @@ def make_vehicle(opts: dict[str, Any], params: dict[str, float] | None = None, *
         tank = replace(base.tank, length=float(opts.get("tank_length", base.tank.length)),
                        width=float(opts.get("tank_width", base.tank.width)))
         base = replace(base, tank=tank)
+    start = opts.get("start")
     cfg = VehicleConfig(fin_mode=str(opts.get("fin_mode", "flapping")), seed=int(opts.get("seed", 0)),
-                        tethered=bool(opts.get("tethered", tethered)), calibration_s=CALIBRATION_S)
+                        tethered=bool(opts.get("tethered", tethered)), calibration_s=CALIBRATION_S,
+                        start_position=None if start is None else tuple(float(v) for v in start))
     veh = Vehicle(base, cfg)
     if "noise" in opts:
         veh.set_noise_scale(float(opts["noise"]))
@@ -171,13 +174,21 @@ def roll_sine(duration: float = 20.0, opts: dict[str, Any] | None = None, params
 
 
 YAW_STEP_TARGETS_DEG = (45.0, -45.0, 90.0, -90.0)
+LOOPS_SPEED_GUESS_M_S = 0.08  # cruise speed in a 30 deg banked turn (sim/params.py turn figures)
 
 
-def yaw_steps(duration: float = 60.0, opts: dict[str, Any] | None = None, params: dict[str, float] | None = None,
+def yaw_steps(duration: float = 80.0, opts: dict[str, Any] | None = None, params: dict[str, float] | None = None,
               progress: Progress | None = None) -> ScenarioResult:
-    """Fig. 13: four yaw setpoints in turn, roll saturated at ROLL_SAT (pi/3), free swimming."""
+    """Fig. 13: four yaw setpoints in turn, roll saturated at ROLL_SAT (pi/3), on the 2-DoF holder
+    (roll and yaw free) as in the paper's tethered experiment.
+
+    The controller knows yaw only by integrating the gyro (no magnetometer, §IV). With the paper's
+    2.44 deg/s gyro resolution and little noise to dither it, the start-up calibration leaves up to
+    half a step (1.2 deg/s) of yaw-rate bias that no accelerometer can correct, so the true heading
+    drifts from the estimate (reported as true_final_error_deg and est_yaw_drift_deg).
+    """
     opts = dict(opts or {})
-    veh = make_vehicle(opts, params)
+    veh = make_vehicle(opts, params, tethered=True)
     res = ScenarioResult("yaw-steps")
     seg = (duration - CALIBRATION_S) / len(YAW_STEP_TARGETS_DEG)
     starts = [CALIBRATION_S + i * seg for i in range(len(YAW_STEP_TARGETS_DEG))]
@@ -191,26 +202,43 @@ def yaw_steps(duration: float = 60.0, opts: dict[str, Any] | None = None, params
         return None
 
     _run(veh, res, duration, sp_at, progress)
-    t, yaw, roll = res.array("t"), res.array("true_yaw"), res.array("true_roll")
+    t, roll = res.array("t"), res.array("true_roll")
+    yaw, est_yaw = res.array("true_yaw"), res.array("est_yaw")
     segments = []
     for i, target_deg in enumerate(YAW_STEP_TARGETS_DEG):
         sel = (t >= starts[i]) & (t < starts[i] + seg)
-        err = np.degrees(np.abs([wrap_angle(math.radians(target_deg) - y) for y in yaw[sel]]))
+        target = math.radians(target_deg)
+        err = np.degrees(np.abs([wrap_angle(target - y) for y in est_yaw[sel]]))
+        err_true = np.degrees(np.abs([wrap_angle(target - y) for y in yaw[sel]]))
         rate = np.degrees(np.gradient(np.unwrap(yaw[sel]), t[sel]))
         sat = np.abs(roll[sel]) > 0.9 * veh.get_param("ROLL_SAT")
-        segments.append({"target_deg": target_deg, "final_error_deg": float(np.mean(err[-25:])),
+        segments.append({"target_deg": target_deg,
+                         # the controller's own view (IMU yaw, no magnetometer), as on the robot
+                         "final_error_deg": float(np.mean(err[-25:])),
+                         # against the true heading: includes the gyro's yaw drift (see yaw_steps doc)
+                         "true_final_error_deg": float(np.mean(err_true[-25:])),
                          "saturated_s": float(np.sum(sat)) / veh.config.control_hz,
                          "yaw_rate_while_saturated_deg_s": float(np.median(np.abs(rate[sat]))) if sat.any() else 0.0})
     res.metrics = {"segments": segments,
                    "max_final_error_deg": max(s["final_error_deg"] for s in segments),
+                   "est_yaw_drift_deg": float(np.degrees(abs(wrap_angle(float(est_yaw[-1] - yaw[-1]))))),
                    "max_abs_roll_deg": math.degrees(float(np.max(np.abs(roll))))}
     return res
 
 
 def loops(duration: float = 240.0, opts: dict[str, Any] | None = None, params: dict[str, float] | None = None,
           progress: Progress | None = None) -> ScenarioResult:
-    """Fig. 15: circle the tank with banked turns (yaw reference ramping at LOOP_RATE), fins only."""
+    """Fig. 15: circle the tank with banked turns (yaw reference ramping at LOOP_RATE), fins only.
+
+    The fish knows only its IMU, so the loop is a heading ramp: it circles with radius ~ speed /
+    LOOP_RATE. It starts that radius off the tank's centre line, heading along the tank, so that the
+    circle is centred in the tank (a start on the centre line would put the circle against a wall).
+    """
     opts = dict(opts or {})
+    rate = abs(float((params or {}).get("LOOP_RATE", 0.3))) or 0.3
+    radius = LOOPS_SPEED_GUESS_M_S / rate
+    base = PRESETS[str(opts.get("preset", "neutral"))]().tank
+    opts.setdefault("start", (0.5 * base.length - 0.1, 0.5 * base.width - math.copysign(radius, rate), 0.3))
     veh = make_vehicle(opts, params)
     res = ScenarioResult("loops")
     sent = [False]
@@ -256,18 +284,6 @@ def sysid_noise(duration: float = 60.0, opts: dict[str, Any] | None = None, para
     _run(veh, res, duration + CALIBRATION_S, sp_at, progress)
     res.metrics = {"sigma": veh.get_param("SYSID_SIGMA"), "duration_s": duration}
     return res
-
-
-def sysid_experiment(duration: float = 60.0, seed: int = 0, sigma: float = 0.3,
-                     progress: Progress | None = None) -> tuple[np.ndarray, np.ndarray, float]:
-    """(u, measured roll rate, fs) of the white-noise experiment, after calibration, at the control rate.
-
-    The rate is the estimator's bias-corrected gyro (what the robot measures), not the truth.
-    """
-    res = sysid_noise(duration, {"seed": seed, "sigma": sigma}, progress=progress)
-    t = res.array("t")
-    sel = t > CALIBRATION_S + 0.02
-    return res.array("u")[sel], res.array("est_p")[sel], 50.0
 
 
 def estimator_compare(duration: float = 12.0, opts: dict[str, Any] | None = None,
@@ -323,5 +339,5 @@ SCENARIOS: dict[str, Callable[..., ScenarioResult]] = {
     "sysid-noise": sysid_noise,
     "estimator-compare": estimator_compare,
 }
-DEFAULT_DURATION = {"roll-step": 8.0, "roll-sine": 20.0, "yaw-steps": 60.0, "loops": 240.0,
+DEFAULT_DURATION = {"roll-step": 8.0, "roll-sine": 20.0, "yaw-steps": 80.0, "loops": 240.0,
                     "sysid-noise": 60.0, "estimator-compare": 12.0}

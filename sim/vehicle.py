@@ -48,7 +48,7 @@ class VehicleConfig:
     failsafe_hold_s: float = 3.0  # hold roll 0 this long after a failsafe, then idle
     start_position: tuple[float, float, float] | None = None  # None: tank centre, mid depth
     start_attitude: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0)
-    # The 2-DoF holder of Fig. 6 (tethered experiments): the body may rotate but not translate.
+    # The 2-DoF holder of Fig. 6 (tethered experiments): roll and yaw free, no translation, pitch held.
     tethered: bool = False
 
 
@@ -158,7 +158,8 @@ class Vehicle:
         start = c.start_position or (0.5 * tank.length, 0.5 * tank.width, 0.5 * tank.depth)
         self._anchor = start
         self._plant = Plant(self._params, fin_mode=c.fin_mode, dt=self._dt_physics,
-                            position=start, attitude_wxyz=c.start_attitude, seed=c.seed)
+                            position=start, attitude_wxyz=c.start_attitude, seed=c.seed,
+                            holder=start if c.tethered else None)
         self._imu = Imu(self._params.imu, seed=c.seed)
         v = self._values
         self._estimator = ComplementaryFilter(fs=float(c.imu_hz), kp=v["CF_KP"], ki=v["CF_KI"],
@@ -199,8 +200,6 @@ class Vehicle:
     def _tick(self) -> None:
         plant = self._plant
         plant.step(self._u, self._steps_per_imu)
-        if self.config.tethered:
-            plant.set_state(position=self._anchor, velocity_body=(0.0, 0.0, 0.0))
         if self._kick_until >= 0.0 and plant.t >= self._kick_until:
             plant.external_wrench[:] = 0.0
             self._kick_until = -1.0

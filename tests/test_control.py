@@ -9,7 +9,16 @@ import numpy as np
 import pytest
 from scipy.stats import truncnorm
 
-from sim.control import DEFAULT_KD, DEFAULT_KP, MODES, ControlGains, Controller, Setpoint, sine_reference
+from sim.control import (
+    DEFAULT_DELAY_S,
+    DEFAULT_KD,
+    DEFAULT_KP,
+    MODES,
+    ControlGains,
+    Controller,
+    Setpoint,
+    sine_reference,
+)
 from sim.design import design_pd, integral_gain, step_metrics
 from sim.params import PAPER_A, PAPER_K
 
@@ -58,7 +67,7 @@ def make(mode: str = "roll_hold", gains: ControlGains | None = None, seed: int |
 
 
 def test_default_gains_are_the_bode_design() -> None:
-    d = design_pd()
+    d = design_pd(delay=DEFAULT_DELAY_S)
     assert DEFAULT_KP == pytest.approx(d.kp, rel=1e-9)
     assert DEFAULT_KD == pytest.approx(d.kd, rel=1e-9)
     assert ControlGains().u_max == 0.5
