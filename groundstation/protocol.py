@@ -518,3 +518,55 @@ def decode(payload: object, cls: type[M]) -> M:
 def error_text(payload: bytes | bytearray | memoryview) -> str:
     """The reason carried by a ``reply_err`` payload (UTF-8 text)."""
     return bytes(payload).decode("utf-8", errors="replace")
+
+
+# -- replay control (recording issue) ---------------------------------------------------------------
+class ReplayCommand(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):
+    """Dashboard -> replay (``boxfish/<vid>/cmd/replay``): action play | pause | toggle | seek | speed."""
+
+    v: int = SCHEMA_VERSION
+    action: str
+    position_s: float = 0.0  # seek: seconds from the start of the recording
+    speed: float = 1.0  # speed: time scale, 0 = as fast as possible
+
+
+class ReplayStatus(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):
+    """Replay -> dashboard (``boxfish/<vid>/tel/replay``), 5 Hz and on every change."""
+
+    v: int = SCHEMA_VERSION
+    position_s: float
+    duration_s: float
+    playing: bool
+    speed: float
+    finished: bool
+    file: str
+    messages_sent: int
+
+
+REPLAY_ACTIONS = ("play", "pause", "toggle", "seek", "speed")
+MAX_REPLAY_SPEED = 1000.0
+
+
+def replay_cmd_key(vid: str) -> str:
+    return f"{ROOT}/{_vid(vid)}/cmd/replay"
+
+
+def replay_status_key(vid: str) -> str:
+    return f"{ROOT}/{_vid(vid)}/tel/replay"
+
+
+def decode_replay_command(payload: bytes) -> ReplayCommand:
+    """Strict decode + validation of a ReplayCommand (ValueError with the reason)."""
+    try:
+        cmd = msgspec.msgpack.decode(payload, type=ReplayCommand, strict=True)
+    except (msgspec.DecodeError, msgspec.ValidationError) as e:
+        raise ValueError(f"ReplayCommand: {e}") from None
+    if cmd.v != SCHEMA_VERSION:
+        raise ValueError(f"ReplayCommand: schema version {cmd.v}")
+    if cmd.action not in REPLAY_ACTIONS:
+        raise ValueError(f"ReplayCommand: unknown action {cmd.action!r}; one of {REPLAY_ACTIONS}")
+    if not (math.isfinite(cmd.position_s) and math.isfinite(cmd.speed)):
+        raise ValueError("ReplayCommand: position and speed must be finite")
+    if not 0.0 <= cmd.speed <= MAX_REPLAY_SPEED:
+        raise ValueError(f"ReplayCommand: speed {cmd.speed} outside [0, {MAX_REPLAY_SPEED}]")
+    return cmd

@@ -41,65 +41,26 @@ from mcap.writer import CompressionType, Writer
 from groundstation import protocol
 from groundstation.bus import Bus, BusConfig, add_bus_arguments, config_from_args, open_session
 
+# Replay control messages live in the wire contract; re-exported here for the callers of this module.
+from groundstation.protocol import MAX_REPLAY_SPEED as MAX_SPEED
+from groundstation.protocol import (
+    REPLAY_ACTIONS,
+    ReplayCommand,
+    ReplayStatus,
+    decode_replay_command,
+    replay_cmd_key,
+    replay_status_key,
+)
+
+__all__ = ["MAX_SPEED", "REPLAY_ACTIONS", "ReplayCommand", "ReplayStatus", "decode_replay_command",
+           "replay_cmd_key", "replay_status_key"]
+
 log = logging.getLogger(__name__)
 
 DEFAULT_SELECTOR = "boxfish/**"
 _JSON = "json"
 _MSGPACK = "msgpack"
 _OCTETS = "application/octet-stream"
-
-
-# -- replay control messages ------------------------------------------------------------------------
-# TODO(lead): move ReplayCommand / ReplayStatus and their keys into groundstation/protocol.py.
-class ReplayCommand(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):
-    """Dashboard -> replay (``boxfish/<vid>/cmd/replay``): action play | pause | toggle | seek | speed."""
-
-    v: int = protocol.SCHEMA_VERSION
-    action: str
-    position_s: float = 0.0  # seek: seconds from the start of the recording
-    speed: float = 1.0  # speed: time scale, 0 = as fast as possible
-
-
-class ReplayStatus(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):
-    """Replay -> dashboard (``boxfish/<vid>/tel/replay``), 5 Hz and on every change."""
-
-    v: int = protocol.SCHEMA_VERSION
-    position_s: float
-    duration_s: float
-    playing: bool
-    speed: float
-    finished: bool
-    file: str
-    messages_sent: int
-
-
-REPLAY_ACTIONS = ("play", "pause", "toggle", "seek", "speed")
-MAX_SPEED = 1000.0
-
-
-def replay_cmd_key(vid: str) -> str:
-    return f"boxfish/{vid}/cmd/replay"
-
-
-def replay_status_key(vid: str) -> str:
-    return f"boxfish/{vid}/tel/replay"
-
-
-def decode_replay_command(payload: bytes) -> ReplayCommand:
-    """Strict decode + validation of a ReplayCommand (ValueError with the reason)."""
-    try:
-        cmd = msgspec.msgpack.decode(payload, type=ReplayCommand, strict=True)
-    except (msgspec.DecodeError, msgspec.ValidationError) as e:
-        raise ValueError(f"ReplayCommand: {e}") from None
-    if cmd.v != protocol.SCHEMA_VERSION:
-        raise ValueError(f"ReplayCommand: schema version {cmd.v}")
-    if cmd.action not in REPLAY_ACTIONS:
-        raise ValueError(f"ReplayCommand: unknown action {cmd.action!r}; one of {REPLAY_ACTIONS}")
-    if not (math.isfinite(cmd.position_s) and math.isfinite(cmd.speed)):
-        raise ValueError("ReplayCommand: position and speed must be finite")
-    if not 0.0 <= cmd.speed <= MAX_SPEED:
-        raise ValueError(f"ReplayCommand: speed {cmd.speed} outside [0, {MAX_SPEED}]")
-    return cmd
 
 
 # -- message types per key and their JSON form --------------------------------------------------------
