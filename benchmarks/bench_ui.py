@@ -126,7 +126,7 @@ def run() -> dict[str, float]:
                                                        viewport={"width": 1280, "height": 800})
             page = ctx.new_page()
             page.goto(url)
-            page.get_by_text("LINK OK").first.wait_for(timeout=120_000)
+            page.locator("[data-link]").first.wait_for(timeout=120_000)
             time.sleep(3.0)  # first replay and shader compiles done
             busy = _cpu_percent(ui.pid, MEASURE_S)
 

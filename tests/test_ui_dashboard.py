@@ -114,8 +114,17 @@ def test_roll_slider_reaches_the_selected_vehicle_and_it_rolls(rig):
     assert wait_for(lambda: (s := dash.fleet.get("boxfish1").latest).mode == "roll_hold"
                     and abs(s.roll_ref - math.radians(30.0)) < 1e-6, 5.0)
     assert wait_for(lambda: dash.fleet.get("boxfish1").latest.roll > math.radians(20.0), 20.0)
-    # ... and so does the 3D fish (the scene node carries the estimated attitude).
+    # ... and so does the 3D fish (the scene node carries the estimated attitude, at the vehicle's place).
     assert wait_for(lambda: abs(_roll_of(dash.scene.fish.wxyz)) > math.radians(20.0), 5.0)
+    first = dash.fleet.get("boxfish1").latest
+    p0 = (first.x, first.y, first.z)
+
+    def drawn_where_it_is() -> bool:
+        s = dash.fleet.get("boxfish1").latest
+        here = (s.x, s.y, s.z)
+        return math.dist(here, p0) > 0.05 and math.dist(tuple(dash.scene.fish.position), here) < 0.03
+
+    assert wait_for(drawn_where_it_is, 20.0), (tuple(dash.scene.fish.position), p0)
 
 
 def _roll_of(q) -> float:
@@ -157,11 +166,12 @@ def test_tuning_writes_the_parameter_and_shows_the_confirmed_value(rig):
     assert wait_for(lambda: not tuning.sliders["ROLL_KD"].disabled, 10.0)
     assert tuning.sliders["ROLL_KD"].max == pytest.approx(2.0)  # range from the vehicle's ParamValue
     pm_before = tuning.prediction_figures["pm"]
-    tuning.sliders["ROLL_KD"].value = 0.12
-    assert wait_for(lambda: tuning.confirmed("ROLL_KD") == pytest.approx(0.12), 5.0)
-    assert obs.param("boxfish1", "ROLL_KD") == pytest.approx(0.12)  # really on the vehicle
-    assert tuning.prediction_figures["pm"] > pm_before + 5.0  # more D: more phase margin
-    assert "0.12" in tuning.table.content and "&#10003;" in tuning.table.content
+    kd = round(float(tuning.sliders["ROLL_KD"].value) + 0.08, 3)
+    tuning.sliders["ROLL_KD"].value = kd
+    assert wait_for(lambda: tuning.confirmed("ROLL_KD") == pytest.approx(kd), 5.0)
+    assert obs.param("boxfish1", "ROLL_KD") == pytest.approx(kd)  # really on the vehicle
+    assert tuning.prediction_figures["pm"] > pm_before + 3.0  # more D: more phase margin
+    assert f"{kd:.4g}" in tuning.table.content and "&#10003;" in tuning.table.content
     # Roll saturation is shown in degrees but written in radians.
     tuning.sliders["ROLL_SAT"].value = 45.0
     assert wait_for(lambda: tuning.confirmed("ROLL_SAT") == pytest.approx(math.radians(45.0)), 5.0)

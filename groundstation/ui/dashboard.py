@@ -108,10 +108,10 @@ class Dashboard:
         with self.plot_panel.add_tab("Telemetry (last 10 s)"):
             self.plots = Plots(gui)
         self.plot_panel.dock_left()
-        self.plot_panel.set_width(470)
+        self.plot_panel.set_width(450)
         # Right: the control panel.
         gui.main_panel.dock_right()
-        gui.main_panel.set_width(380)
+        gui.main_panel.set_width(370)
         self.link_panel = LinkPanel(ctx)
         tabs = gui.add_tab_group()
         with tabs.add_tab("Control"):
@@ -185,23 +185,29 @@ class Dashboard:
                 self._stop.wait(delay)
 
     def _tick(self, tick: int) -> None:
-        """One UI-loop step: banner/status (always), drawing only while a browser is connected."""
+        """One UI-loop step: banner and status always; drawing at full rate while a browser is connected.
+
+        Nobody looking: the scene, charts and trail are refreshed at the idle rate only, so that a page
+        that connects starts from a recent state (an atomic block costs a wake-up of viser's loop).
+        """
         ev = self._every
         vid = self.selection.vid
         track = self.fleet.get(vid)
         s = track.latest if track is not None else None
         server = self.server
         clients = server.get_clients()
-        status_tick = tick % ev["status"] == 0
-        # Nobody looking: keep the scene current at a low rate only (a page that connects starts from
-        # a recent pose and gets full-rate frames from then on); an atomic block wakes viser's loop.
-        draw = bool(clients) or tick % ev["idle_draw"] == 0
-        if not draw and not status_tick:
+        status = tick % ev["status"] == 0
+        card = tick % ev["card"] == 0
+        draw = True
+        if not clients:
+            draw = tick % ev["idle_draw"] == 0
+            tick = 0  # an idle frame runs every drawing task once
+        if not draw and not status:
             return
         with server.atomic():
-            if status_tick:
+            if status:
                 snap = track.snapshot() if track is not None else None
-                self.link_panel.refresh(snap, card=tick % ev["card"] == 0)
+                self.link_panel.refresh(snap, card=card)
                 self.control.refresh(snap)
                 self.sim.refresh(snap)
             if not draw:
@@ -210,11 +216,11 @@ class Dashboard:
                 self.scene.update(pose_of(s, self.tank))
                 self._last_drawn = (vid, s.seq)
                 self.frames += 1
-            if track is not None and clients and tick % ev["plot"] == 0:
+            if track is not None and tick % ev["plot"] == 0:
                 self.plots.update(track.ring.window(WINDOW_S))
             if tick % ev["trail"] == 0:
                 self.scene.flush_trail()
-        if tick % ev["follow"] == 0:
+        if clients and tick % ev["follow"] == 0:
             self.scene.follow_clients(clients)
 
     def stop(self) -> None:

@@ -4,7 +4,8 @@ Three charts (the issue's three groups): roll & pitch (estimate solid, truth das
 dotted); yaw with the yaw rate on a second axis; the roll command u with the two fin amplitudes on
 a second axis. Why uPlot: viser's uPlot costs ~0.1 ms per update (Plotly is ten times dearer).
 Data are decimated to PLOT_HZ points per second (a 10 s window on a ~420 px chart needs no more),
-and yaw is unwrapped over the window so a heading through +-180 deg draws no vertical jumps.
+and roll and yaw are unwrapped over the window (newest sample in [-180, 180) deg) so that a heading
+through +-180 deg, or a capsize, draws no vertical jumps.
 """
 
 from __future__ import annotations
@@ -87,9 +88,8 @@ class Plots:
 
     def __init__(self, gui: Any, height: int = 165) -> None:
         c = assets.palette()["plot"]
-        empty = np.zeros(0)
         self.roll = gui.add_uplot(
-            data=(empty,) * 6,
+            data=self.placeholder(6),
             series=(
                 {"label": "t"},
                 _series("roll", c["roll"], width=2.2),
@@ -106,7 +106,7 @@ class Plots:
             height=height,
         )
         self.yaw = gui.add_uplot(
-            data=(empty,) * 6,
+            data=self.placeholder(6),
             series=(
                 {"label": "t"},
                 _series("yaw", c["yaw"], width=2.2),
@@ -115,7 +115,7 @@ class Plots:
                 _series("yaw rate", c["rate"], width=1.4, scale="rate"),
                 _series("yaw rate truth", c["rate"], dash=TRUTH_DASH, width=1.0, scale="rate"),
             ),
-            title="Yaw [deg] and yaw rate [deg/s]",
+            title="Yaw [deg, unwrapped] and yaw rate [deg/s]",
             axes=_axes("yaw [deg]", "rate [deg/s]", "rate"),
             scales={"x": {"time": False}, "y": {"auto": True}, "rate": {"auto": True}},
             legend={"show": True, "live": True},
@@ -123,7 +123,7 @@ class Plots:
             height=height,
         )
         self.control = gui.add_uplot(
-            data=(empty,) * 4,
+            data=self.placeholder(4),
             series=(
                 {"label": "t"},
                 _series("u (roll command)", c["u"], width=2.0),
@@ -140,20 +140,30 @@ class Plots:
         self.handles = (self.roll, self.yaw, self.control)
 
     @staticmethod
+    def placeholder(n: int) -> tuple[npt.NDArray[np.float64], ...]:
+        """No data yet: a 10 s time axis with gaps. Never an empty x array: viser's uPlot keeps the
+        x range relative to the data extent, and an empty extent (inf) poisons it for good."""
+        t = np.array([-WINDOW_S, 0.0])
+        return (t, *([np.full(2, np.nan)] * (n - 1)))
+
+    @staticmethod
     def arrays(rows: npt.NDArray[np.float64]) -> dict[str, tuple[npt.NDArray[np.float64], ...]]:
         """The three charts' data tuples from ring rows (pure: unit-tested)."""
-        if len(rows) == 0:
-            e = np.zeros(0)
-            return {"roll": (e,) * 6, "yaw": (e,) * 6, "control": (e,) * 4}
+        if len(rows) < 2:
+            return {"roll": Plots.placeholder(6), "yaw": Plots.placeholder(6), "control": Plots.placeholder(4)}
         r = decimate(rows)
         t = r[:, COL["t"]]
         deg = lambda name: np.round(r[:, COL[name]] * DEG, 2)  # noqa: E731
+        roll = unwrap_window(r[:, COL["roll"]])  # a capsize (|roll| > 180 deg) stays one curve
+        roll_last = float(roll[np.isfinite(roll)][-1]) if np.isfinite(roll).any() else math.nan
+        true_roll = align_to(r[:, COL["true_roll"]], roll_last)
         yaw = unwrap_window(r[:, COL["yaw"]])
         last = float(yaw[np.isfinite(yaw)][-1]) if np.isfinite(yaw).any() else math.nan
         true_yaw = align_to(r[:, COL["true_yaw"]], last)
         yaw_ref = align_to(r[:, COL["yaw_ref"]], last)
         return {
-            "roll": (t, deg("roll"), deg("true_roll"), deg("roll_ref"), deg("pitch"), deg("true_pitch")),
+            "roll": (t, np.round(roll * DEG, 2), np.round(true_roll * DEG, 2), deg("roll_ref"), deg("pitch"),
+                     deg("true_pitch")),
             "yaw": (t, np.round(yaw * DEG, 2), np.round(true_yaw * DEG, 2), np.round(yaw_ref * DEG, 2),
                     deg("r"), deg("true_r")),
             "control": (t, np.round(r[:, COL["u"]], 4), deg("amp_l"), deg("amp_r")),

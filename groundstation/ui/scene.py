@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 import threading
+import time
 from collections import deque
 from dataclasses import dataclass
 from typing import Any
@@ -23,12 +24,26 @@ from sim.params import TankParams
 Quat = tuple[float, float, float, float]
 
 GHOST_MODES = ("beside", "overlay", "hidden")
-CAMERA_PRESETS = ("Follow fish", "Tank overview", "Side view")
-GHOST_OFFSET_M = 0.16  # "beside": to the fish's starboard, in the horizontal plane
+# Camera presets. "Follow fish" keeps a fixed world-frame offset (translation only: steady whatever the
+# fish does); "Behind (roll)" and "Side (pitch)" ride in the fish's heading frame (smoothed yaw), so the
+# roll or the pitch angle is seen directly on screen; "Tank overview" is fixed to the tank.
+CAMERA_PRESETS = ("Follow fish", "Behind (roll)", "Side (pitch)", "Tank overview")
+FOLLOW_WORLD = (-0.34, 0.34, -0.20)  # m, world frame: from the tank's near long side, above
+FOLLOW_HEADING: dict[str, tuple[float, float, float]] = {
+    "Behind (roll)": (-0.42, 0.0, -0.04),  # m, heading frame: straight behind
+    "Side (pitch)": (0.0, -0.50, -0.04),  # m, heading frame: port side
+}
+HEADING_TAU_S = 0.6  # s, smoothing of the heading the riding cameras follow
+# "beside": the truth ghost floats one fish length above the estimate (world -z), where every camera
+# preset sees both and the tall, narrow 3D view between the side panels has room for it.
+GHOST_OFFSET = (0.0, 0.0, -0.12)
+CAMERA_FOV_DEG = 50.0  # narrower than viser's 75 deg: less distortion at the edges of a close view
 TRAIL_SECONDS = 30.0
 TRAIL_SPACING_M = 0.004  # a new trail point once the fish moved this far
 POSITION_EPS_M = 0.0003  # smaller moves are not sent
-FOLLOW_EPS_M = 0.005  # the follow camera re-aims once the fish moved this far
+FOLLOW_EPS_M = 0.005  # the follow camera re-aims once the fish moved this far ...
+FOLLOW_EPS_RAD = math.radians(1.0)  # ... or turned this much
+ORBIT_EPS_M = 0.03  # a reported camera this far from the commanded one was moved by the user
 
 
 def quat_mul(a: Quat, b: Quat) -> Quat:
@@ -89,7 +104,10 @@ class TankScene:
         self._trail_dirty = False
         self._last_pos: tuple[float, float, float] = (self.tank.length / 2, self.tank.width / 2,
                                                       self.tank.depth / 2)
-        self._follow: dict[int, bool] = {}
+        self._follow: dict[int, _Follow] = {}  # client id -> its following camera
+        self._watched: set[int] = set()  # clients whose camera reports we listen to
+        self._last_yaw = 0.0  # smoothed heading (rad), see _track_heading
+        self._heading_t = math.inf
         self._sent_pos: tuple[float, float, float] = (math.nan, math.nan, math.nan)
         self._ghost_pos: tuple[float, float, float] = (math.nan, math.nan, math.nan)
         scene = server.scene
@@ -153,8 +171,9 @@ class TankScene:
                                            font_screen_scale=0.7)
 
     def _set_initial_camera(self) -> None:
-        pos, look = self._camera_for("Follow fish", self._last_pos)
+        pos, look = self._camera_for("Tank overview", self._last_pos, 0.0)
         cam = self.server.initial_camera
+        cam.fov = math.radians(CAMERA_FOV_DEG)
         cam.position = pos
         cam.look_at = look
         cam.up = (0.0, 0.0, -1.0)
@@ -179,7 +198,7 @@ class TankScene:
 
         Positions that moved less than POSITION_EPS_M are not re-sent (invisible at any zoom the
         tank allows, and each pose write costs a message to every browser)."""
-        moved = math.dist(pose.position, self._sent_pos) >= POSITION_EPS_M
+        moved = not math.dist(pose.position, self._sent_pos) < POSITION_EPS_M  # (NaN at start: moved)
         if moved:
             self.fish.position = pose.position
             self._sent_pos = pose.position
@@ -195,8 +214,7 @@ class TankScene:
             assert pose.true_quat is not None
             p = pose.position
             if self._ghost_mode == "beside":
-                yaw = yaw_of(pose.est_quat)
-                p = (p[0] - GHOST_OFFSET_M * math.sin(yaw), p[1] + GHOST_OFFSET_M * math.cos(yaw), p[2])
+                p = _add(p, GHOST_OFFSET)
             if moved or p != self._ghost_pos:
                 self.ghost.position = p
                 self._ghost_pos = p
@@ -207,6 +225,22 @@ class TankScene:
                 self._trail.append(pose.position)
                 self._trail_dirty = True
             self._last_pos = pose.position
+            self._track_heading(pose.est_quat)
+
+    def _track_heading(self, q: Quat) -> None:
+        """Low-passed heading of the body x axis in the horizontal plane (held when the fish points
+        nearly straight up or down, where the Euler yaw is meaningless)."""
+        w, x, y, z = q
+        fx, fy = 1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y + w * z)  # body x axis in world x, y
+        if math.hypot(fx, fy) < 0.3:
+            return
+        now = time.monotonic()
+        dt = min(0.5, now - self._heading_t) if math.isfinite(self._heading_t) else 1e9
+        self._heading_t = now
+        target = math.atan2(fy, fx)
+        alpha = 1.0 if dt > 1e8 else min(1.0, dt / HEADING_TAU_S)
+        self._last_yaw = math.remainder(self._last_yaw + alpha * math.remainder(target - self._last_yaw,
+                                                                               2 * math.pi), 2 * math.pi)
 
     def clear_trail(self) -> None:
         with self._lock:
@@ -238,45 +272,96 @@ class TankScene:
 
     # ---- cameras -----------------------------------------------------------------------------
 
-    def _camera_for(self, preset: str, fish: tuple[float, float, float]
+    def _camera_for(self, preset: str, fish: tuple[float, float, float], yaw: float
                     ) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+        if preset == "Follow fish":
+            return _add(fish, FOLLOW_WORLD), fish
+        if preset in FOLLOW_HEADING:
+            return _add(fish, _rot_z(yaw, FOLLOW_HEADING[preset])), fish
         L, W, D = self.tank.length, self.tank.width, self.tank.depth
-        if preset == "Tank overview":
-            return (L / 2 - 0.2, W + 1.35, -1.0), (L / 2, W / 2, D * 0.6)
-        if preset == "Side view":
-            return (fish[0], fish[1] + 0.55, fish[2] - 0.05), fish
-        # Follow: behind-right and above the fish.
-        return (fish[0] - 0.30, fish[1] + 0.26, fish[2] - 0.16), fish
+        return (L / 2 - 0.3, W + 1.4, -1.1), (L / 2, W / 2, D * 0.55)
 
     def apply_camera(self, client: Any, preset: str) -> None:
-        pos, look = self._camera_for(preset, self._last_pos)
-        self._follow[client.client_id] = preset == "Follow fish"
+        with self._lock:
+            fish, yaw = self._last_pos, self._last_yaw
+        pos, look = self._camera_for(preset, fish, yaw)
+        cid = client.client_id
+        with self._lock:
+            if preset == "Follow fish":
+                self._follow[cid] = _Follow(offset=FOLLOW_WORLD, yaw=0.0, look=fish, ride=False)
+            elif preset in FOLLOW_HEADING:
+                self._follow[cid] = _Follow(offset=FOLLOW_HEADING[preset], yaw=yaw, look=fish)
+            else:
+                self._follow.pop(cid, None)
+            first = cid not in self._watched
+            self._watched.add(cid)
+        if first:
+            client.camera.on_update(lambda cam, cid=cid: self._camera_reported(cid, cam))
         with client.atomic():
             client.camera.up_direction = (0.0, 0.0, -1.0)
             client.camera.position = pos  # (viser moves look_at along with the position ...)
             client.camera.look_at = look  # ... so aim afterwards
 
+    def _camera_reported(self, cid: int, cam: Any) -> None:
+        """The browser reported its camera: if it differs from what we last commanded by more than
+        the fish's motion explains, the user orbited or zoomed; keep that offset from now on."""
+        with self._lock:
+            f = self._follow.get(cid)
+            if f is None:
+                return
+            look = tuple(np.asarray(cam.look_at))
+            if not math.dist(look, f.look) < FOLLOW_EPS_M:
+                return  # a report from before our last command arrived (orbiting keeps the target)
+            world = tuple(np.asarray(cam.position) - np.asarray(look))
+            expected = _rot_z(f.yaw, f.offset)
+            if math.dist(world, expected) > ORBIT_EPS_M and math.hypot(*world) > 1e-3:
+                f.offset = _rot_z(-f.yaw, world)
+
     def forget_client(self, client_id: int) -> None:
-        self._follow.pop(client_id, None)
+        with self._lock:
+            self._follow.pop(client_id, None)
+            self._watched.discard(client_id)
 
     def follows(self, client_id: int) -> bool:
-        return self._follow.get(client_id, True)
+        with self._lock:
+            return client_id in self._follow
 
     def follow_clients(self, clients: dict[int, Any]) -> None:
-        """Keep each following client's camera offset while the fish moves."""
-        fish = self._last_pos
-        for cid, client in clients.items():
-            if not self._follow.get(cid, True):
-                continue
-            cam = client.camera
-            try:
-                offset = np.asarray(cam.position) - np.asarray(cam.look_at)
-            except AssertionError:  # camera state not reported yet
-                continue
-            if float(np.linalg.norm(np.asarray(cam.look_at) - np.asarray(fish))) < FOLLOW_EPS_M:
-                continue  # the fish hardly moved: leave the camera (and the user's orbit) alone
-            if not np.all(np.isfinite(offset)) or float(np.linalg.norm(offset)) < 1e-3:
-                continue
-            with client.atomic():
-                cam.position = tuple(np.asarray(fish) + offset)  # moves look_at by the same step
-                cam.look_at = fish
+        """Keep each following camera at its offset in the fish's heading frame (10 Hz is plenty)."""
+        with self._lock:
+            fish, yaw = self._last_pos, self._last_yaw
+            follows = {cid: (f.offset, f.yaw, f.look, f.ride) for cid, f in self._follow.items() if cid in clients}
+        for cid, (offset, yaw_then, look_then, ride) in follows.items():
+            if not ride:
+                yaw = 0.0  # world-frame offset
+            turned = abs(math.remainder(yaw - yaw_then, 2 * math.pi))
+            if math.dist(look_then, fish) < FOLLOW_EPS_M and turned < FOLLOW_EPS_RAD:
+                continue  # the fish hardly moved: leave the camera alone
+            cam = clients[cid].camera
+            pos = _add(fish, _rot_z(yaw, offset))
+            with clients[cid].atomic():
+                cam.position = pos  # moves look_at by the same step ...
+                cam.look_at = fish  # ... then aim exactly
+            with self._lock:
+                f = self._follow.get(cid)
+                if f is not None:
+                    f.yaw, f.look = yaw, fish
+
+
+@dataclass
+class _Follow:
+    """A following camera: offset from the fish in its heading frame, and what we last commanded."""
+
+    offset: tuple[float, float, float]
+    yaw: float  # heading the offset was last applied with (0 for world-frame offsets)
+    look: tuple[float, float, float] = (math.nan, math.nan, math.nan)
+    ride: bool = True  # offset in the heading frame (else world frame)
+
+
+def _rot_z(yaw: float, v: tuple[float, ...]) -> tuple[float, float, float]:
+    c, s = math.cos(yaw), math.sin(yaw)
+    return (c * v[0] - s * v[1], s * v[0] + c * v[1], float(v[2]))
+
+
+def _add(a: tuple[float, ...], b: tuple[float, ...]) -> tuple[float, float, float]:
+    return (a[0] + b[0], a[1] + b[1], a[2] + b[2])

@@ -108,11 +108,14 @@ def _drain(proc: subprocess.Popen[str], lines: list[str], found: threading.Event
 
 
 def start_dashboard(extra: list[str] | None = None) -> DashboardProc:
+    """`boxfish ui` with the in-process simulator. The browser tests check behaviour, not rates: the
+    3D pose goes at 25 Hz and the charts at 5 Hz so that software WebGL keeps up (bench_ui measures
+    the default rates)."""
     zport = free_port()
     endpoint = f"tcp/127.0.0.1:{zport}"
     env = dict(os.environ, PYTHONUNBUFFERED="1", PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     argv = [sys.executable, "-m", "groundstation.cli", "ui", "--port", str(free_port()), "--listen", endpoint,
-            "--gs-id", "gs-browser", *(extra or [])]
+            "--gs-id", "gs-browser", "--pose-hz", "25", "--plot-hz", "5", *(extra or [])]
     proc = subprocess.Popen(argv, cwd=str(ROOT), env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                             stdin=subprocess.DEVNULL, text=True, start_new_session=True)
     lines: list[str] = []
@@ -150,18 +153,30 @@ def dashboard() -> Iterator[DashboardProc]:
         stop_dashboard(d.proc)
 
 
+@pytest.fixture(scope="module")
+def page(chromium: Any, dashboard: DashboardProc) -> Iterator[Any]:
+    """One dashboard page shared by the module's tests (a page load costs seconds in software WebGL)."""
+    pg = open_dashboard(chromium, dashboard.url)
+    try:
+        yield pg
+    finally:
+        pg.close()
+
+
 # ---- page helpers ------------------------------------------------------------------------------
 
 
 LIGHT = "?fixedDpr=0.5"  # render the 3D view at half resolution: software WebGL on a shared 2-core box
 
 
-def open_dashboard(ctx: Any, url: str, light: bool = True) -> Any:
-    """A page showing the dashboard with live telemetry; the headless software-WebGL notice dismissed."""
+def open_dashboard(ctx: Any, url: str, light: bool = True, dismiss: bool = True) -> Any:
+    """A page showing the dashboard with live telemetry; the headless software-WebGL notice dismissed
+    (it would cover part of the screenshots)."""
     page = ctx.new_page()
     page.goto(url + (LIGHT if light else ""))
-    page.get_by_text("LINK OK").first.wait_for(timeout=60_000)
-    dismiss_webgl_notice(page)
+    page.locator("[data-link]").first.wait_for(timeout=60_000)  # the link card of a live vehicle
+    if dismiss:
+        dismiss_webgl_notice(page)
     return page
 
 

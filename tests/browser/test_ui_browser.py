@@ -17,11 +17,9 @@ from sim.frames import quat_to_euler
 
 from .conftest import (
     canvas_stats,
-    dismiss_webgl_notice,
     open_dashboard,
     press,
     scene_node,
-    slider,
     slider_value,
     uplot_lengths,
     wait_js,
@@ -30,52 +28,44 @@ from .conftest import (
 pytestmark = pytest.mark.browser
 
 
-def test_page_loads_and_the_3d_canvas_renders(chromium, dashboard, artifacts):
-    page = open_dashboard(chromium, dashboard.url, light=False)
-    try:
-        assert wait_js(page, lambda: scene_node(page, "/fish/body") is not None, 30.0)
-        assert wait_js(page, lambda: len(uplot_lengths(page)) >= 3 and min(uplot_lengths(page)) > 20, 30.0)
-        page.wait_for_timeout(1500)  # let the fish model and a few frames render
-        png = page.screenshot(path=str(artifacts / "ui_dashboard_load.png"))
-        canvas = page.locator("canvas").first
-        box = canvas.bounding_box()
-        assert box is not None and box["width"] > 300 and box["height"] > 300
-        std, colours = canvas_stats(png, box)
-        assert std > 8.0 and colours > 200, f"3D canvas looks blank (std {std:.1f}, {colours} colours)"
-        assert page.get_by_text("Boxfish ground station").count() >= 1
-        assert page.locator(".tabler-icon-share").count() == 0  # no share button
-    finally:
-        page.close()
+def test_page_loads_and_the_3d_canvas_renders(page, artifacts):
+    assert wait_js(page, lambda: scene_node(page, "/fish/body") is not None, 30.0)
+    assert wait_js(page, lambda: len(uplot_lengths(page)) >= 3 and min(uplot_lengths(page)) > 20, 30.0)
+    page.wait_for_timeout(1500)  # let the fish model and a few frames render
+    png = page.screenshot(path=str(artifacts / "ui_dashboard_load.png"))
+    canvas = page.locator("canvas").first
+    box = canvas.bounding_box()
+    assert box is not None and box["width"] > 300 and box["height"] > 300
+    std, colours = canvas_stats(png, box)
+    assert std > 8.0 and colours > 200, f"3D canvas looks blank (std {std:.1f}, {colours} colours)"
+    assert page.get_by_text("Boxfish ground station").count() >= 1
+    assert page.locator(".tabler-icon-share").count() == 0  # no share button
 
 
-def test_roll_slider_changes_the_vehicle_setpoint_and_the_fish_rolls(chromium, dashboard, artifacts):
-    page = open_dashboard(chromium, dashboard.url)
-    try:
-        watch = dashboard.watch
-        press(page, "Roll setpoint [deg]", "ArrowRight", 3)  # keyboard steps of 1 deg ...
-        press(page, "Roll setpoint [deg]", "End", 1)  # ... then to the end: the paper's pi/2 step (Fig. 11)
-        target = math.radians(90.0)
-        assert wait_for(lambda: (sp := watch.last_setpoint()) is not None
-                        and sp.roll_ref == pytest.approx(target), 10.0), watch.last_setpoint()
-        assert watch.last_setpoint().mode == "roll_hold" and watch.last_setpoint().gs_id == "gs-browser"
-        # The vehicle reports the new reference and rolls; the fish in the browser's scene rolls too.
-        assert wait_for(lambda: abs(watch.states["boxfish1"].roll_ref - target) < 1e-6, 10.0)
-        assert wait_for(lambda: watch.states["boxfish1"].roll > target - math.radians(15), 20.0)
+def test_roll_slider_changes_the_vehicle_setpoint_and_the_fish_rolls(page, dashboard, artifacts):
+    watch = dashboard.watch
+    press(page, "Roll setpoint [deg]", "ArrowRight", 3)  # keyboard steps of 1 deg ...
+    press(page, "Roll setpoint [deg]", "End", 1)  # ... then to the end: the paper's pi/2 step (Fig. 11)
+    target = math.radians(90.0)
+    assert wait_for(lambda: (sp := watch.last_setpoint()) is not None
+                    and sp.roll_ref == pytest.approx(target), 10.0), watch.last_setpoint()
+    assert watch.last_setpoint().mode == "roll_hold" and watch.last_setpoint().gs_id == "gs-browser"
+    # The vehicle reports the new reference and rolls; the fish in the browser's scene rolls too.
+    assert wait_for(lambda: abs(watch.states["boxfish1"].roll_ref - target) < 1e-6, 10.0)
+    assert wait_for(lambda: watch.states["boxfish1"].roll > target - math.radians(15), 20.0)
 
-        def fish_roll() -> float:
-            node = scene_node(page, "/fish")
-            return quat_to_euler(*node["wxyz"])[0] if node and node.get("wxyz") else 0.0
+    def fish_roll() -> float:
+        node = scene_node(page, "/fish")
+        return quat_to_euler(*node["wxyz"])[0] if node and node.get("wxyz") else 0.0
 
-        assert wait_js(page, lambda: fish_roll() > target - math.radians(15), 20.0), fish_roll()
-        page.wait_for_timeout(800)
-        page.screenshot(path=str(artifacts / "ui_dashboard_rolled.png"))
-    finally:
-        page.close()
+    assert wait_js(page, lambda: fish_roll() > target - math.radians(15), 20.0), fish_roll()
+    page.wait_for_timeout(800)
+    page.screenshot(path=str(artifacts / "ui_dashboard_rolled.png"))
 
 
-def test_two_pages_stay_in_sync_and_a_reload_restores_the_state(chromium, dashboard):
-    a = open_dashboard(chromium, dashboard.url)
-    b = open_dashboard(chromium, dashboard.url)
+def test_two_pages_stay_in_sync_and_a_reload_restores_the_state(page, chromium, dashboard):
+    a = page
+    b = open_dashboard(chromium, dashboard.url, dismiss=False)
     try:
         yaw0 = slider_value(a, "Yaw setpoint [deg]")
         press(a, "Yaw setpoint [deg]", "ArrowLeft", 4)
@@ -84,24 +74,16 @@ def test_two_pages_stay_in_sync_and_a_reload_restores_the_state(chromium, dashbo
         assert wait_for(lambda: dashboard.watch.last_setpoint().yaw_ref == pytest.approx(math.radians(want)), 10.0)
         # The mode the slider selected shows on the other page as well.
         assert wait_js(b, lambda: b.get_by_text("Yaw hold (banked turn)").count() > 0, 10.0)
-        # Tuning on page b shows up on page a.
-        b.get_by_role("tab", name="Tuning", exact=True).first.click()
-        a.get_by_role("tab", name="Tuning", exact=True).first.click()
-        assert wait_js(b, lambda: slider(b, "Yaw gain [rad/rad]").get_attribute("aria-disabled") != "true", 20.0)
-        k0 = slider_value(b, "Yaw gain [rad/rad]")
-        press(b, "Yaw gain [rad/rad]", "ArrowRight", 3)
-        k1 = slider_value(b, "Yaw gain [rad/rad]")
-        assert k1 > k0
-        assert wait_js(a, lambda: slider_value(a, "Yaw gain [rad/rad]") == pytest.approx(k1), 10.0)
+        # ... and the other way round.
+        press(b, "Yaw setpoint [deg]", "ArrowRight", 2)
+        want += 2
+        assert wait_js(a, lambda: slider_value(a, "Yaw setpoint [deg]") == pytest.approx(want), 10.0)
         # Reload: the server-side state comes back, not the page defaults.
         a.reload()
-        a.get_by_text("LINK OK").first.wait_for(timeout=60_000)
-        dismiss_webgl_notice(a)
+        a.locator("[data-link]").first.wait_for(timeout=60_000)
         assert slider_value(a, "Yaw setpoint [deg]") == pytest.approx(want)
-        a.get_by_role("tab", name="Tuning", exact=True).first.click()
-        assert wait_js(a, lambda: slider_value(a, "Yaw gain [rad/rad]") == pytest.approx(k1), 10.0)
+        assert a.get_by_text("Yaw hold (banked turn)").count() > 0
     finally:
-        a.close()
         b.close()
 
 

@@ -10,7 +10,7 @@ from typing import Any
 from groundstation.ui.context import UiContext
 from groundstation.ui.scene import CAMERA_PRESETS, GHOST_MODES, TankScene
 
-GHOST_LABELS = {"beside": "Beside the estimate", "overlay": "Overlaid on the estimate", "hidden": "Hidden"}
+GHOST_LABELS = {"beside": "Beside (above) the estimate", "overlay": "Overlaid on the estimate", "hidden": "Hidden"}
 LABEL_GHOST = {v: k for k, v in GHOST_LABELS.items()}
 
 
