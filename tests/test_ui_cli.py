@@ -21,7 +21,9 @@ def start(argv: list[str], env: dict[str, str]) -> subprocess.Popen[str]:
                             start_new_session=True)
 
 
-def wait_url(proc: subprocess.Popen[str], timeout: float = 90.0) -> tuple[str, list[str]]:
+def wait_line(proc: subprocess.Popen[str], pattern: re.Pattern[str], timeout: float = 90.0
+              ) -> tuple[re.Match[str], list[str]]:
+    """The first output line matching `pattern` (AssertionError with the output on EOF/timeout)."""
     lines: list[str] = []
     deadline = time.monotonic() + timeout
     assert proc.stdout is not None
@@ -30,10 +32,15 @@ def wait_url(proc: subprocess.Popen[str], timeout: float = 90.0) -> tuple[str, l
         if not line:
             break
         lines.append(line.rstrip())
-        m = URL_RE.search(line)
+        m = pattern.search(line)
         if m:
-            return m.group(1), lines
-    raise AssertionError("no dashboard URL printed:\n" + "\n".join(lines))
+            return m, lines
+    raise AssertionError(f"no line matching {pattern.pattern!r}:\n" + "\n".join(lines))
+
+
+def wait_url(proc: subprocess.Popen[str]) -> tuple[str, list[str]]:
+    m, lines = wait_line(proc, URL_RE)
+    return m.group(1), lines
 
 
 def listening_addresses(port: int) -> set[str]:
@@ -92,3 +99,28 @@ def test_busy_port_is_replaced_and_the_real_url_printed(subprocess_env):
                 assert r.status == 200
         finally:
             stop(proc)
+
+
+def test_ui_connect_joins_a_headless_sim_as_a_ground_station(subprocess_env):
+    """`boxfish ui --connect`: no simulator of its own; it announces itself to the vehicle's network."""
+    from groundstation import protocol
+    from groundstation.bus import BusConfig, open_session, wait_for
+
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    sim = start(["sim", "--listen", endpoint, "--vehicle-id", "remote1"], subprocess_env)
+    ui = None
+    bus = None
+    try:
+        wait_line(sim, re.compile(r"boxfish sim: vehicle remote1"))
+        ui = start(["ui", "--connect", endpoint, "--port", str(free_port()), "--gs-id", "gs-cli"], subprocess_env)
+        url, lines = wait_url(ui)
+        assert f"zenoh {endpoint}" in lines[-1] and "in-process" not in lines[-1]
+        bus = open_session(BusConfig(connect=(endpoint,)))
+        assert wait_for(lambda: protocol.gs_alive_key("gs-cli") in bus.alive(protocol.GS_ALIVE_SELECTOR), 20.0)
+        assert bus.alive(protocol.VEHICLE_ALIVE_SELECTOR) == [protocol.vehicle_alive_key("remote1")]
+    finally:
+        if bus is not None:
+            bus.close()
+        if ui is not None:
+            stop(ui)
+        stop(sim)

@@ -278,3 +278,10 @@ def test_pose_of_uses_estimate_and_truth():
                true_pitch=0.0, true_yaw=0.0, x=1.0, y=0.4, z=0.2)
     pose2 = pose_of(s2, tank)
     assert pose2.position == (1.0, 0.4, 0.2) and _roll_of(pose2.true_quat) == pytest.approx(0.25)
+
+
+def test_later_tabs_plug_in_and_share_the_selection(rig):
+    dash, _obs, _ = rig
+    seen = []
+    handle = dash.add_tab("Extra", lambda ctx: (seen.append(ctx.selection), ctx.server.gui.add_markdown("extra"))[1])
+    assert seen == [dash.selection] and handle.content == "extra"

@@ -15,8 +15,9 @@ import math
 import threading
 import time
 import warnings
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, TypeVar
 
 from groundstation.bus import Bus
 from groundstation.protocol import State
@@ -39,6 +40,7 @@ log = logging.getLogger(__name__)
 warnings.filterwarnings("ignore", message=r"Queued a .* on a closed connection")
 
 TITLE = "Boxfish ground station"
+T = TypeVar("T")
 
 
 @dataclass(frozen=True)
@@ -134,6 +136,12 @@ class Dashboard:
         @server.on_client_disconnect
         def _(client: Any) -> None:
             self.scene.forget_client(client.client_id)
+
+    def add_tab(self, label: str, build: Callable[[UiContext], T]) -> T:
+        """Add a tab to the control panel (later panels: analysis, tune, fleet, replay); `build(ctx)`
+        creates its GUI elements and follows `ctx.selection` like every other panel."""
+        with self.tabs.add_tab(label):
+            return build(self.ctx)
 
     def _on_sim_action(self, action: str) -> None:
         if action == "reset":

@@ -1,15 +1,14 @@
 """Render the README screenshot: `python -m groundstation.ui.screenshot docs/dashboard.png`.
 
 Why a module: the picture in the README should be reproducible from the code it shows. It starts the
-dashboard with the in-process simulator, flies the paper's sinusoidal roll (Eq. 12, pi/2 at 0.2 Hz)
-for a while so the charts have content, and photographs the page in headless Chromium (Debian
-/usr/bin/chromium; no browser download), 1280 x 800, optimised PNG.
+dashboard with the in-process simulator, flies two roll-hold steps (+30 deg, then -30 deg, like the
+tethered experiments of Fig. 11) so the charts have content, and photographs the page in headless
+Chromium (Debian /usr/bin/chromium; no browser download), 1280 x 800, optimised PNG.
 """
 
 from __future__ import annotations
 
 import argparse
-import math
 import tempfile
 import time
 from pathlib import Path
@@ -23,8 +22,8 @@ CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic"
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("out", type=Path, nargs="?", default=Path("docs/dashboard.png"))
-    ap.add_argument("--fly", type=float, default=14.0, help="seconds of flight before the picture")
-    ap.add_argument("--mode", default="roll_sine", help="mode flown before the picture")
+    ap.add_argument("--step", type=float, default=30.0, help="roll step size, deg")
+    ap.add_argument("--hold", type=float, default=3.5, help="seconds per step")
     args = ap.parse_args(argv)
 
     from PIL import Image
@@ -33,15 +32,12 @@ def main(argv: list[str] | None = None) -> int:
     from groundstation.bus import BusConfig, open_session, wait_for
     from groundstation.sim_node import SimNode
     from groundstation.ui.dashboard import Dashboard, UiConfig
-    from groundstation.ui.panels.control import MODE_LABELS
 
     bus = open_session(BusConfig())
     node = SimNode(bus, "boxfish1").start()
     dash = Dashboard(bus, "gs-screenshot", UiConfig(port=0)).start()
     try:
         assert wait_for(lambda: dash.selection.vid == "boxfish1", 30.0)
-        dash.control.sine_amp.value = 45.0
-        dash.control.mode.value = MODE_LABELS[args.mode]
         with sync_playwright() as p, tempfile.TemporaryDirectory() as profile:
             ctx = p.chromium.launch_persistent_context(profile, executable_path=CHROMIUM, args=CHROMIUM_ARGS,
                                                        viewport={"width": 1280, "height": 800})
@@ -51,11 +47,12 @@ def main(argv: list[str] | None = None) -> int:
             notice = page.locator(".mantine-Notification-root", has_text="Software WebGL")
             if notice.count():
                 notice.first.locator("button").click()
-            time.sleep(args.fly)
-            # Catch the fish rolled well over, not passing through level.
-            track = dash.fleet.get("boxfish1")
-            wait_for(lambda: track is not None and track.latest is not None
-                     and abs(track.latest.roll) > math.radians(40), 6.0)
+            dash.sim.reset.value = True  # a fresh fish in mid-water, start-up calibration, then the steps
+            time.sleep(2.5)
+            dash.control.roll.value = args.step
+            time.sleep(args.hold)
+            dash.control.roll.value = -args.step
+            time.sleep(args.hold)
             png = args.out.with_suffix(".raw.png")
             args.out.parent.mkdir(parents=True, exist_ok=True)
             page.screenshot(path=str(png))
