@@ -2,8 +2,8 @@
 
 Set-up as in the lab: a headless `boxfish sim` (own process, so the simulator's CPU is not counted),
 a `boxfish ui --connect` dashboard at its defaults (pose 50 Hz, 3 uPlot charts at 20 Hz), one
-headless Chromium page. CPU: utime+stime of the dashboard process from /proc/<pid>/stat over
-MEASURE_S, as % of one core. Latency: the page records the wall-clock time of each keydown on the
+headless Chromium page. CPU: utime+stime of the dashboard process from /proc/<pid>/stat, median of five
+2 s windows (MEASURE_S in all), as % of one core. Latency: the page records the wall-clock time of each keydown on the
 roll slider; the benchmark's own zenoh peer records when the resulting Setpoint arrives on
 ``cmd/setpoint`` (the vehicle's input) and when the vehicle's State first reports the new roll
 reference (the vehicle applied it). Same machine, same clock.
@@ -44,10 +44,14 @@ def _cpu_s(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
-def _cpu_percent(pid: int, seconds: float) -> float:
-    c0, t0 = _cpu_s(pid), time.monotonic()
-    time.sleep(seconds)
-    return 100.0 * (_cpu_s(pid) - c0) / (time.monotonic() - t0)
+def _cpu_percent(pid: int, seconds: float, parts: int = 5) -> float:
+    """Median over `parts` equal windows of the process's CPU use, % of one core."""
+    shares = []
+    for _ in range(parts):
+        c0, t0 = _cpu_s(pid), time.monotonic()
+        time.sleep(seconds / parts)
+        shares.append(100.0 * (_cpu_s(pid) - c0) / (time.monotonic() - t0))
+    return statistics.median(shares)
 
 
 def _spawn(argv: list[str]) -> subprocess.Popen[str]:

@@ -239,6 +239,7 @@ class TuningPanel:
     def table_html(self) -> str:
         with self._lock:
             specs, req, conf, errs = dict(self._specs), dict(self._requested), dict(self._confirmed), dict(self._errors)
+            pending = set(self._pending) | ({n for n in req if self._writer_busy})
         rows = []
         for knob in KNOBS:
             if knob.name not in specs and knob.name not in conf:
@@ -248,7 +249,8 @@ class TuningPanel:
             if knob.name in errs:
                 status, colour = "&#10007; " + html.escape(errs[knob.name])[:60], "#e53935"
             elif r is not None and c is not None and abs(r - c) > 1e-9 * max(1.0, abs(r)):
-                status, colour = "pending", "#fb8c00"
+                # Still being written, or the vehicle applied something else (e.g. clamped it).
+                status, colour = ("pending", "#fb8c00") if knob.name in pending else ("&ne; asked", "#fb8c00")
             else:
                 status, colour = "&#10003;", "#43a047"
             unit = "deg" if knob.deg else html.escape(specs[knob.name].unit if knob.name in specs else "")
