@@ -85,6 +85,7 @@ class Identification:
     sigma: float
     duration_s: float
     max_roll_deg: float
+    input_shift: int = 0  # samples: State n + shift's input paired with State n's rate (see fit_record)
     t: list[float] = field(default_factory=list)  # s, vehicle time of the validation samples
     u: list[float] = field(default_factory=list)  # applied u (mean over each sample interval)
     p: list[float] = field(default_factory=list)  # rad/s, measured roll rate
@@ -210,8 +211,15 @@ def interval_means(b: Array, v: Array, grid: Array) -> Array:
 def fit_record(t: npt.ArrayLike, p: npt.ArrayLike, u_cmd: npt.ArrayLike, u_exc: npt.ArrayLike,
                amp_l: npt.ArrayLike, amp_r: npt.ArrayLike, *, beat_hz: float = DEFAULT_BEAT_HZ,
                sigma: float = float("nan"), max_roll_deg: float = float("nan"), method: str = "oe",
-               ) -> Identification:
-    """Identify k, a from a closed-loop State record (see module docstring)."""
+               shifts: tuple[int, ...] = (-1, 0, 1)) -> Identification:
+    """Identify k, a from a closed-loop State record (see module docstring).
+
+    `shifts`: input/output alignments tried, in samples (the input columns of State n + s paired with
+    the rate of State n); the one whose model fits the estimation part best is kept (delay estimation).
+    Why: a telemetry path may pair quantities of different ticks. Measured: through the MAVLink bridge a
+    State carries the rate of tick n with the actuators of tick n - 1 (ATTITUDE is sent, and triggers
+    the State, before ACTUATOR_OUTPUT_STATUS), which unaligned biases a by +10 %.
+    """
     cols = [np.asarray(x, dtype=float).reshape(-1) for x in (t, p, u_cmd, u_exc, amp_l, amp_r)]
     order = np.argsort(cols[0], kind="stable")
     cols = [c[order] for c in cols]
@@ -219,6 +227,19 @@ def fit_record(t: npt.ArrayLike, p: npt.ArrayLike, u_cmd: npt.ArrayLike, u_exc: 
     t, p, u_cmd, u_exc, amp_l, amp_r = (c[keep] for c in cols)
     if t.size < 40:
         raise ValueError(f"only {t.size} telemetry samples: too few to identify")
+    best: Identification | None = None
+    for shift in shifts:
+        out, inp = slice(max(0, -shift), t.size - max(0, shift)), slice(max(0, shift), t.size - max(0, -shift))
+        ident = _fit_aligned(t[out], p[out], u_cmd[inp], u_exc[inp], amp_l[inp], amp_r[inp], beat_hz, method,
+                             sigma, max_roll_deg, shift)
+        if best is None or ident.fit_estimation_percent > best.fit_estimation_percent:
+            best = ident
+    assert best is not None
+    return best
+
+
+def _fit_aligned(t: Array, p: Array, u_cmd: Array, u_exc: Array, amp_l: Array, amp_r: Array, beat_hz: float,
+                 method: str, sigma: float, max_roll_deg: float, shift: int) -> Identification:
     dt = float(np.median(np.diff(t)))
     fs = 1.0 / dt
     grid = t[0] + dt * np.arange(int(math.floor((t[-1] - t[0]) / dt)) + 1)
@@ -235,7 +256,7 @@ def fit_record(t: npt.ArrayLike, p: npt.ArrayLike, u_cmd: npt.ArrayLike, u_exc: 
     return Identification(k=res.k, a=res.a, fit_percent=res.fit_percent,
                           fit_estimation_percent=res.fit_estimation_percent, method=res.method,
                           n_samples=int(grid.size), fs=fs, offset=res.offset, sigma=float(sigma),
-                          duration_s=float(t[-1] - t[0]), max_roll_deg=float(max_roll_deg),
+                          duration_s=float(t[-1] - t[0]), max_roll_deg=float(max_roll_deg), input_shift=shift,
                           t=grid[val].tolist(), u=u[val].tolist(), p=pg[val].tolist(), p_model=model.tolist(),
                           stamp=time.time())
 
@@ -564,7 +585,8 @@ def run_cli(args: argparse.Namespace) -> int:
            "phase_margin_deg": prop.phase_margin_deg, "gain_margin_db": prop.gain_margin_db,
            "crossover_rad_s": prop.crossover_rad_s, "overshoot_percent": prop.overshoot_percent,
            "settling_s": prop.settling_s, "applied": bool(args.apply), "confirmed": confirmed,
-           "previous": previous, "max_roll_deg": ident.max_roll_deg, "fs": ident.fs}
+           "previous": previous, "max_roll_deg": ident.max_roll_deg, "fs": ident.fs,
+           "input_shift": ident.input_shift}
     if args.json:
         print(json.dumps({k: _jsonable(v) for k, v in out.items()}))
     else:

@@ -129,7 +129,7 @@ def test_tune_apply_from_poor_gains(rig: Rig) -> None:
     # identified plant vs the sim's calibrated plant (Eq. 11, DESIGN.md)
     assert abs(res["k"] / PAPER_K - 1.0) < 0.05, res
     assert abs(res["a"] / PAPER_A - 1.0) < 0.10, res
-    assert res["method"] == "oe" and res["n_samples"] > 300
+    assert res["method"] == "oe" and res["n_samples"] > 300 and res["input_shift"] == 0
     assert res["fit_percent"] > 60.0, res
     assert res["applied"] is True
     assert res["previous"]["ROLL_KP"] == pytest.approx(poor)
@@ -288,6 +288,7 @@ def test_fit_record_identifies_the_plant(decimate: int) -> None:
     assert abs(ident.k / PAPER_K - 1.0) < 0.05, ident.to_dict(samples=False)
     assert abs(ident.a / PAPER_A - 1.0) < 0.10, ident.to_dict(samples=False)
     assert ident.fs == pytest.approx(50.0 / decimate, rel=1e-6)
+    assert ident.input_shift == 0  # the vehicle's own record is aligned: the delay search must see it
     assert len(ident.t) == len(ident.p) == len(ident.p_model) == len(ident.u) > 50
     json.dumps(ident.to_dict())
     with pytest.raises(ValueError, match="too few"):
