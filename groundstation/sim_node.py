@@ -43,6 +43,7 @@ from groundstation.bus import (
     open_session,
 )
 from groundstation.protocol import Flags, ProtocolError
+from sim.params import PRESETS
 
 log = logging.getLogger(__name__)
 
@@ -66,8 +67,8 @@ class SimNode:
     """sim.Vehicle on the bus as vehicle `vid` (see module docstring). start() / stop()."""
 
     def __init__(self, bus: Bus, vid: str = protocol.DEFAULT_VID, vehicle: Any = None, *,
-                 speed: float = 1.0, failsafe_s: float | None = None, preset: str = "neutral",
-                 seed: int | None = 0, tel_hz: float = TEL_HZ) -> None:
+                 speed: float = 1.0, failsafe_s: float | None = None, preset: str = "free_swimming",
+                 seed: int | None = 0, tel_hz: float = TEL_HZ, tethered: bool = False) -> None:
         if not protocol.is_valid_vid(vid):
             raise ValueError(f"invalid vehicle id {vid!r}")
         if not 0.1 <= speed <= 10.0:
@@ -78,7 +79,7 @@ class SimNode:
 
             if preset not in PRESETS:
                 raise ValueError(f"unknown preset {preset!r}; choose one of {sorted(PRESETS)}")
-            vehicle = Vehicle(params=PRESETS[preset](), config=VehicleConfig(seed=seed))
+            vehicle = Vehicle(params=PRESETS[preset](), config=VehicleConfig(seed=seed, tethered=tethered))
         self.bus = bus
         self.vid = vid
         self.vehicle = vehicle
@@ -415,7 +416,10 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--speed", type=float, default=1.0, help="real-time factor, 0.1-10 (default 1)")
     p.add_argument("--failsafe-s", type=float, default=1.0,
                    help="ground-station loss timeout before failsafe, s (default 1)")
-    p.add_argument("--preset", default="neutral", choices=("neutral", "bottom_heavy"), help="buoyancy preset")
+    p.add_argument("--preset", default="free_swimming", choices=sorted(PRESETS),
+                   help="buoyancy preset (default free_swimming: CG 0.1 mm below CB, see sim/params.py)")
+    p.add_argument("--tethered", action="store_true",
+                   help="the 2-DoF holder of Fig. 6: roll and yaw free, no translation, pitch held")
     p.add_argument("--seed", type=int, default=0, help="random seed of the simulation")
     p.add_argument("--duration", type=float, default=0.0, help="stop after this many seconds (0: run until ^C)")
     p.set_defaults(func=run_cli)
@@ -435,7 +439,7 @@ def run_cli(args: argparse.Namespace) -> int:
             print(f"boxfish sim: {e}", file=sys.stderr, flush=True)
             return 1
         node = SimNode(bus, args.vehicle_id, speed=args.speed, failsafe_s=args.failsafe_s,
-                       preset=args.preset, seed=args.seed)
+                       preset=args.preset, seed=args.seed, tethered=args.tethered)
         with claim, node:
             where = ", ".join(cfg.listen_endpoints()) or "(no listener)"
             conn = ", ".join(cfg.connect)

@@ -310,6 +310,21 @@ def bottom_heavy() -> BoxfishParams:
     return _base("bottom_heavy", 1.0e-3)
 
 
+def free_swimming() -> BoxfishParams:
+    """Free-swimming trim: CG 0.1 mm below CB (omega_n ~ 1.1 rad/s), the dashboard's default fish.
+
+    The paper's neutral case (z_b = 0) is an idealisation for roll: with no CG-CB offset nothing
+    restores pitch either (for a submerged body the same offset sets both), and the lift of the fins
+    ahead of the CG against the world-vertical ballast gives a nose-up couple L x_cp (1 - cos phi cos
+    theta) whenever the fish is tilted, so a freely swimming neutral fish tumbles in pitch within
+    seconds of a roll sine or a banked turn. A tenth of a millimetre of offset keeps pitch within
+    ~10 deg in those manoeuvres while the roll restoring torque stays small (a PD at 30 deg of roll
+    holds ~2.6 deg short without ROLL_KI). The paper's experiments (scenarios, report, sysid) use
+    `neutral` on the 2-DoF holder, where pitch is held.
+    """
+    return _base("free_swimming", 1.0e-4)
+
+
 def linear_roll(p: BoxfishParams) -> BoxfishParams:
     """The fish whose finbeat-averaged roll model is exactly Eq. 10-11: k_f = 21.001 J (C_L), k_p =
     -1.923 J, no quadratic roll damping (trim ballast re-sized for its lift)."""
@@ -317,4 +332,4 @@ def linear_roll(p: BoxfishParams) -> BoxfishParams:
     return trim_ballast(replace(p, fins=fins, k_p=-PAPER_A * p.roll_inertia, k_p_abs=0.0))
 
 
-PRESETS = {"neutral": neutral, "bottom_heavy": bottom_heavy}
+PRESETS = {"neutral": neutral, "free_swimming": free_swimming, "bottom_heavy": bottom_heavy}

@@ -16,6 +16,7 @@ from groundstation.protocol import Flags, ParamValue, SimCommand, State
 from groundstation.sim_node import SimNode
 from groundstation.ui.dashboard import Dashboard, UiConfig, pose_of
 from groundstation.ui.panels.control import MODE_LABELS
+from groundstation.ui.panels.simtab import PRESET_LABELS
 from sim.params import TankParams
 
 GS = "gs-uitest"
@@ -215,7 +216,7 @@ def test_sim_tab_sends_sim_commands_to_the_selected_vehicle(rig):
     assert wait_for(lambda: sim.resume.visible and not sim.pause.visible, 5.0)
     sim.resume.value = True
     sim.speed.value = 1.0
-    sim.preset.value = "Neutral (z_b = 0)"
+    sim.preset.value = PRESET_LABELS["neutral"]
     assert wait_for(lambda: not dash.fleet.get("boxfish1").latest.flags & Flags.PAUSED, 5.0)
 
 

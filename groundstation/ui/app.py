@@ -35,7 +35,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="id of the in-process simulated vehicle (default boxfish1)")
     p.add_argument("--no-sim", action="store_true", help="do not start the in-process simulator")
     p.add_argument("--speed", type=float, default=1.0, help="in-process simulator real-time factor")
-    p.add_argument("--preset", default="neutral", choices=("neutral", "bottom_heavy"),
+    p.add_argument("--preset", default="free_swimming", choices=("neutral", "free_swimming", "bottom_heavy"),
                    help="buoyancy preset of the in-process simulator")
     p.add_argument("--plot-hz", type=float, default=20.0, help="chart refresh rate (default 20)")
     p.add_argument("--pose-hz", type=float, default=50.0, help="3D pose refresh rate (default 50)")

@@ -14,7 +14,9 @@ from groundstation.protocol import Flags
 from groundstation.ui.context import UiContext
 from groundstation.ui.state import LinkSnapshot
 
-PRESET_LABELS = {"neutral": "Neutral (z_b = 0)", "bottom_heavy": "Bottom-heavy (z_b = 1 mm)"}
+PRESET_LABELS = {"neutral": "Neutral (z_b = 0, pitch unstable free)",
+                 "free_swimming": "Free-swimming trim (z_b = 0.1 mm)",
+                 "bottom_heavy": "Bottom-heavy (z_b = 1 mm)"}
 LABEL_PRESETS = {v: k for k, v in PRESET_LABELS.items()}
 BOTTOM_HEAVY_NOTE = ("Bottom-heavy: the restoring torque (Eq. 4) caps the roll it can hold with |u| &le; 0.5 "
                      "at about 55&deg;.")
@@ -31,7 +33,7 @@ class SimPanel:
         self.reset = gui.add_button("Reset", color="gray", hint="Restart the simulated vehicle (pose, filter, time)")
         self.speed = gui.add_slider("Speed [x real time]", 0.1, 4.0, 0.1, 1.0)
         self.preset = gui.add_dropdown("Buoyancy", tuple(PRESET_LABELS.values()),
-                                       initial_value=PRESET_LABELS["neutral"])
+                                       initial_value=PRESET_LABELS["free_swimming"])
         self.preset_note = gui.add_html("")
         self.aoa = gui.add_slider("Fin angle of attack [deg]", 0.0, 90.0, 1.0, 60.0,
                                   hint="Fig. 1-2: more angle of attack = more roll authority, less thrust")
