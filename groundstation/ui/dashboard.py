@@ -10,6 +10,8 @@ Layout: telemetry charts docked left, the 3D tank in the middle, the control pan
 
 from __future__ import annotations
 
+import importlib
+import importlib.util
 import logging
 import math
 import threading
@@ -40,6 +42,13 @@ log = logging.getLogger(__name__)
 warnings.filterwarnings("ignore", message=r"Queued a .* on a closed connection")
 
 TITLE = "Boxfish ground station"
+# (tab label, module, class taking a UiContext): panels added by later issues, shown when present.
+EXTRA_TABS: tuple[tuple[str, str, str], ...] = (
+    ("Tune", "groundstation.ui.panels.tune", "TunePanel"),
+    ("Fleet", "groundstation.ui.panels.fleet", "FleetPanel"),
+    ("Record", "groundstation.ui.panels.recording", "RecordPanel"),
+    ("Analysis", "groundstation.ui.panels.analysis", "AnalysisPanel"),
+)
 T = TypeVar("T")
 
 
@@ -125,6 +134,10 @@ class Dashboard:
         with tabs.add_tab("View"):
             self.view = ViewPanel(ctx, self.scene)
         self.tabs = tabs
+        self.extra: dict[str, Any] = {}
+        for label, module, cls in EXTRA_TABS:  # later issues' tabs, each in its own module
+            if importlib.util.find_spec(module) is not None:
+                self.extra[label] = self.add_tab(label, getattr(importlib.import_module(module), cls))
         self.tuning.on_confirmed(self._on_param)
         self.sim.on_action.append(self._on_sim_action)
         self.selection.on_change(lambda _vid: self.scene.clear_trail())
