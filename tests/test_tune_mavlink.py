@@ -55,8 +55,9 @@ def test_tune_apply_through_sitl_and_bridge() -> None:
 
         assert abs(res["k"] / PAPER_K - 1.0) < 0.05, res
         assert abs(res["a"] / PAPER_A - 1.0) < 0.10, res
-        # the bridge pairs each ATTITUDE with the previous tick's actuators: the fit finds that shift
-        assert res["input_shift"] == 1, res
+        # the SITL sends ATTITUDE last in each tick, so the bridge's States pair a tick's rate with the
+        # same tick's actuators, as the simulator's do: the fit needs no shift
+        assert res["input_shift"] == 0, res
         assert res["applied"] is True and res["previous"]["ROLL_KP"] == pytest.approx(poor, rel=1e-6)
         # MAVLink parameters are float32: compare at that precision
         assert param("ROLL_KP") == pytest.approx(res["kp"], rel=1e-6)

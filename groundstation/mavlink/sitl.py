@@ -107,6 +107,9 @@ class Sitl:
         }
         if cfg.truth:
             self.streams[d.MAVLINK_MSG_ID_SIM_STATE] = _Stream(att)
+        # ATTITUDE last in each tick: the bridge publishes a State when it arrives, so the actuator,
+        # flag and truth messages of the same tick must already be in.
+        self.streams[d.MAVLINK_MSG_ID_ATTITUDE] = self.streams.pop(d.MAVLINK_MSG_ID_ATTITUDE)
         self._builders = {
             d.MAVLINK_MSG_ID_HEARTBEAT: self._heartbeat,
             d.MAVLINK_MSG_ID_SYS_STATUS: self._sys_status,
