@@ -139,3 +139,87 @@ def test_tune_abort_restores_mode_and_gains(tune_rig):
     assert wait_for(lambda: (s := watch.state("tunefish")).mode == "roll_hold" and s.u_exc == 0.0
                     and abs(s.roll_ref - math.radians(10.0)) < 1e-6, 10.0)
     assert {n: watch.param("tunefish", n) for n in gains} == gains
+
+
+# ----------------------------------------------------------------------------------------------------
+# Fleet
+
+
+@pytest.fixture(scope="module")
+def fleet_rig() -> Iterator[tuple[Dashboard, Watch, str]]:
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    bus = open_session(BusConfig(listen=(endpoint,)))
+    remote = open_session(BusConfig(connect=(endpoint,)))
+    nodes: list[SimNode] = []
+    dash = watch = None
+    try:
+        nodes.append(SimNode(bus, "fish1", seed=1).start())
+        nodes.append(SimNode(remote, "fish2", seed=2).start())  # a vehicle elsewhere on the network
+        watch = Watch(endpoint)
+        dash = Dashboard(bus, GS, UiConfig(port=free_port())).start()
+        assert wait_for(lambda: set(dash.fleet.alive_vids()) >= {"fish1", "fish2"}, 30.0), dash.fleet.vids()
+        assert wait_for(lambda: all(dash.fleet.get(v).latest is not None for v in ("fish1", "fish2")), 30.0)
+        yield dash, watch, endpoint
+    finally:
+        if dash is not None:
+            dash.stop()
+        for n in nodes:
+            n.stop()
+        if watch is not None:
+            watch.bus.close()
+        remote.close()
+        bus.close()
+
+
+def _row(panel, vid: str) -> dict:
+    (row,) = [r for r in panel.table_rows() if r["vid"] == vid]
+    return row
+
+
+def test_fleet_lists_selects_and_commands_follow(fleet_rig):
+    dash, watch, _ = fleet_rig
+    panel = dash.extra["Fleet"]
+    assert {"fish1", "fish2"} <= set(panel.picker.options)
+    assert wait_for(lambda: "fish1" in panel.table.content and "fish2" in panel.table.content, 5.0)
+    for vid in ("fish1", "fish2"):
+        row = _row(panel, vid)
+        assert row["source"] == "sim" and row["link"] == "OK" and row["rate_hz"] > 5.0, row
+
+    panel.picker.value = "fish2"  # the operator picks fish2 in the Fleet tab
+    assert dash.selection.vid == "fish2"
+    assert dash.link_panel.picker.value == "fish2"  # every panel follows
+    assert _row(panel, "fish2")["selected"] and not _row(panel, "fish1")["selected"]
+    n1 = len(watch.sent_to("fish1"))
+    dash.control.roll.value = 20.0  # Control tab
+    assert wait_for(lambda: any(sp.roll_ref == pytest.approx(math.radians(20.0))
+                                for sp in watch.sent_to("fish2", GS)), 5.0)
+    assert len(watch.sent_to("fish1")) == n1  # nothing went to fish1
+    assert wait_for(lambda: _row(panel, "fish2")["last_cmd_from"] == GS, 5.0)
+    assert wait_for(lambda: "<b>you</b>" in panel.table.content, 5.0)
+
+    # fish1 is not selected: it is drawn as a marker at its reported position; fish2 (selected) is not.
+    def marker_at_fish1() -> bool:
+        m = panel.markers.get("fish1")
+        s = dash.fleet.get("fish1").latest
+        return m is not None and math.dist(tuple(m.position), (s.x, s.y, s.z)) < 0.05
+
+    assert wait_for(marker_at_fish1, 5.0)
+    assert "fish2" not in panel.markers
+    panel.picker.value = "fish1"
+    assert wait_for(lambda: "fish2" in panel.markers and "fish1" not in panel.markers, 5.0)
+    panel.picker.value = "fish2"
+
+
+def test_fleet_shows_another_ground_stations_setpoint(fleet_rig):
+    dash, _watch, endpoint = fleet_rig
+    panel = dash.extra["Fleet"]
+    other = open_session(BusConfig(connect=(endpoint,)))
+    try:
+        other.announce_ground_station("gs-other")
+        sp = protocol.Setpoint(gs_id="gs-other", mode="roll_hold", roll_ref=math.radians(5.0), seq=1)
+        assert wait_for(lambda: (other.put(protocol.setpoint_key("fish1"), sp) or True)
+                        and _row(panel, "fish1")["last_cmd_from"] == "gs-other", 10.0)
+        assert wait_for(lambda: "gs-other" in panel.table.content, 5.0)
+        assert _row(panel, "fish2")["last_cmd_from"] != "gs-other"
+    finally:
+        other.close()
