@@ -77,7 +77,8 @@ def test_record_writes_the_bus_to_mcap(rig, recording):
     # The panel shows the saved file, its message count, drops and size.
     assert wait_for(lambda: "saved" in panel.rec_info.content, 3.0)
     html = panel.rec_info.content
-    assert str(recording) in html and f"{sum(counts.values()):,} messages" in html and "0 dropped" in html
+    assert recording.name in html and str(recording.parent) in html
+    assert f"{sum(counts.values()):,} messages" in html and "0 dropped" in html
     assert "KiB" in html or " B" in html
 
 
@@ -172,7 +173,7 @@ def test_record_tab_screenshot(rig, recording, artifacts):
 
     dash, remote = rig
     panel: RecordPanel = dash.extra["Record"]
-    rep = Replayer(remote, recording, vehicle_id=REPLAY_VID, exit_at_end=False, loop=True).start()
+    rep = Replayer(remote, recording, vehicle_id=REPLAY_VID, exit_at_end=False, speed=0.25).start()
     try:
         assert wait_for(lambda: (t := dash.fleet.get(REPLAY_VID)) is not None and t.latest is not None
                         and t.latest.source == "replay", 15.0)
@@ -184,12 +185,23 @@ def test_record_tab_screenshot(rig, recording, artifacts):
                 page = ctx.new_page()
                 page.goto(dash.url)
                 page.get_by_role("tab", name="Record").wait_for(timeout=90_000)
+                notice = page.locator(".mantine-Notification-root", has_text="Software WebGL")
+                if notice.count():
+                    notice.first.locator("button").click()
+                panel.folder.value = str(recording.parent)
+                panel.record.value = True  # recording while the replay plays: both sections live
+                assert wait_for(lambda: panel.recording, 5.0)
                 page.get_by_role("tab", name="Record").click()
+                panel.position.value = 0.0  # from the start, so that it is playing in the picture
+                panel.play.value = True
                 banner = page.get_by_text("REPLAY", exact=False).first
                 banner.wait_for(timeout=15_000)
-                assert page.get_by_role("button", name="Pause").first.is_visible()
+                page.get_by_role("button", name="Stop recording").wait_for(state="visible", timeout=10_000)
+                assert banner.is_visible()
                 page.wait_for_timeout(800)
                 page.screenshot(path=str(artifacts / "record_tab.png"))
+                panel.stop.value = True
+                assert wait_for(lambda: not panel.recording, 10.0)
                 page.get_by_role("tab", name="Analysis").click()
                 page.get_by_text("Run the paper's experiments").first.wait_for(timeout=10_000)
                 page.wait_for_timeout(800)

@@ -14,6 +14,7 @@ are encoded with msgspec and checked with protocol.decode_replay_command's rules
 
 from __future__ import annotations
 
+import html
 import logging
 import math
 import threading
@@ -32,6 +33,7 @@ log = logging.getLogger(__name__)
 
 DEFAULT_FOLDER = "recordings"
 REFRESH_S = 0.5
+CHUNK_BYTES = 1024 * 1024  # mcap Writer's default chunk size: the file grows a chunk at a time
 SPEED_MAX = 8.0  # the slider's range; the wire allows up to MAX_REPLAY_SPEED
 STATUS_STALE_S = 1.5  # no ReplayStatus for this long: the replayer is gone
 _STATUS_DECODER = msgspec.msgpack.Decoder(ReplayStatus, strict=True)
@@ -186,15 +188,21 @@ class RecordPanel:
             final = self._final
             err = self.last_error
         if err:
-            return _small(f'<span style="color:#e03131">could not record: {err}</span>')
+            return _small(f'<span style="color:#e03131">could not record: {html.escape(err)}</span>')
         shown = rec or final
         if shown is None:
             return _small("not recording")
         st = shown.stats
         try:
-            size = human_size(shown.path.stat().st_size)
+            nbytes = shown.path.stat().st_size
         except OSError:
-            size = "?"
+            nbytes = -1
+        if nbytes < 0:
+            size = "size ?"
+        elif rec is not None and nbytes < CHUNK_BYTES:  # the MCAP writer flushes whole chunks
+            size = f"{human_size(nbytes)} on disk (written in {human_size(CHUNK_BYTES)} chunks)"
+        else:
+            size = human_size(nbytes)
         if rec is not None:
             dur = (time.time_ns() - rec.started_ns) / 1e9
             head = f'<b style="color:#e03131">&#9679; REC</b> {_fmt_time(dur)}'
@@ -203,7 +211,8 @@ class RecordPanel:
         drops = st.dropped + st.errors
         drop_txt = (f'<span style="color:#e03131">{st.dropped} dropped, {st.errors} errors</span>' if drops
                     else "0 dropped")
-        return _small(f"{head} &nbsp; <code>{shown.path}</code><br>"
+        return _small(f"{head} &nbsp; <b>{html.escape(shown.path.name)}</b><br>"
+                      f'<span style="opacity:0.7">in {html.escape(str(shown.path.parent))}</span><br>'
                       f"{st.written:,} messages on {st.channels} channels &middot; {drop_txt} &middot; {size}")
 
     # -- replay -----------------------------------------------------------------------------------
@@ -268,9 +277,11 @@ class RecordPanel:
         if not replay and st is None:
             return _small(f"<b>{vid}</b> is live: replay controls apply to a replayed vehicle "
                           "(<code>boxfish replay FILE.mcap</code>)")
-        where = f" &middot; <code>{st.file}</code>" if st is not None else ""
+        where = (f'<div style="font-size:0.75em;font-weight:400;letter-spacing:0;opacity:0.9">{st.file}</div>'
+                 if st is not None else "")
         return ('<div style="background:#7048e8;color:white;border-radius:4px;padding:4px 8px;'
-                f'font-weight:600;letter-spacing:0.05em">&#9654; REPLAY &middot; {vid}{where}</div>')
+                'font-family:system-ui,sans-serif;font-size:0.9em;font-weight:700;letter-spacing:0.08em">'
+                f"&#9654; REPLAY &middot; {vid}{where}</div>")
 
     def _set_quiet(self, handle: Any, value: float) -> None:
         self._quiet.on = True
