@@ -18,10 +18,13 @@ Choices where the paper is vague (also written into summary.md):
   the first estimate is already the accelerometer's tilt; that time is reported as well.
 - Fig. 10: roll step to pi/4 (the bottom-heavy fish can hold at most ~55 deg with |u| <= 0.5) with the
   PD alone, as in the paper; torque = finbeat-averaged k_f u (Eq. 9).
-- Fig. 12: roll held at 10, 20, 30, 40 deg while swimming freely in a 30 m x 30 m pool (no walls in
-  reach: the 2 m tank would bend the turn); yaw rate = slope of a line fitted to yaw from t = 5 s.
-- Fig. 13: four separate tries (45, -45, 90, -90 deg), each from heading 0, free swimming in the same
-  pool, roll saturated at pi/3.
+- Fig. 12: roll held at 10, 20, 30, 40 deg on the 2-DoF holder (roll and yaw free, as the paper's
+  angular sensors measured them); yaw rate = slope of a line fitted to yaw from t = 5 s.
+- Fig. 13: four separate tries (45, -45, 90, -90 deg), each from heading 0, on the holder, roll
+  saturated at pi/3. The controller flies by its IMU yaw (no magnetometer): the final error is on that
+  estimate; the true heading's error, which adds the gyro's yaw drift, is reported beside it.
+- The PD is designed (Bode, 45 deg) on the identified plant with the fins' input delay: they take up
+  a new u only at each stroke reversal (half-beat sample-and-hold, mean delay 1/12 s).
 - Fig. 14: Eq. 12 (pi/2 sin(2 pi 0.2 t)), 20 s, free swimming in the 2 m x 1 m tank; PD and PD + model
   feedforward (ROLL_FF = 1).
 - Fig. 15: the loops mode for 240 s in the 2 m x 1 m tank; loops = total heading change / 360 deg.
@@ -74,7 +77,6 @@ AOA_FIG2_DEG = (45, 60, 75, 90)
 STEP_TARGETS_DEG = (0, 45, 90)
 HELD_ROLL_DEG = (10, 20, 30, 40)
 YAW_TARGETS_DEG = (45, -45, 90, -90)
-POOL = {"tank_length": 30.0, "tank_width": 30.0}  # "open water" for the free-swimming Fig. 12-13 runs
 CONVERGENCE_TOL_DEG = 2.0
 COLD_START_ATTITUDE_DEG = (30.0, -20.0)
 
@@ -194,7 +196,7 @@ def exp_yaw_try(target_deg: float, duration: float, params: dict[str, float]) ->
     from sim.frames import wrap_angle
     from sim.scenarios import CALIBRATION_S, ScenarioResult, make_vehicle
 
-    veh = make_vehicle(dict(POOL), params)
+    veh = make_vehicle({"tethered": True}, params)
     res = ScenarioResult("yaw-try")
     dt = 1.0 / veh.config.control_hz
     sent = False
@@ -204,12 +206,14 @@ def exp_yaw_try(target_deg: float, duration: float, params: dict[str, float]) ->
             sent = True
         veh.advance(dt)
         res.add(veh.snapshot())
-    t, yaw = res.array("t"), res.array("true_yaw")
+    t, yaw, true_yaw = res.array("t"), res.array("est_yaw"), res.array("true_yaw")
     err = np.degrees([abs(wrap_angle(math.radians(target_deg) - y)) for y in yaw])
+    err_true = np.degrees([abs(wrap_angle(math.radians(target_deg) - y)) for y in true_yaw])
     outside = np.nonzero(err > 5.0)[0]
     reach = float(t[outside[-1] + 1] - CALIBRATION_S) if outside.size and outside[-1] < t.size - 1 else (
         float("inf") if outside.size else 0.0)
     metrics = {"target_deg": target_deg, "final_error_deg": float(np.mean(err[-25:])),
+               "true_final_error_deg": float(np.mean(err_true[-25:])),
                "within_5deg_after_s": reach,
                "max_abs_roll_deg": math.degrees(float(np.max(np.abs(res.array("true_roll"))))),
                "max_abs_pitch_deg": math.degrees(float(np.max(np.abs(res.array("true_pitch"))))),
@@ -259,7 +263,7 @@ def _stage2(d: dict[str, float], gains: dict[str, float]) -> list[Job]:
     jobs += [("sine_pd", exp_sine, (d["sine"], {**g, "ROLL_FF": 0.0})),
              ("sine_ff", exp_sine, (d["sine"], {**g, "ROLL_FF": 1.0}))]
     jobs += [(f"held_{r}", exp_roll_step,
-              (d["held_roll"], {"target": math.radians(r), "tethered": False, **POOL}, g))
+              (d["held_roll"], {"target": math.radians(r)}, g))
              for r in HELD_ROLL_DEG]
     jobs += [(f"aoa_step_{a}", exp_roll_step,
               (d["roll_step"], {"target": math.pi / 2, "aoa": math.radians(a)}, g)) for a in AOA_FIG2_DEG]
@@ -272,15 +276,16 @@ def _stage2(d: dict[str, float], gains: dict[str, float]) -> list[Job]:
 
 def design_from(sysid: dict[str, Any]) -> dict[str, Any]:
     """Fig. 4: PD by the Bode method (45 deg) on the identified plant, with its Bode data."""
+    from sim.control import DEFAULT_DELAY_S
     from sim.design import bode_data, design_pd, loop_margins
     from sim.vehicle import default_gains
 
     k, a = sysid["k"], sysid["a"]
-    des = design_pd(k, a, pm_deg=PAPER["phase_margin_deg"])
+    des = design_pd(k, a, pm_deg=PAPER["phase_margin_deg"], delay=DEFAULT_DELAY_S)
     omega = np.logspace(-1, 2, 400)
-    pm_paper_plant, _, _ = loop_margins(PAPER["k"], PAPER["a"], des.kp, des.kd)
+    pm_paper_plant, _, _ = loop_margins(PAPER["k"], PAPER["a"], des.kp, des.kd, delay=DEFAULT_DELAY_S)
     kp0, kd0 = default_gains()
-    return {"design": des.to_dict(), "bode": bode_data(k, a, des.kp, des.kd, omega),
+    return {"design": des.to_dict(), "bode": bode_data(k, a, des.kp, des.kd, omega, delay=DEFAULT_DELAY_S),
             "pm_on_paper_plant_deg": pm_paper_plant, "vehicle_default_kp": kp0, "vehicle_default_kd": kd0}
 
 
@@ -464,12 +469,13 @@ def summary_table(s: dict[str, Any]) -> list[tuple[str, str, str, str]]:
         ("yaw rate per degree of roll (deg/s per deg)", "linear (Fig. 12)",
          _fmt(s["yaw_rate_per_roll_slope"]),
          "held roll " + ", ".join(f"{r:.0f}" for r in s["yaw_rate_per_roll"]["roll_deg"])
-         + " deg, free swimming"),
+         + " deg, on the holder"),
     ]
     for key, m in s["yaw_steps"].items():
         rows.append((f"yaw step to {key.removesuffix('deg')} deg: final error (deg) / within 5 deg after (s)",
                      "plot (Fig. 13)", f"{_fmt(m['final_error_deg'])} / {_fmt(m['within_5deg_after_s'])}",
-                     f"roll saturated at {_fmt(m['roll_sat_deg'])} deg"))
+                     f"holder, roll saturated at {_fmt(m['roll_sat_deg'])} deg; IMU yaw (true heading "
+                     f"{_fmt(m.get('true_final_error_deg'))} deg off: gyro drift)"))
     rows.append(("loops completed", "\"several loops\" (Fig. 15)", _fmt(s["loops_completed"]),
                  f"{s['loops_duration_s']:.0f} s in the 2 m x 1 m tank; stayed clear of the walls: "
                  f"{_fmt(s['loops_stayed_inside'])} "

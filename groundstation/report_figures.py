@@ -288,32 +288,32 @@ def fig12(results: dict[str, Any], summary: dict[str, Any], path: Path, rolls: t
 
 
 def fig13(results: dict[str, Any], summary: dict[str, Any], path: Path, targets: tuple[int, ...]) -> Path:
-    fig, (ay, ar, ap) = plt.subplots(3, 1, figsize=(7.5, 7.4), sharex=True, layout="constrained",
-                                     height_ratios=(1.0, 1.0, 0.6))
+    """Yaw through roll on the holder: true heading (solid) and the IMU heading the controller flies by
+    (thin dotted), which differ by the gyro's yaw drift (no magnetometer)."""
+    fig, (ay, ar) = plt.subplots(2, 1, figsize=(7.5, 6.2), sharex=True, layout="constrained")
     sat = None
     for col, tgt in zip(_series(len(targets)), targets, strict=True):
         r = results[f"yaw_{tgt}"]
         c, m = r["cols"], r["metrics"]
         sat = m["roll_sat_deg"]
         ay.plot(c["t"], _deg(np.unwrap(c["true_yaw"])), color=col, label=f"ψ_ref = {tgt}° "
-                f"(final error {m['final_error_deg']:.1f}°)")
+                f"(IMU-yaw error {m['final_error_deg']:.1f}°, true {m.get('true_final_error_deg', float('nan')):.1f}°)")
+        if "est_yaw" in c:
+            ay.plot(c["t"], _deg(np.unwrap(c["est_yaw"])), color=col, ls=":", lw=1.0)
         ay.axhline(float(tgt), color=col, ls="--", lw=0.9)
         ar.plot(c["t"], _deg(np.unwrap(c["true_roll"])), color=col)
-        ap.plot(c["t"], _deg(c["true_pitch"]), color=col)
     if sat is not None:
         for s in (sat, -sat):
             ar.axhline(s, color=C["ref"], ls=":", lw=1)
         ar.text(0.01, 0.93, f"roll saturation ±{sat:.0f}°", transform=ar.transAxes, fontsize=8,
                 color=C["ref"])
-    for ax in (ay, ar, ap):
+    for ax in (ay, ar):
         _shade_calibration(ax)
-    ay.set_ylabel("yaw ψ (deg)")
+    ay.set_ylabel("yaw ψ (deg): true —, IMU ···")
     ar.set_ylabel("roll φ (deg)")
-    ap.set_ylabel("pitch θ (deg)")
-    ap.set_title("pitch (not in the paper's figure: near ±90° the Euler roll and yaw jump)", fontsize=8)
-    ap.set_xlabel("t (s)")
+    ar.set_xlabel("t (s)")
     _legend_below(fig, [ay], ncol=2)
-    _title(fig, 13, "yaw control through roll: four tries, free swimming")
+    _title(fig, 13, "yaw control through roll: four tries on the 2-DoF holder")
     return _save(fig, path)
 
 
