@@ -213,3 +213,20 @@ def test_record_tab_screenshot(rig, recording, artifacts):
     finally:
         rep.close()
         dash.link_panel.picker.value = "boxfish1"
+
+
+def test_stopping_the_dashboard_finishes_a_running_recording(tmp_path):
+    """The ground station's own heartbeat is bus traffic too: record it, then stop the dashboard."""
+    bus = open_session(BusConfig(listen=(f"tcp/127.0.0.1:{free_port()}",)))
+    dash = Dashboard(bus, "gs-rectest2", UiConfig(port=free_port())).start()
+    try:
+        panel: RecordPanel = dash.extra["Record"]
+        panel.folder.value = str(tmp_path)
+        panel.record.value = True
+        assert wait_for(lambda: (r := panel.recorder) is not None and r.stats.written >= 3, 10.0)
+    finally:
+        dash.stop()
+        assert wait_for(lambda: not panel.recording, 5.0)
+        bus.close()
+    t0, t1, counts = recording_span(panel.last_path)  # from the MCAP summary: the file was finished
+    assert counts.get(protocol.gs_hb_key("gs-rectest2"), 0) >= 3 and t1 > t0

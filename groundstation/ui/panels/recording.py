@@ -200,7 +200,7 @@ class RecordPanel:
         if nbytes < 0:
             size = "size ?"
         elif rec is not None and nbytes < CHUNK_BYTES:  # the MCAP writer flushes whole chunks
-            size = f"{human_size(nbytes)} on disk (written in {human_size(CHUNK_BYTES)} chunks)"
+            size = f"{human_size(nbytes)} on disk so far (1 MiB chunks)"
         else:
             size = human_size(nbytes)
         if rec is not None:
@@ -329,8 +329,15 @@ class RecordPanel:
             self.replay_info.content = info
 
     # -- refresh loop (own thread: the dashboard's UI loop does not know this panel) ---------------
+    def _dashboard_stopped(self) -> bool:
+        # Dashboard.stop() shuts the context's executor first; the panel has no stop hook of its own.
+        return bool(getattr(self.ctx.executor, "_shutdown", False))
+
     def _loop(self) -> None:
         while not self._closed.is_set():
+            if self._dashboard_stopped():
+                self.close()  # finish a running recording so the file stays readable
+                return
             try:
                 rec = self._rec_html()
                 if self._shown.get("rec") != rec:
