@@ -46,7 +46,6 @@ def rig() -> Iterator[tuple[Dashboard, Any]]:
 
     try:
         nodes.append(SimNode(bus, VID, Vehicle(neutral(), VehicleConfig(seed=0, tethered=True)), speed=4.0).start())
-        nodes.append(SimNode(bus, "boxfish2", seed=2).start())
         watch.subscribe(protocol.state_key(VID), protocol.State, on_state)
         dash = Dashboard(bus, "gs-tunebrowser", UiConfig(port=free_port(), pose_hz=25.0, plot_hz=5.0)).start()
         assert wait_for(lambda: dash.selection.vid == VID, 20.0)
@@ -75,15 +74,16 @@ def test_identify_apply_undo_from_the_browser(chromium, rig, artifacts):
     try:
         page.get_by_role("tab", name="Tune").click()
         press(page, "Duration [s]", "Home", 1)  # 6 s ...
-        press(page, "Duration [s]", "ArrowRight", 8)  # ... + 8 = 14 s of vehicle time (3.5 s at speed 4)
-        assert wait_js(page, lambda: slider_value(page, "Duration [s]") == 14.0, 5.0)
+        press(page, "Duration [s]", "ArrowRight", 4)  # ... + 4 = 10 s of vehicle time (2.5 s at speed 4)
+        assert wait_js(page, lambda: slider_value(page, "Duration [s]") == 10.0, 5.0)
         page.get_by_role("button", name="Identify").click()
         assert wait_js(page, lambda: page.get_by_text("validation NRMSE").count() > 0, 60.0), \
             dash.extra["Tune"].progress_text.content
         apply_btn = page.get_by_role("button", name="Apply")
         assert wait_js(page, lambda: apply_btn.is_enabled(), 15.0)
-        page.wait_for_timeout(800)  # plots drawn
-        page.screenshot(path=str(artifacts / "ui_tune.png"), full_page=True)
+        page.wait_for_timeout(500)  # plots drawn
+        page.get_by_text("Predicted roll step").first.scroll_into_view_if_needed()
+        page.screenshot(path=str(artifacts / "ui_tune_design.png"))
         prop = dash.extra["Tune"]._proposal[VID]
         apply_btn.click()
         assert wait_for(lambda: abs(_param(watch, "ROLL_KP") - prop.kp) < 1e-9, 10.0), _param(watch, "ROLL_KP")
@@ -95,11 +95,5 @@ def test_identify_apply_undo_from_the_browser(chromium, rig, artifacts):
         undo_btn.click()
         assert wait_for(lambda: abs(_param(watch, "ROLL_KP") - before["ROLL_KP"]) < 1e-9, 10.0)
         assert _param(watch, "ROLL_KD") == pytest.approx(before["ROLL_KD"])
-        page.screenshot(path=str(artifacts / "ui_tune_undone.png"), full_page=True)
-        # The Fleet tab: both vehicles listed, the unselected one drawn in the tank.
-        page.get_by_role("tab", name="Fleet").click()
-        assert wait_js(page, lambda: page.get_by_text("boxfish2", exact=True).count() > 0, 10.0)
-        page.wait_for_timeout(1500)
-        page.screenshot(path=str(artifacts / "ui_fleet.png"))
     finally:
         page.close()

@@ -131,7 +131,7 @@ class FleetPanel:
                 f'<td>{html.escape(r["source"])}</td><td style="text-align:right">{r["rate_hz"]:.0f}</td>'
                 f'<td style="color:{colour}">{status}</td><td>{html.escape(r["mode"])}</td>'
                 f'<td style="text-align:right">{att}</td><td>{who}</td></tr>')
-        return ('<table style="width:100%;font-size:0.72em;border-collapse:collapse">'
+        return ('<table style="width:100%;font-size:0.72em;border-collapse:collapse;margin:0 0.4em">'
                 '<tr style="opacity:0.7"><th style="text-align:left">id</th><th style="text-align:left">src</th>'
                 '<th>Hz</th><th style="text-align:left">link</th><th style="text-align:left">mode</th>'
                 '<th>roll/yaw&deg;</th><th style="text-align:left">last cmd</th></tr>' + "".join(out) + "</table>")

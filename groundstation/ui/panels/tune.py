@@ -31,7 +31,7 @@ from groundstation.ui.context import UiContext
 from sim.control import DEFAULT_DELAY_S
 from sim.design import DEFAULT_PM_DEG, DEFAULT_WC, bode_data
 
-BODE_W = np.logspace(-1.0, 2.0, 120)  # rad/s
+BODE_W = np.logspace(-1.0, 1.5, 100)  # rad/s: 0.1-30, where the margins are read (Fig. 4)
 _SMALL = '<div style="font-size:0.8em;opacity:0.85">{}</div>'
 
 
@@ -91,11 +91,13 @@ class TunePanel:
                 scales={"x": {"time": False}, "y": {"auto": True}},
                 legend={"show": True, "live": False}, height=150)
             self.bode_plot = gui.add_uplot(
-                data=(BODE_W, np.zeros_like(BODE_W), np.zeros_like(BODE_W)),
+                data=(BODE_W, np.zeros_like(BODE_W), np.zeros_like(BODE_W), np.full_like(BODE_W, -180.0)),
                 series=({"label": "w [rad/s]"},
                         {"label": "|L| [dB]", "stroke": c["roll"], "width": 1.8, "points": {"show": False}},
                         {"label": "phase L [deg]", "stroke": c["yaw"], "width": 1.5, "scale": "deg",
-                         "points": {"show": False}}),
+                         "points": {"show": False}},
+                        {"label": "-180 deg", "stroke": c["setpoint"], "width": 1.0, "dash": (2.0, 3.0),
+                         "scale": "deg", "points": {"show": False}}),
                 title="Open loop L = C G (proposed), Bode",
                 axes=({"size": 26}, {"size": 40, "label": "dB"},
                       {"side": 1, "scale": "deg", "size": 44, "grid": {"show": False}, "label": "deg"}),
@@ -279,7 +281,8 @@ class TunePanel:
         cur = np.nan_to_num(np.asarray(p.step_current, dtype=float), nan=0.0)
         self.step_plot.data = (t, np.round(np.asarray(p.step_proposed), 4), np.round(cur, 4), np.ones_like(t))
         b = bode_data(p.k, p.a, p.kp, p.kd, BODE_W, p.delay_s)
-        self.bode_plot.data = (BODE_W, np.round(b["open_loop_mag_db"], 2), np.round(b["open_loop_phase_deg"], 2))
+        self.bode_plot.data = (BODE_W, np.round(b["open_loop_mag_db"], 2), np.round(b["open_loop_phase_deg"], 2),
+                               np.full_like(BODE_W, -180.0))
 
     # -- 3. apply / undo ---------------------------------------------------------------------------------
     def apply(self) -> dict[str, float] | None:
