@@ -155,8 +155,11 @@ class AnalysisPanel:
             images.append((f"Fig. {f.get('paper_figure', '?')}: {f.get('caption', '')}", load_png(path)))
         with self.results:
             self._results.append(gui.add_html(table_html(result.get("table", []))))
-            for label, img in images:
-                self._results.append(gui.add_image(img, label=label, format="png"))
+            figs = gui.add_folder(f"Figures ({len(images)}; PNGs in the output folder)", expand_by_default=True)
+            with figs:
+                for label, img in images:
+                    self._results.append(gui.add_image(img, label=label, format="png"))
+            self._results.append(figs)
         self.results.visible = True
         self.shown_images = len(images)
         self._set_status(f"done in {took:.0f} s &middot; {len(images)} figures &middot; "
