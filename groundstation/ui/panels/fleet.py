@@ -130,7 +130,7 @@ class FleetPanel:
                 f'<tr style="{bg}"><td>{"&#9656; " if r["selected"] else ""}<b>{html.escape(r["vid"])}</b></td>'
                 f'<td>{html.escape(r["source"])}</td><td style="text-align:right">{r["rate_hz"]:.0f}</td>'
                 f'<td style="color:{colour}">{status}</td><td>{html.escape(r["mode"])}</td>'
-                f'<td style="text-align:right">{att}</td><td>{who}</td></tr>')
+                f'<td style="text-align:right;padding-right:0.5em">{att}</td><td>{who}</td></tr>')
         return ('<table style="width:100%;font-size:0.72em;border-collapse:collapse;margin:0 0.4em">'
                 '<tr style="opacity:0.7"><th style="text-align:left">id</th><th style="text-align:left">src</th>'
                 '<th>Hz</th><th style="text-align:left">link</th><th style="text-align:left">mode</th>'
