@@ -35,6 +35,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="id of the in-process simulated vehicle (default boxfish1)")
     p.add_argument("--no-sim", action="store_true", help="do not start the in-process simulator")
     p.add_argument("--speed", type=float, default=1.0, help="in-process simulator real-time factor")
+    p.add_argument("--tethered", action="store_true",
+                   help="in-process simulator on the 2-DoF holder of Fig. 6 (roll and yaw free; for identification)")
     p.add_argument("--preset", default="free_swimming", choices=("neutral", "free_swimming", "bottom_heavy"),
                    help="buoyancy preset of the in-process simulator")
     p.add_argument("--plot-hz", type=float, default=20.0, help="chart refresh rate (default 20)")
@@ -61,7 +63,8 @@ def run_cli(args: argparse.Namespace) -> int:
         if with_sim:
             from groundstation.sim_node import SimNode
 
-            node = SimNode(bus, args.vehicle_id, speed=args.speed, preset=args.preset).start()
+            node = SimNode(bus, args.vehicle_id, speed=args.speed, preset=args.preset,
+                           tethered=args.tethered).start()
         gs_id = args.gs_id or new_gs_id()
         dash = Dashboard(bus, gs_id, UiConfig(host=args.host, port=args.port, plot_hz=args.plot_hz,
                                               pose_hz=args.pose_hz, allowed_hosts=tuple(args.allow_host)))

@@ -248,6 +248,13 @@ class Dashboard:
         self._stop.set()
         if self._thread is not None:
             self._thread.join(timeout=3.0)
+        for panel in self.extra.values():  # e.g. abort a running identification before waiting on it
+            close = getattr(panel, "close", None)
+            if close is not None:
+                try:
+                    close()
+                except Exception:
+                    log.exception("closing a panel failed")
         self.ctx.executor.shutdown(wait=True, cancel_futures=True)  # no GUI writes after the server stops
         self.link.close()
         try:
