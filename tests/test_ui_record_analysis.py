@@ -162,6 +162,14 @@ def test_analysis_runs_the_paper_report_and_shows_table_and_figures(rig, tmp_pat
     (artifacts / "analysis_table.html").write_text(table)
 
 
+def _click(page, locator) -> None:
+    """A plain mouse click at the element: Playwright's actionability wait takes ~15 s here while
+    software WebGL keeps the page busy."""
+    box = locator.bounding_box()
+    assert box is not None
+    page.mouse.click(box["x"] + box["width"] / 2, box["y"] + box["height"] / 2)
+
+
 @pytest.mark.browser
 def test_record_tab_screenshot(rig, recording, artifacts):
     """One page load: the Record tab while a replay plays, and the Analysis tab, photographed."""
@@ -180,7 +188,7 @@ def test_record_tab_screenshot(rig, recording, artifacts):
         dash.link_panel.picker.value = REPLAY_VID
         with sync_playwright() as p, tempfile.TemporaryDirectory() as profile:
             ctx = p.chromium.launch_persistent_context(profile, executable_path=CHROMIUM, args=CHROMIUM_ARGS,
-                                                       viewport={"width": 1280, "height": 900})
+                                                       viewport={"width": 1280, "height": 800})
             try:
                 page = ctx.new_page()
                 page.goto(dash.url)
@@ -191,7 +199,7 @@ def test_record_tab_screenshot(rig, recording, artifacts):
                 panel.folder.value = str(recording.parent)
                 panel.record.value = True  # recording while the replay plays: both sections live
                 assert wait_for(lambda: panel.recording, 5.0)
-                page.get_by_role("tab", name="Record").click()
+                _click(page, page.get_by_role("tab", name="Record"))
                 panel.position.value = 0.0  # from the start, so that it is playing in the picture
                 panel.play.value = True
                 banner = page.get_by_text("REPLAY", exact=False).first
@@ -202,7 +210,7 @@ def test_record_tab_screenshot(rig, recording, artifacts):
                 page.screenshot(path=str(artifacts / "record_tab.png"))
                 panel.stop.value = True
                 assert wait_for(lambda: not panel.recording, 10.0)
-                page.get_by_role("tab", name="Analysis").click()
+                _click(page, page.get_by_role("tab", name="Analysis"))
                 page.get_by_text("Run the paper's experiments").first.wait_for(timeout=10_000)
                 page.wait_for_timeout(800)
                 page.screenshot(path=str(artifacts / "analysis_tab.png"))
