@@ -4,6 +4,7 @@ vehicle, a real Replayer on its own peer, the real paper pipeline, and one real 
 from __future__ import annotations
 
 import tempfile
+import time
 from pathlib import Path
 
 import numpy as np
@@ -221,6 +222,21 @@ def test_record_tab_screenshot(rig, recording, artifacts):
     finally:
         rep.close()
         dash.link_panel.picker.value = "boxfish1"
+
+
+def test_closing_the_analysis_tab_aborts_a_running_report(rig, tmp_path):
+    """Runs after the screenshot: the panel cannot run again once closed."""
+    dash, _ = rig
+    panel: AnalysisPanel = dash.extra["Analysis"]
+    panel.out.value = str(tmp_path / "aborted")
+    assert panel.start()
+    assert wait_for(lambda: len(panel.progress_log) >= 1, 60.0)
+    t0 = time.monotonic()
+    panel.close()
+    assert panel.done.is_set() and not panel.running and panel.error == "cancelled"
+    assert time.monotonic() - t0 < 30.0
+    assert not (tmp_path / "aborted" / "summary.json").exists()  # it stopped before writing the report
+    assert not panel.run.disabled and not panel.bar.visible
 
 
 def test_stopping_the_dashboard_finishes_a_running_recording(tmp_path):

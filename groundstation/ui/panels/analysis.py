@@ -58,6 +58,10 @@ def table_html(rows: list[list[str]]) -> str:
     return "".join(out)
 
 
+class Cancelled(Exception):
+    """Raised from the progress callback to abort a run when the dashboard closes."""
+
+
 class AnalysisPanel:
     """Run button, quick/full choice, progress bar, then the summary table and the figures."""
 
@@ -72,6 +76,8 @@ class AnalysisPanel:
         self.progress_log: list[tuple[float, str]] = []
         self._results: list[Any] = []  # handles of the last result, removed on the next run
         self.done = threading.Event()
+        self.done.set()  # nothing running
+        self._cancel = threading.Event()
         self.shown_images = 0
         gui = ctx.server.gui
         self.intro = gui.add_html(
@@ -108,6 +114,8 @@ class AnalysisPanel:
         return True
 
     def _progress(self, frac: float, label: str) -> None:  # called from the job's thread
+        if self._cancel.is_set():
+            raise Cancelled("dashboard closing")
         frac = min(1.0, max(0.0, float(frac)))
         with self._lock:
             self.progress_log.append((frac, label))
@@ -124,6 +132,10 @@ class AnalysisPanel:
             with self._lock:
                 self.result = result
             self._show(result, out, time.perf_counter() - t0)
+        except Cancelled:
+            log.info("paper report cancelled")
+            with self._lock:
+                self.error = "cancelled"
         except Exception as e:
             log.exception("paper report failed")
             with self._lock:
@@ -136,6 +148,11 @@ class AnalysisPanel:
             with self._lock:
                 self.running = False
             self.done.set()
+
+    def close(self, timeout: float = 30.0) -> None:
+        """Abort a running report at its next progress step (the dashboard calls this on stop)."""
+        self._cancel.set()
+        self.done.wait(timeout)
 
     # -- results ----------------------------------------------------------------------------------
     def _set_status(self, text: str) -> None:
