@@ -753,8 +753,9 @@ class Replayer:
             if pending is None:
                 pending = next(it, None)
                 if pending is None:  # the end
-                    if self._loop:
-                        self._position_ns, it, anchor = self._t0, self._iterator(), None
+                    if self._loop:  # position first: the new iterator starts from it
+                        self._position_ns, anchor = self._t0, None
+                        it = self._iterator()
                         continue
                     self._finished, self._playing, self._position_ns = True, False, self._t1
                     self._publish_status()

@@ -195,3 +195,18 @@ def test_replay_keeps_the_recorded_timing_scaled_by_speed(sim_recording: Path) -
         got = log.snapshot()
     assert [s.seq for _, s in got] == [m.message().seq for m in after]
     assert got[-1][0] - got[0][0] >= 0.9 * recorded_span / 2.0
+
+
+def test_loop_starts_over_from_the_first_sample_at_full_rate(sim_recording: Path) -> None:
+    """--loop: after the end the whole recording plays again, from its first State, at speed."""
+    states = [m.message() for m in read_messages(sim_recording) if m.topic.endswith("/tel/state")]
+    port = free_port()
+    with open_session(BusConfig(listen=(f"tcp/127.0.0.1:{port}",))) as bus:
+        log = StateLog(bus, "fish7")
+        with replay_cli(sim_recording, "--speed", "0", "--loop", "--connect", f"tcp/127.0.0.1:{port}",
+                        "--wait-subscribers", "60"):
+            # three passes of the whole file: every State three times, in recorded order each time
+            assert wait_for(lambda: len(log.snapshot()) >= 3 * len(states), 60.0), len(log.snapshot())
+    seqs = [s.seq for _, s in log.snapshot()]
+    first = [s.seq for s in states]
+    assert seqs[: 2 * len(first)] == first + first
