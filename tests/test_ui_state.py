@@ -14,7 +14,8 @@ from groundstation.ui.state import COL, LINK_LOST_AFTER_S, Ring, Selection, Vehi
 
 
 def st(seq: int, t: float, **kw: object) -> State:
-    return State(vid="boxfish1", source="sim", seq=seq, t=t, stamp_ns=kw.pop("stamp_ns", 1), mode="idle", **kw)
+    return State(vid="boxfish1", source=kw.pop("source", "sim"), seq=seq, t=t, stamp_ns=kw.pop("stamp_ns", 1),
+                 mode="idle", **kw)
 
 
 def test_ring_keeps_order_capacity_and_window():
@@ -46,6 +47,16 @@ def test_track_counts_gaps_ignores_duplicates_and_accepts_restart():
         tr.on_state(st(seq, 4.0 + seq * 0.02), now_mono=1.0 + seq * 0.001)
     tr.on_state(st(0, 0.0), now_mono=2.0)  # far behind: the vehicle restarted, count from here
     assert tr.latest.seq == 0 and tr.received == 9 and tr.dropped == 2 + (200 - 6 - 1)
+
+
+def test_replay_seeks_back_and_forward_are_shown_not_counted_as_losses():
+    tr = VehicleTrack("boxfish1")
+    for seq in (100, 101, 102, 90, 91, 150):  # seek back 12 samples, then forward
+        tr.on_state(st(seq, seq * 0.02, source="replay", stamp_ns=5), now_mono=seq * 0.001, now_ns=10**18)
+    assert tr.received == 6 and tr.latest.seq == 150 and len(tr.ring) == 6
+    assert tr.dropped == 0
+    snap = tr.snapshot(now_mono=0.151)
+    assert snap.source == "replay" and math.isnan(snap.latency_ms)  # recorded stamps are not latency
 
 
 def test_link_snapshot_rate_latency_and_link_lost():

@@ -120,8 +120,9 @@ class VehicleTrack:
         """Bus callback work: O(1), no allocation beyond one ring row."""
         now_mono = time.monotonic() if now_mono is None else now_mono
         now_ns = time.time_ns() if now_ns is None else now_ns
+        replay = s.source == "replay"  # a replay's seeks and loops jump in seq on purpose
         with self._lock:
-            if self._last_seq is not None:
+            if self._last_seq is not None and not replay:
                 if s.seq > self._last_seq:
                     self.dropped += s.seq - self._last_seq - 1
                 elif self._last_seq - s.seq < RESTART_SEQ_JUMP:  # duplicate or reordered: ignore
@@ -132,7 +133,7 @@ class VehicleTrack:
             self.received += 1
             self._last_rx = now_mono
             self._arrivals.append(now_mono)
-            if s.stamp_ns > 0:
+            if s.stamp_ns > 0 and not replay:  # a replay carries the recorded stamps
                 self._latency.append((now_ns - s.stamp_ns) * 1e-6)
         self.ring.push(state_row(s))
 
