@@ -10,7 +10,6 @@ Endpoint strings follow mavutil's spelling where it is sound:
 
 from __future__ import annotations
 
-import ipaddress
 import select
 import socket
 from dataclasses import dataclass
@@ -73,11 +72,12 @@ def _resolve(host: str, port: int) -> tuple[str, int]:
     return info[0][4][0], info[0][4][1]
 
 
-def _is_loopback(host: str) -> bool:
-    try:
-        return ipaddress.ip_address(host).is_loopback
-    except ValueError:
-        return False
+def _source_address_for(remote: tuple[str, int]) -> str:
+    """The local address the kernel routes `remote` from (127.0.0.1 for a loopback peer): udpout
+    binds only that interface, never every one."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
+        probe.connect(remote)  # UDP connect sends nothing; it only picks the route
+        return str(probe.getsockname()[0])
 
 
 class UdpTransport:
@@ -97,7 +97,7 @@ class UdpTransport:
             self.remote: tuple[str, int] | None = None
         else:
             self.remote = _resolve(ep.host, ep.port)
-            self.sock.bind(("127.0.0.1" if _is_loopback(self.remote[0]) else "0.0.0.0", 0))
+            self.sock.bind((_source_address_for(self.remote), 0))
         self.sock.setblocking(False)
 
     @property

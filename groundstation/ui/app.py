@@ -27,7 +27,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "ui", help="web dashboard (default: with the in-process simulator)",
         description="Viser web dashboard. Without --connect it runs the simulator in-process.")
     p.add_argument("--host", default="127.0.0.1",
-                   help="address the web server binds (default 127.0.0.1; 0.0.0.0 opens it to the network)")
+                   help="address the web server binds (default 127.0.0.1; an all-interfaces address opens it "
+                        "to the network)")
     p.add_argument("--port", type=int, default=8080, help="web server port (default 8080; next free if busy)")
     p.add_argument("--allow-host", action="append", default=[], metavar="NAME",
                    help="extra host name the page may be served under (e.g. a lab DNS name), repeatable")

@@ -25,7 +25,7 @@ from groundstation.bus import Bus
 from groundstation.protocol import State
 from groundstation.ui.context import UiContext
 from groundstation.ui.link import VehicleLink
-from groundstation.ui.origin_guard import OriginGuard, make_server
+from groundstation.ui.origin_guard import OriginGuard, is_all_interfaces, make_server
 from groundstation.ui.panels.control import ControlPanel
 from groundstation.ui.panels.link_panel import LinkPanel
 from groundstation.ui.panels.simtab import SimPanel
@@ -103,7 +103,7 @@ class Dashboard:
     @property
     def url(self) -> str:
         host = self.config.host
-        shown = "127.0.0.1" if host in ("0.0.0.0", "", "::") else host
+        shown = "127.0.0.1" if is_all_interfaces(host) else host
         return f"http://{shown}:{self.port}"
 
     # -- layout ---------------------------------------------------------------------------------

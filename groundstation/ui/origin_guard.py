@@ -32,7 +32,16 @@ from urllib.parse import urlsplit
 log = logging.getLogger(__name__)
 
 LOOPBACK_NAMES = frozenset({"localhost", "localhost.localdomain", "ip6-localhost"})
-WILDCARD_HOSTS = frozenset({"0.0.0.0", "::", ""})
+
+
+def is_all_interfaces(host: str) -> bool:
+    """True for a bind address that means every interface (the unspecified IPv4/IPv6 address, or "")."""
+    if not host:
+        return True
+    try:
+        return ipaddress.ip_address(host.strip("[]")).is_unspecified
+    except ValueError:
+        return False
 
 
 def _split_host_port(netloc: str, default_port: int | None) -> tuple[str, int | None]:
@@ -92,7 +101,7 @@ class OriginGuard:
             return True
         # Bound to every interface: LAN users reach it by IP literal (never by a DNS name that
         # an attacker could rebind).
-        return self.bind_host in WILDCARD_HOSTS and _is_ip(host)
+        return is_all_interfaces(self.bind_host) and _is_ip(host)
 
     def refusal(self, headers: Any) -> str | None:
         try:
