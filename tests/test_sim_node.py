@@ -24,7 +24,8 @@ VID = "fish-a"
 @pytest.fixture(scope="module")
 def sim():
     port = free_port()
-    child = start_sim(port, vid=VID)
+    # neutral (z_b = 0): no restoring torque, so a fish without proportional action stays rolled
+    child = start_sim(port, "--preset", "neutral", vid=VID)
     bus = client(port)
     log = StateLog(bus, VID)
     try:

@@ -171,7 +171,8 @@ def test_tuning_writes_the_parameter_and_shows_the_confirmed_value(rig):
     tuning.sliders["ROLL_KD"].value = kd
     assert wait_for(lambda: tuning.confirmed("ROLL_KD") == pytest.approx(kd), 5.0)
     assert obs.param("boxfish1", "ROLL_KD") == pytest.approx(kd)  # really on the vehicle
-    assert tuning.prediction_figures["pm"] > pm_before + 3.0  # more D: more phase margin
+    # more D: more phase margin (the prediction is recomputed off the UI thread: wait for it)
+    assert wait_for(lambda: tuning.prediction_figures["pm"] > pm_before + 3.0, 5.0), tuning.prediction_figures
     assert f"{kd:.4g}" in tuning.table.content and "&#10003;" in tuning.table.content
     # Roll saturation is shown in degrees but written in radians.
     tuning.sliders["ROLL_SAT"].value = 45.0
