@@ -14,16 +14,15 @@ from __future__ import annotations
 import os
 import re
 import signal
-import socket
 import statistics
-import subprocess
-import sys
 import tempfile
 import threading
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
+from tests.support.child import Child
+from tests.support.ports import free_port
+
 CHROMIUM = "/usr/bin/chromium"
 CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
                  "--disable-background-networking", "--disable-component-update", "--disable-sync",
@@ -31,12 +30,6 @@ CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic"
 MEASURE_S = 10.0
 PRESSES = 15
 URL_RE = re.compile(r"boxfish dashboard: (http://127\.0\.0\.1:\d+)")
-
-
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def _cpu_s(pid: int) -> float:
@@ -54,56 +47,20 @@ def _cpu_percent(pid: int, seconds: float, parts: int = 5) -> float:
     return statistics.median(shares)
 
 
-def _spawn(argv: list[str]) -> subprocess.Popen[str]:
-    env = dict(os.environ, PYTHONUNBUFFERED="1",
-               PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    return subprocess.Popen([sys.executable, "-m", "groundstation.cli", *argv], cwd=str(ROOT), env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                            text=True, start_new_session=True)
-
-
-def _stop(proc: subprocess.Popen[str]) -> None:
-    if proc.poll() is None:
-        os.killpg(proc.pid, signal.SIGINT)
-        try:
-            proc.wait(timeout=15)
-        except subprocess.TimeoutExpired:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait(timeout=5)
-
-
-def _wait_line(proc: subprocess.Popen[str], pattern: re.Pattern[str], timeout: float = 120.0) -> re.Match[str]:
-    found: list[re.Match[str]] = []
-    done = threading.Event()
-
-    def read() -> None:
-        assert proc.stdout is not None
-        for line in proc.stdout:
-            m = pattern.search(line)
-            if m and not found:
-                found.append(m)
-                done.set()
-
-    threading.Thread(target=read, daemon=True).start()
-    if not done.wait(timeout):
-        raise RuntimeError(f"no line matching {pattern.pattern!r}")
-    return found[0]
-
-
 def run() -> dict[str, float]:
     from playwright.sync_api import sync_playwright
 
     from groundstation import protocol
     from groundstation.bus import BusConfig, open_session, wait_for
 
-    zenoh_ep = f"tcp/127.0.0.1:{_free_port()}"
-    sim = _spawn(["sim", "--listen", zenoh_ep])
+    zenoh_ep = f"tcp/127.0.0.1:{free_port()}"
+    sim = Child.boxfish("sim", "--listen", zenoh_ep)
     ui = None
     bus = None
     try:
-        _wait_line(sim, re.compile(r"boxfish sim: vehicle"))
-        ui = _spawn(["ui", "--connect", zenoh_ep, "--port", str(_free_port())])
-        url = _wait_line(ui, URL_RE).group(1)
+        sim.wait_line("boxfish sim: vehicle", 120.0)
+        ui = Child.boxfish("ui", "--connect", zenoh_ep, "--port", str(free_port()))
+        url = ui.wait_match(URL_RE, 120.0).group(1)
         bus = open_session(BusConfig(connect=(zenoh_ep,)))
         lock = threading.Lock()
         setpoints: list[tuple[float, float]] = []  # (wall time received, roll_ref)
@@ -123,7 +80,7 @@ def run() -> dict[str, float]:
         if not wait_for(lambda: bool(refs), 30.0):
             raise RuntimeError("no telemetry from the simulator")
         time.sleep(2.0)
-        idle = _cpu_percent(ui.pid, MEASURE_S / 2)
+        idle = _cpu_percent(ui.proc.pid, MEASURE_S / 2)
 
         with sync_playwright() as p, tempfile.TemporaryDirectory() as profile:
             ctx = p.chromium.launch_persistent_context(profile, executable_path=CHROMIUM, args=CHROMIUM_ARGS,
@@ -132,7 +89,7 @@ def run() -> dict[str, float]:
             page.goto(url)
             page.locator("[data-link]").first.wait_for(timeout=120_000)
             time.sleep(3.0)  # first replay and shader compiles done
-            busy = _cpu_percent(ui.pid, MEASURE_S)
+            busy = _cpu_percent(ui.proc.pid, MEASURE_S)
 
             ident = page.locator("label", has_text="Roll setpoint [deg]").first.get_attribute("for")
             thumb = page.locator(f"[id='{ident}'] [role=slider]")
@@ -171,8 +128,8 @@ def run() -> dict[str, float]:
         if bus is not None:
             bus.close()
         if ui is not None:
-            _stop(ui)
-        _stop(sim)
+            ui.stop(sig=signal.SIGINT, timeout=15.0, until_exit=True)
+        sim.stop(sig=signal.SIGINT, timeout=15.0, until_exit=True)
 
 
 if __name__ == "__main__":

@@ -1,30 +1,33 @@
-"""Shared pytest fixtures: free loopback ports, an artifacts folder, subprocess helpers."""
+"""Shared pytest fixtures and the test tiers.
+
+Tiers by path: everything under tests/unit/ is marked `unit` (no processes, no network, no browser; the
+whole tier runs in under a minute), everything under tests/integration/ `integration` (real zenoh sessions,
+MAVLink over UDP, child processes, Chromium, network namespaces). `make test` runs both; `pytest -m unit`
+or `pytest tests/unit` only the fast tier.
+"""
 
 from __future__ import annotations
 
 import os
-import socket
-import sys
 from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parent.parent
-ARTIFACTS = ROOT / "test-artifacts"
-PYTHON = sys.executable
+from tests.support.ports import ARTIFACTS, PYTHON, ROOT, free_port, free_udp_port  # noqa: F401 (re-exported)
+
+_TIERS = {"unit": "unit", "integration": "integration"}
 
 
-def free_port() -> int:
-    """A TCP port on 127.0.0.1 that was free a moment ago."""
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Mark every test with its tier, from the folder it lives in."""
+    tests_dir = Path(__file__).resolve().parent
+    for item in items:
+        try:
+            tier = Path(item.fspath).resolve().relative_to(tests_dir).parts[0]
+        except ValueError:
+            continue
+        if tier in _TIERS:
+            item.add_marker(getattr(pytest.mark, _TIERS[tier]))
 
 
 @pytest.fixture
