@@ -1,9 +1,10 @@
 """Fleet figures: 20 simulated vehicles at 50 Hz through one `boxfish router` to one dashboard process.
 
 Processes (all on loopback, all zenoh clients of the one router): the router
-(`python -m groundstation.router`), SIM_PROCESSES simulator processes with VEHICLES / SIM_PROCESSES
+(`boxfish router`), SIM_PROCESSES simulator processes with VEHICLES / SIM_PROCESSES
 `SimNode`s each (one vehicle per process would need 20 interpreters on a 2-core machine), and one
-headless dashboard process (`groundstation.fleet.FleetDirectory` plus a ground-station presence) that
+headless dashboard process (the dashboard's bus side, `groundstation.ui.gateway.VehicleLink`: presence, heartbeats
+and the fleet view of groundstation.telemetry) that
 measures. The measurement is WINDOWS windows of WINDOW_S seconds; every figure is the median over the
 windows.
 
@@ -80,43 +81,44 @@ def _sims_main(args: argparse.Namespace) -> int:
 
 def _dashboard_main(args: argparse.Namespace) -> int:
     from groundstation.bus import BusConfig, open_session
-    from groundstation.fleet import FleetDirectory
+    from groundstation.ui.gateway import VehicleLink
 
     vids = args.vids.split(",")
     other = [int(p) for p in args.pids.split(",") if p]
     out: dict[str, object] = {"windows": []}
     with open_session(BusConfig(mode="client", connect=(args.connect,))) as bus:
-        presence = bus.announce_ground_station("bench")
-        fleet = FleetDirectory(bus).start()
+        link = VehicleLink(bus, "bench")  # the dashboard's bus side: presence, heartbeats, the fleet view
+        fleet = link.fleet
         deadline = time.monotonic() + STARTUP_S
         while time.monotonic() < deadline:
-            infos = {v.vid: v for v in fleet.vehicles()}
-            if all(v in infos and infos[v].present and infos[v].age_s < 0.2 for v in vids):
+            infos = {v.vid: v for v in fleet.snapshots()}
+            if all(v in infos and infos[v].alive and infos[v].age_s < 0.2 for v in vids):
                 break
             time.sleep(0.2)
         else:
-            print(json.dumps({"error": f"not every vehicle arrived: {sorted(fleet.present_vids())}"}), flush=True)
+            print(json.dumps({"error": f"not every vehicle arrived: {fleet.alive_vids()}"}), flush=True)
             return 1
         time.sleep(1.0)  # warm-up: the last vehicles' first seconds
+        tracks = {v: fleet.track(v) for v in vids}
         for _ in range(args.windows):
-            received0 = {v.vid: (v.received, v.dropped) for v in fleet.vehicles()}
-            fleet.reset_stats()
+            received0 = {v.vid: (v.received, v.dropped) for v in fleet.snapshots()}
+            for tr in tracks.values():
+                tr.reset_stats()
             cpu0 = {pid: _cpu_s(pid) for pid in other}
             own0, t0 = time.process_time(), time.monotonic()
             time.sleep(args.seconds)
             dt = time.monotonic() - t0
             own = time.process_time() - own0
             cpu = {str(pid): (_cpu_s(pid) - c) / dt * 100.0 for pid, c in cpu0.items()}
-            infos = {v.vid: v for v in fleet.vehicles()}
-            lat = sorted(x for v in vids for x in fleet.latencies_ms(v))
+            infos = {v.vid: v for v in fleet.snapshots()}
+            lat = sorted(x for v in vids for x in tracks[v].latencies_ms())
             out["windows"].append({  # type: ignore[union-attr]
                 "seconds": dt, "rates": {v: infos[v].received / dt for v in vids},
                 "lost": sum(infos[v].dropped for v in vids), "p50_ms": lat[len(lat) // 2],
                 "p99_ms": lat[min(len(lat) - 1, int(0.99 * len(lat)))], "dashboard_cpu": own / dt * 100.0,
                 "cpu": cpu, "received0": received0,
             })
-        fleet.close()
-        presence.close()
+        link.close()
     Path(args.out).write_text(json.dumps(out))
     print("done", flush=True)
     return 0
@@ -154,7 +156,7 @@ def run() -> dict[str, float]:
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "fleet.json"
         try:
-            router = spawn(["-m", "groundstation.router", "--listen", ep])
+            router = spawn(["-m", "groundstation.cli", "router", "--listen", ep])
             wait_line(router, "listening on", STARTUP_S)
             sims = [spawn(["-m", "benchmarks.bench_fleet", "sims", "--connect", ep, "--vids", ",".join(g)])
                     for g in groups]

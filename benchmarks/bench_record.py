@@ -22,7 +22,7 @@ from mcap.writer import Writer
 
 from groundstation import protocol as P
 from groundstation.bus import BusConfig, open_session, wait_for
-from groundstation.record import Recorder, Replayer, encode_for_storage, export_csv
+from groundstation.recording import Recorder, Replayer, encode_for_storage, export_csv
 
 ROOT = Path(__file__).resolve().parent.parent
 N = 20_000

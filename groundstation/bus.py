@@ -1,6 +1,6 @@
 """Zenoh session with safe defaults and typed, guarded publish/subscribe/query/liveliness helpers.
 
-Safe defaults (DESIGN.md, "Safe defaults"): peer mode, explicit loopback endpoints (zenoh's own peer
+Safe defaults (docs/design.md, "Safe defaults"): peer mode, explicit loopback endpoints (zenoh's own peer
 default listens on every interface, ``tcp/[::]:0``), multicast scouting off, a 1 s lease so that a hung
 peer is noticed within a second. Gossip scouting stays on: it only travels over links that were opened
 explicitly and lets peers that connected to the same node find each other. Opening to a LAN is an
@@ -14,7 +14,6 @@ raises answers nothing, and the querier waits for its timeout).
 
 from __future__ import annotations
 
-import argparse
 import json
 import logging
 import secrets
@@ -103,29 +102,6 @@ class BusConfig:
         # machine): zenoh's default of 2 batches drops samples 1 ms after the queue fills.
         c.insert_json5("transport/link/tx/queue/size/data", json.dumps(TX_QUEUE_BATCHES))
         return c
-
-
-def add_bus_arguments(parser: argparse.ArgumentParser, *, default_listen: str | None = None) -> None:
-    """The shared ``--mode/--listen/--connect/--lease-ms/--scouting-multicast`` flags."""
-    g = parser.add_argument_group("zenoh bus")
-    g.add_argument("--mode", choices=MODES, default="peer", help="zenoh session mode (default peer)")
-    g.add_argument("--listen", action="append", metavar="ENDPOINT",
-                   help=f"listen endpoint, repeatable (default {default_listen or 'loopback, any port'})")
-    g.add_argument("--connect", action="append", metavar="ENDPOINT", default=[],
-                   help="endpoint to connect to, repeatable (e.g. tcp/127.0.0.1:7447)")
-    g.add_argument("--lease-ms", type=int, default=1000, help="zenoh lease: a hung peer is dropped after it")
-    g.add_argument("--scouting-multicast", action="store_true",
-                   help="enable UDP multicast discovery on the LAN (off by default)")
-    parser.set_defaults(_default_listen=default_listen)
-
-
-def config_from_args(args: argparse.Namespace) -> BusConfig:
-    listen = args.listen
-    if listen is None and getattr(args, "_default_listen", None) and args.mode != "client":
-        listen = [args._default_listen]
-    return BusConfig(mode=args.mode, listen=None if listen is None else tuple(listen),
-                     connect=tuple(args.connect or ()), lease_ms=args.lease_ms,
-                     scouting_multicast=bool(args.scouting_multicast))
 
 
 def new_gs_id(prefix: str = "gs") -> str:
@@ -502,6 +478,6 @@ def wait_for(predicate: Callable[[], bool], timeout: float, interval: float = 0.
 
 __all__: Sequence[str] = (
     "BusConfig", "Bus", "Reply", "Request", "TypedPublisher", "Presence", "RateLimitedLog", "open_session",
-    "add_bus_arguments", "config_from_args", "new_gs_id", "loopback_endpoint", "is_loopback", "wait_for",
+    "new_gs_id", "loopback_endpoint", "is_loopback", "wait_for",
     "DEFAULT_PORT",
 )

@@ -18,91 +18,36 @@ settle_s > 2 p + (the time between steps 1 and 2), and both apply the same tie-b
 two parts of a network that are not connected while both vehicles start (two router meshes joined
 later, a partition longer than settle_s) both grant the id. The claim keeps watching its id and
 reports such a late conflict (`VehicleIdClaim.conflicts`, `on_conflict`, an error in the log), and
-`FleetDirectory` flags the vehicle as duplicate; nothing stops a vehicle that is already flying.
-
-Fleet directory. `FleetDirectory` follows the vehicles by their liveliness tokens (present or gone),
-their state stream (rate, latency, sequence gaps, source, failsafe flags) and their owner tokens
-(host, duplicates): what a dashboard's vehicle list shows.
+every ground station's fleet view (groundstation.telemetry, from the owner tokens) flags the vehicle as
+a duplicate; nothing stops a vehicle that is already flying. The owner token's key layout is part of
+the wire contract (protocol.OwnerRecord).
 """
 
 from __future__ import annotations
 
-import enum
 import logging
-import math
 import os
-import re
 import secrets
 import socket
 import threading
 import time
-from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass, field
 from typing import Any
 
 import zenoh
 
 from groundstation import protocol
-from groundstation.protocol import Flags, State
+from groundstation.protocol import OwnerRecord, State, key_chunk, owner_selector, parse_owner_key
 
 log = logging.getLogger(__name__)
 
-OWNER = "owner"
-OWNER_SELECTOR = f"{protocol.ROOT}/*/{OWNER}/**"  # every owner token of every vehicle
 DEFAULT_TIMEOUT_S = 0.5  # liveliness queries: a router answers from its table in about a millisecond
 DEFAULT_SETTLE_S = 0.3  # >> 2 x propagation delay over a LAN and a router or two
-REORDER_WINDOW = 8  # a state this far behind the last one is a duplicate; further back: a restart
-_CHUNK_RE = re.compile(r"[^A-Za-z0-9._-]")
 
 
 def _session(bus_or_session: Any) -> zenoh.Session:
     """Accept a `groundstation.bus.Bus` (its .session) or a plain zenoh.Session."""
     return getattr(bus_or_session, "session", bus_or_session)
-
-
-def _chunk(text: str, default: str = "unknown") -> str:
-    """A key-expression chunk: no '/', wildcards or '@' start; at most 48 characters."""
-    s = _CHUNK_RE.sub("_", text)[:48].strip("_")
-    return s or default
-
-
-def owner_selector(vid: str) -> str:
-    return f"{protocol.ROOT}/{protocol._vid(vid)}/{OWNER}/**"
-
-
-@dataclass(frozen=True)
-class OwnerRecord:
-    """Who holds a vehicle id: what the owner token's key says."""
-
-    vid: str
-    nonce: str  # 16 hex digits; the lowest wins a simultaneous claim
-    source: str  # "sim", "mavlink", ...
-    host: str
-    pid: int
-    since_ms: int  # wall clock of the claim, ms since the Unix epoch
-
-    @property
-    def key(self) -> str:
-        return (f"{protocol.ROOT}/{self.vid}/{OWNER}/{self.nonce}/{_chunk(self.source)}/{_chunk(self.host)}"
-                f"/{self.pid}/{self.since_ms}")
-
-    def describe(self) -> str:
-        since = time.strftime("%H:%M:%S", time.localtime(self.since_ms / 1000.0))
-        return f"{self.source} on host {self.host}, pid {self.pid}, since {since}"
-
-
-def parse_owner_key(key: str) -> OwnerRecord | None:
-    """The OwnerRecord of an owner token's key, or None for anything else."""
-    parts = str(key).split("/")
-    if (len(parts) != 8 or parts[0] != protocol.ROOT or parts[2] != OWNER
-            or not protocol.is_valid_vid(parts[1]) or not re.fullmatch(r"[0-9a-f]{16}", parts[3])):
-        return None
-    try:
-        pid, since = int(parts[6]), int(parts[7])
-    except ValueError:
-        return None
-    return OwnerRecord(vid=parts[1], nonce=parts[3], source=parts[4], host=parts[5], pid=pid, since_ms=since)
 
 
 class VehicleIdTaken(RuntimeError):
@@ -225,8 +170,8 @@ def claim_vehicle_id(bus: Any, vid: str, *, source: str = "sim", timeout: float 
     taken, holder, detail = vehicle_holder(session, vid, timeout=timeout)
     if taken:
         raise VehicleIdTaken(vid, holder, detail)
-    record = OwnerRecord(vid=vid, nonce=secrets.token_hex(8), source=_chunk(source),
-                         host=_chunk(host or socket.gethostname()), pid=os.getpid(),
+    record = OwnerRecord(vid=vid, nonce=secrets.token_hex(8), source=key_chunk(source),
+                         host=key_chunk(host or socket.gethostname()), pid=os.getpid(),
                          since_ms=int(time.time() * 1000))
     claim = VehicleIdClaim(session, record, on_conflict)
     try:
@@ -241,252 +186,3 @@ def claim_vehicle_id(bus: Any, vid: str, *, source: str = "sim", timeout: float 
         claim.release()
         raise
     return claim
-
-
-# ----------------------------------------------------------------------------------------------------
-# Fleet directory
-
-
-class LinkState(enum.StrEnum):
-    """What the dashboard's vehicle list says about one vehicle's link."""
-
-    OK = "ok"  # present, fresh telemetry, sees a ground station
-    LINK_LOST = "link_lost"  # the vehicle reports that it sees no ground station
-    FAILSAFE = "failsafe"  # the vehicle is in its link-loss failsafe
-    STALE = "stale"  # present (liveliness) but no telemetry for `stale_after_s`
-    GONE = "gone"  # its liveliness token vanished: left, crashed or unreachable
-
-
-@dataclass(frozen=True)
-class VehicleInfo:
-    """One row of the vehicle list."""
-
-    vid: str
-    present: bool  # liveliness token boxfish/<vid>/alive exists
-    source: str  # State.source ("sim", "mavlink", "replay"), "" before the first state
-    host: str  # from the owner token, "" if the vehicle did not claim its id
-    link: LinkState
-    rate_hz: float  # states received per second over the rate window
-    age_s: float  # since the last state (inf if none)
-    received: int
-    dropped: int  # sequence gaps seen here
-    latency_ms: float  # median publish -> receive over the recent states (NaN if none)
-    mode: str
-    flags: int
-    last_cmd_from: str
-    duplicate: bool  # more than one owner token: two vehicles share this id
-    owners: tuple[OwnerRecord, ...]
-    state: State | None
-
-
-@dataclass
-class _Track:
-    vid: str
-    present: bool = False
-    state: State | None = None
-    last_rx: float = -math.inf
-    last_seq: int | None = None
-    received: int = 0
-    dropped: int = 0
-    arrivals: deque[float] = field(default_factory=lambda: deque(maxlen=512))
-    latency: deque[float] = field(default_factory=lambda: deque(maxlen=2048))
-    owners: dict[str, OwnerRecord] = field(default_factory=dict)
-
-
-class FleetDirectory:
-    """The vehicles on the bus, from liveliness, telemetry and owner tokens; thread-safe.
-
-    Either attach it to a bus (`start`: it subscribes itself) or feed it from subscriptions you
-    already have (`on_state`, `set_present`, `on_owner`). `on_change()` runs (on a zenoh thread)
-    when a vehicle appears, disappears or changes owner: refresh a list there, do not block.
-    """
-
-    def __init__(self, bus: Any = None, *, rate_window_s: float = 2.0, stale_after_s: float = 0.5,
-                 on_change: Callable[[], None] | None = None) -> None:
-        self.bus = bus
-        self.rate_window_s = rate_window_s
-        self.stale_after_s = stale_after_s
-        self._lock = threading.Lock()
-        self._tracks: dict[str, _Track] = {}
-        self._listeners: list[Callable[[], None]] = [on_change] if on_change else []
-        self._entities: list[Any] = []
-        self.rejected = 0
-        self.version = 0  # +1 per membership/owner change
-
-    # -- feeding ----------------------------------------------------------------------------------
-    def _track(self, vid: str) -> tuple[_Track, bool]:
-        t = self._tracks.get(vid)
-        if t is None:
-            t = self._tracks[vid] = _Track(vid)
-            return t, True
-        return t, False
-
-    def _changed(self) -> None:
-        for fn in list(self._listeners):
-            try:
-                fn()
-            except Exception:
-                log.exception("fleet on_change listener failed")
-
-    def add_listener(self, fn: Callable[[], None]) -> None:
-        with self._lock:
-            self._listeners.append(fn)
-
-    def on_state(self, s: State, now_mono: float | None = None, now_ns: int | None = None) -> None:
-        """Account one decoded state (a step back in seq beyond REORDER_WINDOW is a restarted vehicle:
-        counting goes on from its new seq)."""
-        now_mono = time.monotonic() if now_mono is None else now_mono
-        now_ns = time.time_ns() if now_ns is None else now_ns
-        with self._lock:
-            t, created = self._track(s.vid)
-            if t.last_seq is not None:
-                if s.seq > t.last_seq:
-                    t.dropped += s.seq - t.last_seq - 1
-                elif t.last_seq - s.seq <= REORDER_WINDOW:  # a duplicate (two paths) or reordered
-                    return
-            t.last_seq = s.seq
-            t.state = s
-            t.received += 1
-            t.last_rx = now_mono
-            t.arrivals.append(now_mono)
-            if s.stamp_ns > 0:
-                t.latency.append((now_ns - s.stamp_ns) * 1e-6)
-            if created:
-                self.version += 1
-        if created:
-            self._changed()
-
-    def set_present(self, vid: str, present: bool) -> None:
-        with self._lock:
-            t, created = self._track(vid)
-            changed = created or t.present != present
-            t.present = present
-            if changed:
-                self.version += 1
-        if changed:
-            self._changed()
-
-    def on_owner(self, key: str, present: bool) -> None:
-        rec = parse_owner_key(key)
-        if rec is None:
-            return
-        with self._lock:
-            t, _ = self._track(rec.vid)
-            if present:
-                t.owners[rec.nonce] = rec
-            else:
-                t.owners.pop(rec.nonce, None)
-            self.version += 1
-        self._changed()
-
-    # -- attached to a bus ------------------------------------------------------------------------
-    def start(self) -> FleetDirectory:
-        """Subscribe to every vehicle's state, alive and owner tokens on `self.bus` (a Bus)."""
-        bus = self.bus
-        if bus is None:
-            raise RuntimeError("FleetDirectory.start needs a bus")
-
-        def on_reject(key: str, err: Exception) -> None:
-            with self._lock:
-                self.rejected += 1
-
-        def on_state(msg: State, key: str) -> None:
-            if protocol.parse_vid(key) == msg.vid:  # a state must come on its own vehicle's key
-                self.on_state(msg)
-            else:
-                on_reject(key, ValueError("vid does not match key"))
-
-        def on_alive(key: str, alive: bool) -> None:
-            vid = protocol.parse_vid(key)
-            if vid is not None:
-                self.set_present(vid, alive)
-
-        self._entities.append(bus.subscribe(protocol.STATE_SELECTOR, State, on_state, on_reject=on_reject))
-        self._entities.append(bus.watch_liveliness(protocol.VEHICLE_ALIVE_SELECTOR, on_alive))
-        self._entities.append(bus.watch_liveliness(OWNER_SELECTOR, self.on_owner))
-        return self
-
-    def close(self) -> None:
-        for e in reversed(self._entities):
-            try:
-                self.bus.undeclare(e)
-            except Exception:
-                log.debug("undeclare failed", exc_info=True)
-        self._entities.clear()
-
-    def __enter__(self) -> FleetDirectory:
-        return self.start()
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
-
-    # -- reading --------------------------------------------------------------------------------------
-    def vids(self) -> list[str]:
-        with self._lock:
-            return sorted(self._tracks)
-
-    def present_vids(self) -> list[str]:
-        with self._lock:
-            return sorted(v for v, t in self._tracks.items() if t.present)
-
-    def forget(self, vid: str) -> None:
-        """Drop a vehicle from the list (a gone vehicle stays listed until forgotten)."""
-        with self._lock:
-            removed = self._tracks.pop(vid, None) is not None
-            if removed:
-                self.version += 1
-        if removed:
-            self._changed()
-
-    def _info(self, t: _Track, now: float) -> VehicleInfo:
-        s = t.state
-        age = now - t.last_rx
-        window = min(self.rate_window_s, now - t.arrivals[0]) if t.arrivals else 0.0
-        recent = sum(1 for a in t.arrivals if now - a <= self.rate_window_s)
-        rate = recent / window if window > 0.2 else 0.0
-        flags = s.flags if s is not None else 0
-        if not t.present:
-            link = LinkState.GONE
-        elif s is None or age > self.stale_after_s:
-            link = LinkState.STALE
-        elif flags & Flags.FAILSAFE:
-            link = LinkState.FAILSAFE
-        elif flags & Flags.LINK_LOST:
-            link = LinkState.LINK_LOST
-        else:
-            link = LinkState.OK
-        owners = tuple(sorted(t.owners.values(), key=lambda r: (r.since_ms, r.nonce)))
-        lat = sorted(t.latency)
-        return VehicleInfo(
-            vid=t.vid, present=t.present, source=s.source if s is not None else (owners[0].source if owners else ""),
-            host=owners[0].host if owners else "", link=link, rate_hz=rate, age_s=age, received=t.received,
-            dropped=t.dropped, latency_ms=lat[len(lat) // 2] if lat else math.nan,
-            mode=s.mode if s is not None else "", flags=flags, last_cmd_from=s.last_cmd_from if s else "",
-            duplicate=len(owners) > 1, owners=owners, state=s)
-
-    def get(self, vid: str, now_mono: float | None = None) -> VehicleInfo | None:
-        now = time.monotonic() if now_mono is None else now_mono
-        with self._lock:
-            t = self._tracks.get(vid)
-            return None if t is None else self._info(t, now)
-
-    def vehicles(self, now_mono: float | None = None) -> list[VehicleInfo]:
-        """Every vehicle seen, sorted by id."""
-        now = time.monotonic() if now_mono is None else now_mono
-        with self._lock:
-            return [self._info(self._tracks[v], now) for v in sorted(self._tracks)]
-
-    def latencies_ms(self, vid: str) -> list[float]:
-        """The recent publish -> receive latencies of `vid` (ms, same-clock hosts only)."""
-        with self._lock:
-            t = self._tracks.get(vid)
-            return list(t.latency) if t is not None else []
-
-    def reset_stats(self) -> None:
-        """Start the rate/latency/loss counters afresh (e.g. at the start of a measurement)."""
-        with self._lock:
-            for t in self._tracks.values():
-                t.arrivals.clear()
-                t.latency.clear()
-                t.received = 0
-                t.dropped = 0

@@ -4,23 +4,19 @@ No zenohd binary is available here, and none is needed: a zenoh session opened i
 for every client and peer that connects to it. Sims, bridges and dashboards reach it with `--connect`;
 routers chain with `--connect` to one another (routers route among themselves by link state).
 
-Safe defaults, as everywhere in the project (DESIGN.md): loopback only, multicast scouting off, a 1 s
+Safe defaults, as everywhere in the project (docs/design.md): loopback only, multicast scouting off, a 1 s
 lease so that a vanished host is noticed within about a second, and an optional access-control file
 (`--acl`, see docs/access-control.md) that limits which hosts may command the vehicles.
 """
 
 from __future__ import annotations
 
-import argparse
 import json
 import logging
-import signal
-import sys
 import threading
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from types import FrameType
 
 import zenoh
 
@@ -112,16 +108,10 @@ def run_router(
     stop: threading.Event | None = None,
     say: Callable[[str], None] = print,
 ) -> int:
-    """Run a router until `stop` is set (SIGINT/SIGTERM set it when run from the CLI)."""
+    """Run a router until `stop` is set (SIGINT/SIGTERM set it when run from the CLI). A router that
+    cannot start raises: AclError for the access-control file, zenoh's error for the endpoints."""
     stop = stop or threading.Event()
-    try:
-        session = open_router(opts)
-    except AclError as exc:
-        say(f"boxfish router: {exc}")
-        return 2
-    except Exception as exc:  # zenoh: address in use, bad endpoint, ...
-        say(f"boxfish router: cannot start: {exc}")
-        return 1
+    session = open_router(opts)
     try:
         acl = f", access control from {opts.acl_file}" if opts.acl_file else ""
         say(f"boxfish router {session.info.zid()} listening on {', '.join(opts.listen)}"
@@ -136,52 +126,3 @@ def run_router(
         session.close()
         say("boxfish router stopped")
     return 0
-
-
-def options_from_args(args: argparse.Namespace) -> RouterOptions:
-    return RouterOptions(
-        listen=tuple(args.listen or [DEFAULT_LISTEN]),
-        connect=tuple(args.connect or []),
-        acl_file=Path(args.acl) if args.acl else None,
-        lease_ms=int(args.lease_ms),
-    )
-
-
-def _main(args: argparse.Namespace) -> int:
-    stop = threading.Event()
-
-    def _on_signal(signum: int, _frame: FrameType | None) -> None:
-        stop.set()
-
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, _on_signal)
-    return run_router(options_from_args(args), stop, say=lambda s: print(s, flush=True))
-
-
-def register(subparsers: argparse._SubParsersAction) -> None:
-    p = subparsers.add_parser(
-        "router",
-        help="run a zenoh router (the hub of a multi-host fleet)",
-        description="A zenoh router run from Python. Sims, bridges and dashboards on other hosts reach it "
-        "with --connect tcp/HOST:PORT; several routers may be chained with --connect.",
-    )
-    p.add_argument("--listen", action="append", metavar="ENDPOINT",
-                   help=f"endpoint to listen on (repeatable; default {DEFAULT_LISTEN}, loopback only)")
-    p.add_argument("--connect", action="append", metavar="ENDPOINT",
-                   help="another router to connect to (repeatable; retried until it answers)")
-    p.add_argument("--acl", metavar="FILE",
-                   help="zenoh access_control config (json5), e.g. examples/acl.json5")
-    p.add_argument("--lease-ms", type=int, default=1000, help="link lease (default 1000 ms)")
-    p.set_defaults(func=_main)
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """Run `boxfish router` directly (python -m groundstation.router)."""
-    parser = argparse.ArgumentParser(prog="boxfish-router")
-    register(parser.add_subparsers(dest="command"))
-    args = parser.parse_args(["router", *(sys.argv[1:] if argv is None else argv)])
-    return int(args.func(args))
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -34,6 +34,7 @@ import numpy as np
 import numpy.typing as npt
 from scipy.optimize import brentq
 
+from sim import metrics
 from sim.params import PAPER_A, PAPER_K
 
 DEFAULT_PM_DEG = 45.0  # deg, the paper's phase margin (§III, "gamma = 45")
@@ -165,31 +166,13 @@ def step_response(k: float, a: float, kp: float, kd: float, t: npt.ArrayLike, de
 
 def step_metrics(t: npt.ArrayLike, y: npt.ArrayLike, final: float = 1.0, initial: float = 0.0,
                  band: float = 0.02) -> tuple[float, float, float]:
-    """(overshoot %, settling time, 10-90 % rise time) of a step record from `initial` to `final`.
-
-    Settling: last time the response is outside +-band * |final - initial| around `final` (inf if it
-    still is at the end of the record). Works for linear and simulated nonlinear responses alike.
-    """
-    t = np.asarray(t, dtype=float)
-    y = np.asarray(y, dtype=float)
-    span = final - initial
-    if span == 0.0:
+    """(overshoot %, settling time, 10-90 % rise time) of a step record from `initial` to `final`: the
+    tuple view of sim.metrics.step_metrics (the one implementation; definitions there), kept for the
+    tuning panel. Times as t gives them; ValueError for a step of zero size."""
+    if final == initial:
         raise ValueError("step of zero size")
-    z = (y - initial) / span  # normalised 0 -> 1
-    overshoot = max(0.0, float(z.max()) - 1.0) * 100.0
-    outside = np.nonzero(np.abs(z - 1.0) > band)[0]
-    if outside.size == 0:
-        settling = float(t[0])
-    elif outside[-1] == len(t) - 1:
-        settling = math.inf
-    else:
-        settling = float(t[outside[-1] + 1])
-    rise = math.inf
-    above10 = np.nonzero(z >= 0.1)[0]
-    above90 = np.nonzero(z >= 0.9)[0]
-    if above10.size and above90.size:
-        rise = float(t[above90[0]] - t[above10[0]])
-    return overshoot, settling, rise
+    m = metrics.step_metrics(t, y, final, initial=initial, band=band)
+    return m.overshoot_percent, m.settling_s, m.rise_s
 
 
 def design_pd(k: float = PAPER_K, a: float = PAPER_A, pm_deg: float = DEFAULT_PM_DEG,

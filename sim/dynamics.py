@@ -115,7 +115,8 @@ def build_constants(params: BoxfishParams, fin_mode: str = "flapping", *, dampin
     return PlantConstants(
         mass=m, rho_v_g=p.rho * p.volume * p.g, g=p.g, z_b=p.z_b,
         ballast_w=p.ballast_mass * p.g, ballast_x=p.ballast_x,
-        inertia=inertia, added_mass=added, mass_matrix=mm, mass_matrix_inv=np.linalg.inv(mm),
+        inertia=inertia, added_mass=added, mass_matrix=mm,
+        mass_matrix_inv=np.asarray(np.linalg.inv(mm), dtype=np.float64),
         d_lin=d_lin, d_quad=d_quad,
         fin_k=fin_model.fin_force_constant(f, p.rho), aoa=f.aoa, fin_d=f.d, fin_x_cp=f.x_cp,
         fin_amplitude=f.amplitude, fin_omega=fin_model.fin_omega(f),

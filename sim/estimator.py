@@ -1,351 +1,589 @@
 """Attitude estimation from the gyros and the accelerometer (§IV, Fig. 7, 11, 14).
 
 The paper fuses its IMU with the complementary filter of its reference [19] (Campolo et al., a
-geometric filter on SO(3)). We implement the member of that family that is fully specified in the
-literature: the explicit complementary filter (ECF) of Mahony, Hamel and Pflimlin (IEEE TAC 2008), on
-unit quaternions, with gyro-bias estimation:
+geometric filter on SO(3)). :class:`ComplementaryFilter` is the member of that family specified in the
+literature, the explicit complementary filter (ECF) of Mahony, Hamel and Pflimlin (IEEE TAC 2008):
+gyro strapdown on unit quaternions, a cross-product innovation between measured and predicted gravity,
+a proportional correction and an integral (gyro-bias) term. On real handheld IMU data the textbook
+ECF fails under sustained linear acceleration (its |a|-gated correction and bias integrator drive it
+away), so the measurement is arranged as in VQF (Laidig & Seel, "VQF: Highly accurate IMU orientation
+estimation with bias estimation and magnetic disturbance rejection", Information Fusion 2023):
 
-    v      = -a / |a|                    measured down direction (body), the ADXL330 reads -g at rest
-    v_hat  = R_hat^T e3                  predicted down direction (world z is down)
-    e      = w_a (v x v_hat)             innovation, w_a in [0, 1] the accelerometer weight
-    omega  = gyr - b_hat + kp e          corrected rate
-    b_hat' = -ki e                       bias estimate
-    q_hat' = 1/2 q_hat (x) (0, omega)    integrated by the exact exponential map per sample
+1. Predict: q_g <- q_g (x) exp((gyr - b) dt / 2), the strapdown attitude body -> I, where I is an
+   almost-inertial frame (exact exponential map per sample, as Mahony's kinematics).
+2. Pre-filter (VQF Sec. 4.2): the specific force f is rotated into I and low-passed there by a
+   2nd-order Butterworth filter whose low-frequency lag is tau = 1 / kp. In I the linear acceleration
+   of a body that does not run away integrates to a bounded velocity, so its mean over tau vanishes
+   while gravity stays: the filtered force is gravity, whatever the body's motion. No |a| gate needed.
+3. Correct: the tilt q_c (I -> world) takes the geodesic step that aligns the filtered force with
+   'up'; the axis is Mahony's innovation e = v x v_hat, about a horizontal axis (heading untouched).
+   The output is q = q_c (x) q_g. Slow attitude comes from the accelerometer, fast from the gyro: a
+   complementary filter with crossover ~kp, as the paper's.
+4. Bias (Mahony's integral term on a trustworthy innovation): at rest (VQF's rest detection, Sec. 4.4)
+   the bias follows the low-passed gyro; in motion an LMS step b' = (ki / kp) LP(R)^T e on VQF's motion
+   innovation (Sec. 4.3: the correction rate plus LP(R b) equals LP(R) b_true, so sustained
+   translation, which the low-pass removes, does not feed the integrator), clipped, off while the
+   filtered force is not 1 g. Nothing is learned while ki = 0.
+5. Start-up (Fig. 2, 14: "between t = 0 and 1 s sensors calibration is performed"): for
+   calibration_s the filter runs and also collects the current still stretch; at the end a still
+   stretch of at least half the window gives the bias (mean gyro) and the attitude (mean accelerometer,
+   yaw 0); a body that moved just keeps the running estimate. `calibrating` ends on time either way.
+   The low-pass starts fast (1 / kp_boost for boost_s, the paper's "first half second") and its memory
+   then grows by one second per second up to tau.
 
-Discretely, each update predicts with the gyro, q- = q (x) exp((gyr - b) dt / 2), takes e against
-this sample's accelerometer at q-, then corrects q = q- (x) exp(kp e dt / 2): the innovation then
-compares gravity and prediction at the same instant, so exact sensors give an exact estimate.
+Gains, as the vehicle parameters CF_KP and CF_KI (settable live):
+- ``kp`` (1/s): accelerometer correction gain = 1 / tau of the low-pass, i.e. the crossover of the
+  complementary filter (the lag of Mahony's first-order correction of gain kp, with a 2nd-order roll-off
+  above it). 0 = gyro only after the start-up.
+- ``ki`` (1/s^2): gyro-bias learning gain; in motion the bias adapts with time constant kp / ki (the slow
+  pole of Mahony's PI loop s^2 + kp s + ki); 0 = the bias stays where the calibration left it.
+Yaw comes from the integrated gyro only (no magnetometer): it is never corrected.
 
-- Accelerometer weight: w_a = max(0, 1 - (||a| - g| / (acc_gate g))^2), so the correction fades
-  smoothly to nothing when the specific force is far from 1 g (kicks, collisions, fast manoeuvres).
-- Start-up calibration (Fig. 2 and 14: "between t = 0 and 1 s sensors calibration is performed"): for
-  ``calibration_s`` the body is assumed at rest; the output is the attitude from the mean
-  accelerometer (roll, pitch; yaw 0) and the gyro average becomes the initial bias.
-- Gain scheduling: for ``boost_s`` after fusion starts, kp is raised to ``kp_boost`` and the bias
-  integrator is frozen, so a wrong initial attitude converges within the paper's "first half second";
-  then the nominal (kp, ki) take over.
-- Yaw comes from the integrated gyro only (no magnetometer): it is not corrected and drifts with the
-  residual bias about the vertical.
-
-The Fig. 7 baselines: :class:`GyroOnly` integrates the calibrated gyro (fast, drifts), and
-:class:`AccelOnly` is the same filter with the gyros removed (its attitude follows the
-accelerometer through a first-order lag of time constant 1 / kp).
-
-Hot-path classes use plain floats and ``math``; whole records go through :func:`estimate`,
-:func:`gyro_only` and :func:`accel_only`, which run the same streaming code.
+Baselines of Fig. 7: :class:`GyroOnly` (the calibrated gyro integrated alone) and :class:`AccelOnly`
+(the filter with the gyros removed: the accelerometer through the low-pass). :class:`VQFEstimator`
+wraps the published VQF (PyPI ``vqf``) behind the same interface; :func:`make_estimator` builds any of
+them by name. All but VQF run the compiled kernel of `sim._fastestimator` (flat state and configuration
+arrays, callable from other numba code); :class:`ReferenceFilter` is the same filter in plain Python.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import Any, Protocol
 
 import numpy as np
 import numpy.typing as npt
 
-from sim.frames import GRAVITY, quat_to_euler
+from sim import _fastestimator as fe
+from sim._fastestimator import pack_config, tilt_quaternion  # noqa: F401 (part of this module's API)
+from sim.frames import quat_to_euler
+
+KP = fe.DEFAULT_KP  # 1/s: tau = 3 s for a modern gyro, as VQF's tau_acc
+KI = fe.DEFAULT_KI  # 1/s^2: kp / ki = 20 s of bias adaptation in motion
+ACCEL_ONLY_KP = fe.DEFAULT_ACCEL_ONLY_KP
+
+CONVERGED_RAD = 0.035  # ~2 deg of filtered gravity misalignment
 
 Vec3 = tuple[float, float, float]
 Quat = tuple[float, float, float, float]
 
-# Nominal gains (rad/s and rad/s^2). kp = 1.5 rad/s puts the crossover between the gyro and the
-# accelerometer at ~0.24 Hz: the roll sine of Eq. 12 (0.2 Hz) is carried mostly by the gyro, the 3 Hz
-# finbeat accelerations are filtered out. ki = 0.15 gives error poles at ~-1.39 and ~-0.11 rad/s
-# (bias learned over ~10-20 s of motion). kp_boost = 12 rad/s during the first 0.5 s shrinks a 30 deg
-# error by exp(-6) within the paper's first half second.
-KP = 1.5
-KI = 0.15
-KP_BOOST = 12.0
-BOOST_S = 0.5
-ACC_GATE = 0.25  # in g: no accelerometer correction when ||a| - g| >= 0.25 g
-BIAS_LIMIT = math.radians(30.0)  # rad/s, clamp of the learned bias (anti wind-up)
+class AttitudeEstimator(Protocol):
+    """What the vehicle, the MAVLink bridge and the offline tools use of an estimator."""
+
+    fs: float
+
+    quaternion: Quat  # (w, x, y, z) body -> world; read-only properties in the classes below
+    euler: Vec3
+    rate: Vec3
+    gyro_bias: Vec3
+    calibrating: bool
+    converged: bool
+    time: float
+
+    def update(self, gyr: Sequence[float], acc: Sequence[float]) -> None: ...
+    def reset(self) -> None: ...
+    def run(self, gyr: npt.ArrayLike, acc: npt.ArrayLike) -> npt.NDArray[np.float64]: ...
 
 
-def tilt_quaternion(ax: float, ay: float, az: float) -> Quat:
-    """Body->world quaternion with yaw 0 whose gravity matches the accelerometer reading (ADXL330 sign).
-
-    At rest the accelerometer reads f = R^T (0, 0, -g): roll = atan2(-fy, -fz),
-    pitch = atan2(fx, sqrt(fy^2 + fz^2)).
-    """
-    roll = math.atan2(-ay, -az)
-    pitch = math.atan2(ax, math.sqrt(ay * ay + az * az))
-    cr, sr = math.cos(0.5 * roll), math.sin(0.5 * roll)
-    cp, sp = math.cos(0.5 * pitch), math.sin(0.5 * pitch)
-    return (cr * cp, sr * cp, cr * sp, -sr * sp)
+def _as_record(gyr: npt.ArrayLike, acc: npt.ArrayLike) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+    g = np.ascontiguousarray(gyr, dtype=float)
+    a = np.ascontiguousarray(acc, dtype=float)
+    if g.ndim != 2 or g.shape[1] != 3 or a.shape != g.shape:
+        raise ValueError(f"gyr and acc must both be (N, 3); got {g.shape} and {a.shape}")
+    return g, a
 
 
-def _integrate(w: float, x: float, y: float, z: float, ox: float, oy: float, oz: float, dt: float) -> Quat:
-    """q (x) exp(omega dt / 2), renormalised: exact for a rate held constant over the sample."""
-    n = math.sqrt(ox * ox + oy * oy + oz * oz)
-    half = 0.5 * n * dt
-    if half > 1e-9:
-        c = math.cos(half)
-        s = math.sin(half) / n
-    else:
-        c = 1.0 - 0.125 * (n * dt) ** 2
-        s = 0.5 * dt
-    dx, dy, dz = ox * s, oy * s, oz * s
-    qw = w * c - x * dx - y * dy - z * dz
-    qx = w * dx + x * c + y * dz - z * dy
-    qy = w * dy - x * dz + y * c + z * dx
-    qz = w * dz + x * dy - y * dx + z * c
-    inv = 1.0 / math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
-    return qw * inv, qx * inv, qy * inv, qz * inv
+class _KernelFilter:
+    """Streaming wrapper of the compiled kernel: state and configuration arrays plus named views."""
 
-
-class _Calibrated:
-    """Shared start-up calibration and outputs of the three estimators."""
-
-    def __init__(self, fs: float, calibration_s: float, initial_quaternion: Sequence[float] | None,
-                 g: float) -> None:
-        if fs <= 0.0:
-            raise ValueError("fs must be positive")
+    def __init__(self, fs: float, **config: Any) -> None:
+        self._cfg = pack_config(fs, **config)
         self.fs = float(fs)
         self.dt = 1.0 / self.fs
-        self.g = float(g)
-        self.calibration_s = float(calibration_s)
-        self._q0 = None if initial_quaternion is None else tuple(float(c) for c in initial_quaternion)
-        if self._q0 is not None and len(self._q0) != 4:
-            raise ValueError("initial_quaternion must be (w, x, y, z)")
+        self.calibration_s = float(config.get("calibration_s", 1.0))
+        self._s = np.zeros(fe.N_STATE)
         self.reset()
 
     def reset(self) -> None:
-        """Back to the start: calibration restarts (if calibration_s > 0), bias and time cleared."""
-        self._n_cal_target = int(round(self.calibration_s * self.fs))
-        self._n = 0
-        self._n_run = 0
-        self._sg = [0.0, 0.0, 0.0]
-        self._sa = [0.0, 0.0, 0.0]
-        self._b = [0.0, 0.0, 0.0]
-        self._rate: Vec3 = (0.0, 0.0, 0.0)
-        self._initialised = self._q0 is not None
-        q = self._q0 if self._q0 is not None else (1.0, 0.0, 0.0, 0.0)
-        n = math.sqrt(sum(c * c for c in q))
-        self._q: Quat = (q[0] / n, q[1] / n, q[2] / n, q[3] / n)
+        """Back to power-on: calibration restarts (if calibration_s > 0), bias and time cleared."""
+        fe.reset_state(self._s)
 
     @property
-    def calibrating(self) -> bool:
-        """True during the start-up calibration (the body must be at rest)."""
-        return self._n < self._n_cal_target
+    def kp(self) -> float:
+        return float(self._cfg[fe.KP])
+
+    @kp.setter
+    def kp(self, value: float) -> None:
+        if not float(value) >= 0.0:
+            raise ValueError("kp must be >= 0")
+        self._cfg[fe.KP] = float(value)
 
     @property
-    def time(self) -> float:
-        """Seconds of data processed since the last reset."""
-        return self._n * self.dt
+    def ki(self) -> float:
+        return float(self._cfg[fe.KI])
+
+    @ki.setter
+    def ki(self, value: float) -> None:
+        if not float(value) >= 0.0:
+            raise ValueError("ki must be >= 0")
+        self._cfg[fe.KI] = float(value)
+
+    def update(self, gyr: Sequence[float], acc: Sequence[float]) -> None:
+        """Fuse one gyro (rad/s) and accelerometer (m/s^2, specific force) sample, body axes."""
+        fe.cf_step(self._s, self._cfg, float(gyr[0]), float(gyr[1]), float(gyr[2]),
+                   float(acc[0]), float(acc[1]), float(acc[2]))
+
+    def run(self, gyr: npt.ArrayLike, acc: npt.ArrayLike) -> npt.NDArray[np.float64]:
+        """A whole record from the present state: (N, 4) attitudes, row k after sample k."""
+        g, a = _as_record(gyr, acc)
+        out = np.empty((g.shape[0], 4))
+        fe.cf_run(self._s, self._cfg, g, a, out)
+        return out
 
     @property
     def quaternion(self) -> Quat:
-        """Estimated attitude (w, x, y, z), sensor(body) -> world."""
-        return self._q
+        """Estimated attitude (w, x, y, z), sensor(body) -> world (z down)."""
+        s = self._s
+        return (float(s[0]), float(s[1]), float(s[2]), float(s[3]))
 
     @property
     def euler(self) -> Vec3:
         """(roll, pitch, yaw) in rad, Z-Y-X."""
-        return quat_to_euler(*self._q)
+        return quat_to_euler(*self.quaternion)
 
     @property
     def rate(self) -> Vec3:
         """Bias-corrected gyro (p, q, r) in rad/s."""
-        return self._rate
+        s = self._s
+        return (float(s[fe.RATE]), float(s[fe.RATE + 1]), float(s[fe.RATE + 2]))
 
     @property
     def gyro_bias(self) -> Vec3:
         """Current gyro-bias estimate in rad/s."""
-        b = self._b
-        return (b[0], b[1], b[2])
-
-    def _calibrate(self, gyr: Sequence[float], acc: Sequence[float]) -> bool:
-        """Consume one sample if calibrating (returns True then), or initialise from it if needed."""
-        if self._n < self._n_cal_target:
-            sg, sa = self._sg, self._sa
-            sg[0] += gyr[0]
-            sg[1] += gyr[1]
-            sg[2] += gyr[2]
-            sa[0] += acc[0]
-            sa[1] += acc[1]
-            sa[2] += acc[2]
-            self._n += 1
-            k = 1.0 / self._n
-            b = self._b
-            b[0], b[1], b[2] = sg[0] * k, sg[1] * k, sg[2] * k
-            self._rate = (gyr[0] - b[0], gyr[1] - b[1], gyr[2] - b[2])
-            self._q = tilt_quaternion(sa[0], sa[1], sa[2])
-            self._initialised = True
-            return True
-        if not self._initialised:  # no calibration and no initial attitude: take it from gravity
-            self._q = tilt_quaternion(acc[0], acc[1], acc[2])
-            self._initialised = True
-        return False
-
-
-class ComplementaryFilter(_Calibrated):
-    """Mahony explicit complementary filter on SO(3) with bias estimation, accel gating and calibration.
-
-    Parameters
-    ----------
-    fs : sample rate (Hz); one :meth:`update` per sample.
-    kp, ki : nominal proportional (rad/s) and integral (rad/s^2) gains; plain attributes, settable live.
-    calibration_s : length of the start-up calibration at rest (0 disables it).
-    acc_gate : accelerometer gate in g (weight 0 when ||a| - g| >= acc_gate * g); ``inf`` disables.
-    kp_boost, boost_s : raised kp (and frozen bias) for the first ``boost_s`` seconds of fusion.
-    initial_quaternion : start attitude when ``calibration_s == 0`` (default: from the first
-        accelerometer sample).
-    bias_limit : clamp of each bias component (rad/s).
-    """
-
-    def __init__(
-        self,
-        fs: float = 200.0,
-        kp: float = KP,
-        ki: float = KI,
-        calibration_s: float = 1.0,
-        acc_gate: float = ACC_GATE,
-        kp_boost: float = KP_BOOST,
-        boost_s: float = BOOST_S,
-        initial_quaternion: Sequence[float] | None = None,
-        bias_limit: float = BIAS_LIMIT,
-        g: float = GRAVITY,
-    ) -> None:
-        self.kp = float(kp)
-        self.ki = float(ki)
-        self.acc_gate = float(acc_gate)
-        self.kp_boost = float(kp_boost)
-        self.boost_s = float(boost_s)
-        self.bias_limit = float(bias_limit)
-        self._err = 1.0
-        super().__init__(fs, calibration_s, initial_quaternion, g)
-
-    def reset(self) -> None:
-        super().reset()
-        self._err = 1.0
-        self._acc_weight = 0.0
+        s = self._s
+        return (float(s[fe.B]), float(s[fe.B + 1]), float(s[fe.B + 2]))
 
     @property
-    def acc_weight(self) -> float:
-        """Weight given to the accelerometer in the last update (0 = gated out)."""
-        return self._acc_weight
+    def calibrating(self) -> bool:
+        """True during the start-up calibration window (ends on time, still or not)."""
+        return bool(self._s[fe.N] < self._cfg[fe.N_CAL])
+
+    @property
+    def at_rest(self) -> bool:
+        """The rest detector's verdict on the last samples."""
+        return bool(self._s[fe.REST] != 0.0)
 
     @property
     def boosting(self) -> bool:
-        """True while the raised start-up gain is in force."""
-        return not self.calibrating and self._n_run * self.dt < self.boost_s
+        """True while the start-up gain is in force."""
+        return bool(self._s[fe.T_SCHED] < self._cfg[fe.BOOST_S] and self._cfg[fe.KP_BOOST] > self._cfg[fe.KP])
 
     @property
     def converged(self) -> bool:
-        """Calibrated, past the boost, and the filtered gravity misalignment is below ~2 deg."""
-        return not self.calibrating and not self.boosting and self._err < 0.035
+        """Calibrated, past the boost, and the filtered gravity misalignment below ~2 deg."""
+        return not self.calibrating and not self.boosting and float(self._s[fe.ERR]) < CONVERGED_RAD
 
-    def update(self, gyr: Sequence[float], acc: Sequence[float]) -> None:
-        """Fuse one gyro (rad/s) and accelerometer (m/s^2) sample, both in the body frame."""
-        if self._calibrate(gyr, acc):
-            return
-        self._n += 1
-        boosting = self._n_run * self.dt < self.boost_s
-        self._n_run += 1
-        dt = self.dt
-        b = self._b
-        # Predict with the gyro over the sample period, then compare with this sample's gravity.
-        px, py, pz = gyr[0] - b[0], gyr[1] - b[1], gyr[2] - b[2]
-        self._rate = (px, py, pz)
-        w, x, y, z = _integrate(*self._q, px, py, pz, dt)
-        ax, ay, az = acc[0], acc[1], acc[2]
-        na = math.sqrt(ax * ax + ay * ay + az * az)
-        g = self.g
-        dev = (na - g) / (self.acc_gate * g) if self.acc_gate > 0.0 else math.inf
-        wa = 1.0 - dev * dev
-        if wa <= 0.0 or na < 1e-9:
-            self._acc_weight = 0.0
-            self._q = (w, x, y, z)
-            return
-        self._acc_weight = wa
-        k = -1.0 / na  # v = -a / |a|, the measured down direction
-        vx, vy, vz = ax * k, ay * k, az * k
-        hx = 2.0 * (x * z - w * y)  # v_hat = R^T e3 (third row of R), the predicted down direction
-        hy = 2.0 * (y * z + w * x)
-        hz = w * w - x * x - y * y + z * z
-        ex = wa * (vy * hz - vz * hy)  # e = w_a (v x v_hat)
-        ey = wa * (vz * hx - vx * hz)
-        ez = wa * (vx * hy - vy * hx)
-        self._err += 0.05 * (math.sqrt(ex * ex + ey * ey + ez * ez) / wa - self._err)
-        if boosting:
-            kp = self.kp_boost if self.kp_boost > self.kp else self.kp
-        else:
-            kp = self.kp
-            ki_dt = self.ki * dt
-            if ki_dt:  # b_hat' = -ki e, clamped
-                lim = self.bias_limit
-                b0 = b[0] - ki_dt * ex
-                b1 = b[1] - ki_dt * ey
-                b2 = b[2] - ki_dt * ez
-                b[0] = lim if b0 > lim else -lim if b0 < -lim else b0
-                b[1] = lim if b1 > lim else -lim if b1 < -lim else b1
-                b[2] = lim if b2 > lim else -lim if b2 < -lim else b2
-        self._q = _integrate(w, x, y, z, kp * ex, kp * ey, kp * ez, dt)  # correct: rotate by kp e dt
+    @property
+    def time(self) -> float:
+        """Seconds of data processed since the last reset."""
+        return float(self._s[fe.N]) * self.dt
 
 
-class GyroOnly(_Calibrated):
+class ComplementaryFilter(_KernelFilter):
+    """The robust Mahony-family complementary filter of this module's docstring (the onboard default).
+
+    Parameters: fs (Hz); kp (1/s) and ki (1/s^2), settable live; calibration_s (0 disables the start-up
+    calibration); kp_boost (1/s) and boost_s (s) of the start-up gain; initial_quaternion (start attitude,
+    default from the first accelerometer sample); bias_limit (rad/s); rest_th_gyr (rad/s), rest_th_acc
+    (m/s^2), rest_min_s, rest_tau, rest_bias_tau (s) of the rest detector; innov_clip (rad/s); g.
+    """
+
+    def __init__(self, fs: float = 200.0, kp: float = KP, ki: float = KI, calibration_s: float = 1.0,
+                 initial_quaternion: Sequence[float] | None = None, **options: Any) -> None:
+        super().__init__(fs, kp=kp, ki=ki, calibration_s=calibration_s, initial_quaternion=initial_quaternion,
+                         **options)
+
+
+class GyroOnly(_KernelFilter):
     """Fig. 7 baseline: the calibrated gyro integrated alone (responds fast, drifts with residual bias)."""
 
     def __init__(self, fs: float = 200.0, calibration_s: float = 1.0,
-                 initial_quaternion: Sequence[float] | None = None, g: float = GRAVITY) -> None:
-        super().__init__(fs, calibration_s, initial_quaternion, g)
-
-    def update(self, gyr: Sequence[float], acc: Sequence[float]) -> None:
-        if self._calibrate(gyr, acc):
-            return
-        self._n += 1
-        b = self._b
-        px, py, pz = gyr[0] - b[0], gyr[1] - b[1], gyr[2] - b[2]
-        self._rate = (px, py, pz)
-        self._q = _integrate(*self._q, px, py, pz, self.dt)
+                 initial_quaternion: Sequence[float] | None = None, **options: Any) -> None:
+        super().__init__(fs, kp=0.0, ki=0.0, kp_boost=0.0, calibration_s=calibration_s,
+                         initial_quaternion=initial_quaternion, **options)
 
 
-class AccelOnly(ComplementaryFilter):
-    """Fig. 7 baseline: the filter with the gyros removed, a first-order lag (1 / kp) on the tilt.
+class AccelOnly(_KernelFilter):
+    """Fig. 7 baseline: the filter with the gyros removed, the tilt of the low-passed accelerometer.
 
     ``rate`` stays zero and yaw stays at its initial value (gravity says nothing about heading).
     """
 
-    def __init__(self, fs: float = 200.0, kp: float = KP, calibration_s: float = 1.0,
-                 acc_gate: float = ACC_GATE, kp_boost: float = KP_BOOST, boost_s: float = BOOST_S,
-                 initial_quaternion: Sequence[float] | None = None, g: float = GRAVITY) -> None:
-        super().__init__(fs, kp=kp, ki=0.0, calibration_s=calibration_s, acc_gate=acc_gate,
-                         kp_boost=kp_boost, boost_s=boost_s, initial_quaternion=initial_quaternion,
-                         bias_limit=0.0, g=g)
+    def __init__(self, fs: float = 200.0, kp: float = ACCEL_ONLY_KP, calibration_s: float = 1.0,
+                 initial_quaternion: Sequence[float] | None = None, **options: Any) -> None:
+        super().__init__(fs, kp=kp, ki=0.0, calibration_s=calibration_s, use_gyro=False,
+                         initial_quaternion=initial_quaternion, **options)
+
+
+class _Cascade:
+    """The accelerometer low-pass on n channels: a first-order stage, then a 2nd-order Butterworth one."""
+
+    def __init__(self, values: Sequence[float]) -> None:
+        self.first = list(values)
+        self.x = list(values)
+        self.v = [0.0] * len(values)
+
+    def step(self, u: Sequence[float], coef: tuple[float, ...]) -> list[float]:
+        a1, p00, p01, p10, p11 = coef
+        for i, ui in enumerate(u):
+            self.first[i] += a1 * (ui - self.first[i])
+            d, v = self.x[i] - self.first[i], self.v[i]
+            self.x[i] = p00 * d + p01 * v + self.first[i]
+            self.v[i] = p10 * d + p11 * v
+        return self.x
+
+
+def _rotation_rows(q: Quat) -> list[float]:
+    """Row-major R(q), body -> world."""
+    w, x, y, z = q
+    return [1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - w * z), 2.0 * (x * z + w * y),
+            2.0 * (x * y + w * z), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - w * x),
+            2.0 * (x * z - w * y), 2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y)]
+
+
+class ReferenceFilter:
+    """:class:`ComplementaryFilter` in readable plain Python (same arguments, same outputs to rounding).
+
+    The compiled kernel in `sim._fastestimator` is the same algorithm over flat arrays; this class
+    names the steps of the module docstring and serves to check it (tests/unit/test_estimator.py).
+    """
+
+    def __init__(self, fs: float = 200.0, kp: float = KP, ki: float = KI, calibration_s: float = 1.0,
+                 initial_quaternion: Sequence[float] | None = None, **options: Any) -> None:
+        self._c = pack_config(fs, kp=kp, ki=ki, calibration_s=calibration_s,
+                              initial_quaternion=initial_quaternion, **options)
+        self.fs, self.dt = float(fs), 1.0 / float(fs)
+        self.kp, self.ki = float(kp), float(ki)
+        self.reset()
+
+    def reset(self) -> None:
+        self.q: Quat = (1.0, 0.0, 0.0, 0.0)
+        self.q_g: Quat = self.q  # gyro strapdown, body -> I
+        self.q_c: Quat = self.q  # tilt correction, I -> world
+        self.b = [0.0, 0.0, 0.0]
+        self._rate: Vec3 = (0.0, 0.0, 0.0)
+        self.n = 0
+        self.initialised = False
+        self.t_sched = 0.0
+        self.err = 0.0
+        self.lsb = 0.0
+        self.dist = 0.0
+        self.t_learn = 0.0
+        self.rest_t, self.at_rest = 0.0, False
+        self.cal_n, self.cal_g, self.cal_a, self.still_from_start = 0, [0.0] * 3, [0.0] * 3, True
+        self._tau_cached = -1.0
+        self._coef: tuple[float, ...] = (0.0,) * 5
+
+    # -- the steps ---------------------------------------------------------------------------------
+    def _restart_lowpasses(self, force_i: Sequence[float]) -> None:
+        r = _rotation_rows(self.q)
+        self.force_lp = _Cascade(force_i)
+        self.rot_lp = _Cascade(r)
+        self.rb_lp = _Cascade([sum(r[3 * j + i] * self.b[i] for i in range(3)) for j in range(2)])
+
+    def _initialise(self, gyr: Sequence[float], acc: Sequence[float]) -> None:
+        c = self._c
+        if c[fe.HAS_Q0]:
+            q = [float(v) for v in c[fe.Q0:fe.Q0 + 4]]
+            n = math.sqrt(sum(v * v for v in q))
+            self.q_g = (q[0] / n, q[1] / n, q[2] / n, q[3] / n)
+            force_i: Sequence[float] = (0.0, 0.0, -c[fe.GRAV])  # the prior believes its own attitude
+        else:
+            self.q_g = tilt_quaternion(*acc)
+            force_i = fe.rotate(*self.q_g, *acc)
+        self.q_c, self.q = (1.0, 0.0, 0.0, 0.0), self.q_g
+        self._restart_lowpasses(force_i)
+        self.acc_lp, self.gyro_lp, self.g_prev = list(acc), list(gyr), list(gyr)
+        self.initialised, self.err = True, 1.0
+
+    def _effective_kp(self) -> float:
+        """kp raised to LSB / (2 RES_TILT) for a coarse gyro while the accelerometer is clean."""
+        if self.kp <= 0.0 or self.at_rest:
+            return max(self.kp, 0.0)
+        w = min(1.0, max(0.0, (fe.DIST_HI - math.sqrt(self.dist)) / (fe.DIST_HI - fe.DIST_LO)))
+        return max(self.kp, w * 0.5 * self.lsb / self._c[fe.RES_TILT])
+
+    def _lag(self, kp: float) -> float:
+        """Start-up schedule: 1 / kp_boost, then a memory growing 1 s per s up to 1 / kp."""
+        c = self._c
+        kb, boost = c[fe.KP_BOOST], c[fe.BOOST_S]
+        if kb > kp and kb > 0.0:
+            tau = 1.0 / kb + max(0.0, self.t_sched - boost)
+            if kp <= 0.0:
+                return tau if self.t_sched < boost else 0.0
+            return min(tau, 1.0 / kp)
+        return 1.0 / kp if kp > 0.0 else 0.0
+
+    def _coefficients(self, tau: float) -> tuple[float, ...]:
+        if tau != self._tau_cached:
+            tau1 = min(tau, self._c[fe.TAU1_MAX])
+            tau2 = tau - tau1
+            butter = fe.lowpass_coeffs(tau2, self.dt) if tau2 > 1e-6 * tau else (0.0, 0.0, 0.0, 0.0)
+            self._coef = (1.0 - math.exp(-self.dt / tau1), *butter)
+            self._tau_cached = tau
+        return self._coef
+
+    def _detect_rest(self, gyr: Sequence[float], acc: Sequence[float]) -> None:
+        c = self._c
+        a = c[fe.REST_ALPHA]
+        self.gyro_lp = [lp + a * (v - lp) for lp, v in zip(self.gyro_lp, gyr, strict=True)]
+        self.acc_lp = [lp + a * (v - lp) for lp, v in zip(self.acc_lp, acc, strict=True)]
+        dg = sum((v - lp) ** 2 for v, lp in zip(gyr, self.gyro_lp, strict=True))
+        da = sum((v - lp) ** 2 for v, lp in zip(acc, self.acc_lp, strict=True))
+        if dg >= c[fe.TH_GYR] ** 2 or da >= c[fe.TH_ACC] ** 2 or max(map(abs, self.gyro_lp)) > c[fe.BIAS_LIMIT]:
+            self.rest_t, self.at_rest = 0.0, False
+        else:
+            self.rest_t += self.dt
+            self.at_rest = self.at_rest or self.rest_t >= c[fe.REST_MIN_S]
+
+    def _learn_bias(self, corr: tuple[float, float], filtered: bool, coef: tuple[float, ...], motion_ok: bool) -> None:
+        c, b = self._c, self.b
+        if filtered:
+            r = _rotation_rows(self.q)
+            self.rot_lp.step(r, coef)
+            self.rb_lp.step([sum(r[3 * j + i] * b[i] for i in range(3)) for j in range(2)], coef)
+        if self.at_rest:
+            g = c[fe.REST_GAIN]
+            b = [bi + g * (lp - bi) for bi, lp in zip(b, self.gyro_lp, strict=True)]
+            self.t_learn += self.dt
+        elif motion_ok and filtered:
+            rl, clip = self.rot_lp.x, c[fe.INNOV_CLIP]
+            e = [min(clip, max(-clip, -corr[j] + self.rb_lp.x[j] - sum(rl[3 * j + i] * b[i] for i in range(3))))
+                 for j in range(2)]
+            dev = (math.sqrt(sum(v * v for v in self.force_lp.x)) - c[fe.GRAV]) / (fe.TRUST_G * c[fe.GRAV])
+            trust = 1.0 - dev * dev
+            if trust > 0.0:  # growing memory, down to ki / kp
+                k = trust * max(self.ki / self.kp, 1.0 / (fe.LEARN_T0 + self.t_learn)) * self.dt
+                self.t_learn += trust * self.dt
+                b = [b[i] + k * (rl[i] * e[0] + rl[3 + i] * e[1]) for i in range(3)]
+        lim = c[fe.BIAS_LIMIT]
+        self.b = [min(lim, max(-lim, bi)) for bi in b]
+
+    def _calibrate(self, gyr: Sequence[float], acc: Sequence[float]) -> None:
+        c = self._c
+        moved = max(map(abs, gyr)) > c[fe.BIAS_LIMIT]  # faster than any bias: turning
+        if self.cal_n and not moved:
+            mg = [s / self.cal_n for s in self.cal_g]
+            ma = [s / self.cal_n for s in self.cal_a]
+            moved = (sum((v - m) ** 2 for v, m in zip(gyr, mg, strict=True)) >= c[fe.TH_GYR] ** 2
+                     or sum((v - m) ** 2 for v, m in zip(acc, ma, strict=True)) >= c[fe.TH_ACC] ** 2)
+        if moved:  # a new still stretch starts after this sample
+            self.cal_n, self.cal_g, self.cal_a, self.still_from_start = 0, [0.0] * 3, [0.0] * 3, False
+            return
+        self.cal_g = [s + v for s, v in zip(self.cal_g, gyr, strict=True)]
+        self.cal_a = [s + v for s, v in zip(self.cal_a, acc, strict=True)]
+        self.cal_n += 1
+        mg = [s / self.cal_n for s in self.cal_g]
+        ma = [s / self.cal_n for s in self.cal_a]
+        if self.n >= c[fe.N_CAL]:
+            if self.cal_n >= c[fe.N_CAL_MIN]:  # a still stretch: it gives the bias and the attitude
+                lim = c[fe.BIAS_LIMIT]
+                self.b = [min(lim, max(-lim, v)) for v in mg]
+                self.q_g = self.q = tilt_quaternion(*ma)
+                self.q_c = (1.0, 0.0, 0.0, 0.0)
+                self._restart_lowpasses(fe.rotate(*self.q_g, *ma))
+                self.t_sched = c[fe.BOOST_S] + max(0.0, 0.5 * self.cal_n * self.dt - 1.0 / max(c[fe.KP_BOOST], fe.EPS))
+                self.err = 0.0
+                self.t_learn = max(self.t_learn, fe.CAL_WORTH_S)
+        elif self.still_from_start:
+            self.q = tilt_quaternion(*ma)
+            self._rate = (gyr[0] - mg[0], gyr[1] - mg[1], gyr[2] - mg[2])
 
     def update(self, gyr: Sequence[float], acc: Sequence[float]) -> None:
-        super().update((0.0, 0.0, 0.0), acc)
-        self._rate = (0.0, 0.0, 0.0)
+        """One sample, as `sim._fastestimator.cf_step`."""
+        c, dt = self._c, self.dt
+        if not all(math.isfinite(v) for v in (*gyr[:3], *acc[:3])):
+            return
+        gyr = [float(v) for v in gyr[:3]] if c[fe.USE_GYRO] else [0.0, 0.0, 0.0]
+        acc = [float(v) for v in acc[:3]]
+        first = not self.initialised
+        if first:  # its attitude is the start; its gyro covers the period before it
+            self._initialise(gyr, acc)
+        self.n += 1
+        calibrating = self.n <= c[fe.N_CAL]
+        steps = [abs(g - p) for g, p in zip(gyr, self.g_prev, strict=True) if abs(g - p) > 1e-12]
+        if steps and (self.lsb == 0.0 or min(steps) < self.lsb):
+            self.lsb = min(steps)
+        self.g_prev = gyr
+        learn = self.ki > 0.0 and self.kp > 0.0 and c[fe.USE_GYRO] != 0.0
+        if learn:
+            self._detect_rest(gyr, acc)
+        # 1. predict
+        rate = (gyr[0] - self.b[0], gyr[1] - self.b[1], gyr[2] - self.b[2])
+        self._rate = rate
+        if not first:
+            self.q_g = fe.quat_exp_step(*self.q_g, *rate, dt)
+        # 2. the force in I, low-passed; 3. the geodesic correction of the tilt
+        kp = self._effective_kp()
+        tau = self._lag(kp)
+        settled = kp > 0.0 and tau == 1.0 / kp
+        self.t_sched += dt
+        na = math.sqrt(sum(v * v for v in acc))
+        filtered = tau > 0.0 and na > fe.EPS
+        corr: tuple[float, float] = (0.0, 0.0)
+        coef: tuple[float, ...] = self._coef
+        if filtered:
+            coef = self._coefficients(tau)
+            force_i = fe.rotate(*self.q_g, *acc)
+            lp = self.force_lp.step(force_i, coef)
+            self.dist += c[fe.DIST_ALPHA] * (sum((f - x) ** 2 for f, x in zip(force_i, lp, strict=True)) - self.dist)
+            up = fe.rotate(*self.q_c, *lp)
+            nu = math.sqrt(sum(v * v for v in up))
+            if nu > fe.EPS:
+                d = fe.correction_to_up(up[0] / nu, up[1] / nu, up[2] / nu)
+                qc = fe.quat_mul(*d, *self.q_c)
+                n = math.sqrt(sum(v * v for v in qc))
+                self.q_c = (qc[0] / n, qc[1] / n, qc[2] / n, qc[3] / n)
+                corr = (2.0 * d[1] / dt, 2.0 * d[2] / dt)
+        self.q = fe.quat_mul(*self.q_c, *self.q_g)
+        if na > fe.EPS and abs(na - c[fe.GRAV]) < 0.1 * c[fe.GRAV]:
+            v = fe.rotate(*self.q, acc[0] / na, acc[1] / na, acc[2] / na)
+            self.err += fe.ERR_ALPHA * (math.hypot(v[0], v[1]) - self.err)
+        # 4. bias; 5. start-up calibration
+        if learn:
+            self._learn_bias(corr, filtered, coef, settled and not calibrating)
+        if calibrating:
+            self._calibrate(gyr, acc)
+
+    def run(self, gyr: npt.ArrayLike, acc: npt.ArrayLike) -> npt.NDArray[np.float64]:
+        g, a = _as_record(gyr, acc)
+        out = np.empty((g.shape[0], 4))
+        for k in range(g.shape[0]):
+            self.update(g[k], a[k])
+            out[k] = self.q
+        return out
+
+    @property
+    def quaternion(self) -> Quat:
+        return self.q
+
+    @property
+    def gyro_bias(self) -> Vec3:
+        return (self.b[0], self.b[1], self.b[2])
+
+    @property
+    def rate(self) -> Vec3:
+        return self._rate
+
+    @property
+    def calibrating(self) -> bool:
+        return self.n < self._c[fe.N_CAL]
 
 
-def _run(est: _Calibrated, gyr: npt.ArrayLike, acc: npt.ArrayLike) -> npt.NDArray[np.float64]:
-    g = np.asarray(gyr, dtype=float)
-    a = np.asarray(acc, dtype=float)
-    if g.ndim != 2 or g.shape[1] != 3 or a.shape != g.shape:
-        raise ValueError(f"gyr and acc must both be (N, 3); got {g.shape} and {a.shape}")
-    out: list[Quat] = []
-    append = out.append
-    update = est.update
-    for gk, ak in zip(g.tolist(), a.tolist(), strict=True):
-        update(gk, ak)
-        append(est._q)
-    return np.array(out, dtype=float).reshape(-1, 4)
+_FLIP = (0.0, 1.0, 0.0, 0.0)  # 180 deg about x: VQF's z-up earth frame -> this project's z-down world
 
 
-def estimate(gyr: npt.ArrayLike, acc: npt.ArrayLike, fs: float, **gains: float) -> npt.NDArray[np.float64]:
+class VQFEstimator:
+    """VQF (Laidig & Seel 2023, PyPI ``vqf``, 6D: gyro + accelerometer) behind the estimator interface.
+
+    VQF's earth frame has z up; its quaternion is turned into this project's z-down world by a 180 deg
+    rotation about x (heading, unobservable without a magnetometer, is arbitrary in both). ``params`` go
+    to ``vqf.VQF`` (tauAcc, restThGyr, ...). VQF has no start-up calibration, so ``calibrating`` is never
+    True; ``converged`` is True once tauAcc seconds of data went in.
+    """
+
+    def __init__(self, fs: float = 200.0, **params: Any) -> None:
+        from vqf import VQF
+
+        if not fs > 0.0:
+            raise ValueError("fs must be positive")
+        self.fs = float(fs)
+        self.dt = 1.0 / self.fs
+        self._params = dict(params)
+        self._vqf_cls = VQF
+        self.reset()
+
+    def reset(self) -> None:
+        self._vqf = self._vqf_cls(self.dt, **self._params)
+        self._n = 0
+        self._q: Quat = (1.0, 0.0, 0.0, 0.0)
+        self._rate: Vec3 = (0.0, 0.0, 0.0)
+        self._buf_g = np.zeros(3)
+        self._buf_a = np.zeros(3)
+
+    @staticmethod
+    def _to_world(q: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+        """Row-wise _FLIP (x) q for (N, 4) VQF quaternions."""
+        w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+        return np.stack([-x, w, -z, y], axis=-1)
+
+    def update(self, gyr: Sequence[float], acc: Sequence[float]) -> None:
+        self._buf_g[:] = gyr
+        self._buf_a[:] = acc
+        self._vqf.update(self._buf_g, self._buf_a)
+        self._n += 1
+        self._q = tuple(float(v) for v in self._to_world(self._vqf.getQuat6D()))  # type: ignore[assignment]
+        b = self._vqf.getBiasEstimate()[0]
+        self._rate = (float(gyr[0] - b[0]), float(gyr[1] - b[1]), float(gyr[2] - b[2]))
+
+    def run(self, gyr: npt.ArrayLike, acc: npt.ArrayLike) -> npt.NDArray[np.float64]:
+        g, a = _as_record(gyr, acc)
+        if g.shape[0] == 0:
+            return np.empty((0, 4))
+        out = self._to_world(self._vqf.updateBatch(g, a)["quat6D"])
+        self._n += g.shape[0]
+        self._q = tuple(float(v) for v in out[-1])  # type: ignore[assignment]
+        b = self._vqf.getBiasEstimate()[0]
+        self._rate = tuple(float(v) for v in g[-1] - b)  # type: ignore[assignment]
+        return out
+
+    quaternion = property(lambda self: self._q, doc="(w, x, y, z), body -> world (z down)")
+    euler = property(lambda self: quat_to_euler(*self._q), doc="(roll, pitch, yaw), rad")
+    rate = property(lambda self: self._rate, doc="bias-corrected gyro, rad/s")
+
+    @property
+    def gyro_bias(self) -> Vec3:
+        b = self._vqf.getBiasEstimate()[0]
+        return (float(b[0]), float(b[1]), float(b[2]))
+
+    calibrating = property(lambda self: False, doc="VQF has no start-up calibration")
+    converged = property(lambda self: self._n * self.dt >= float(self._params.get("tauAcc", 3.0)))
+    time = property(lambda self: self._n * self.dt, doc="seconds of data since the last reset")
+
+
+ESTIMATORS = ("cf", "vqf", "gyro", "accel")
+_CLASSES: dict[str, Any] = {"cf": ComplementaryFilter, "vqf": VQFEstimator, "gyro": GyroOnly, "accel": AccelOnly}
+
+
+def make_estimator(name: str, fs: float, **kw: Any) -> AttitudeEstimator:
+    """An estimator by name: "cf" (ours, the default onboard), "vqf", "gyro" (gyro only), "accel"."""
+    try:
+        cls = _CLASSES[name]
+    except KeyError:
+        raise ValueError(f"unknown estimator {name!r}: choose one of {', '.join(ESTIMATORS)}") from None
+    return cls(fs, **kw)
+
+
+def estimate(gyr: npt.ArrayLike, acc: npt.ArrayLike, fs: float, **gains: Any) -> npt.NDArray[np.float64]:
     """Complementary-filter attitude of a whole record: (N, 4) quaternions (w, x, y, z), sensor->world.
 
-    ``gains`` are :class:`ComplementaryFilter` keyword arguments (kp, ki, calibration_s, acc_gate, ...).
-    Row k is the estimate after sample k.
+    ``gains`` are :class:`ComplementaryFilter` keyword arguments (kp, ki, calibration_s, ...).
+    Row k is the estimate after sample k. Runs the compiled kernel (same outputs as streaming).
     """
-    return _run(ComplementaryFilter(fs, **gains), gyr, acc)
+    return ComplementaryFilter(fs, **gains).run(gyr, acc)
 
 
-def gyro_only(gyr: npt.ArrayLike, acc: npt.ArrayLike, fs: float, **kw: float) -> npt.NDArray[np.float64]:
+def gyro_only(gyr: npt.ArrayLike, acc: npt.ArrayLike, fs: float, **kw: Any) -> npt.NDArray[np.float64]:
     """Fig. 7 gyro-only baseline over a record: (N, 4) quaternions."""
-    return _run(GyroOnly(fs, **kw), gyr, acc)
+    return GyroOnly(fs, **kw).run(gyr, acc)
 
 
-def accel_only(gyr: npt.ArrayLike, acc: npt.ArrayLike, fs: float, **kw: float) -> npt.NDArray[np.float64]:
+def accel_only(gyr: npt.ArrayLike, acc: npt.ArrayLike, fs: float, **kw: Any) -> npt.NDArray[np.float64]:
     """Fig. 7 accelerometer-only baseline over a record: (N, 4) quaternions."""
-    return _run(AccelOnly(fs, **kw), gyr, acc)
+    return AccelOnly(fs, **kw).run(gyr, acc)
+
+
+def estimate_with(name: str, gyr: npt.ArrayLike, acc: npt.ArrayLike, fs: float, **kw: Any) -> npt.NDArray[np.float64]:
+    """Any named estimator (see :func:`make_estimator`) over a record: (N, 4) quaternions."""
+    return make_estimator(name, fs, **kw).run(gyr, acc)

@@ -9,7 +9,7 @@ running integral (`Plant.u_applied_integral`). The measured rate is the estimato
 gyro (sim.estimator), sampled at the control instants, as the robot would log it.
 
 Both functions return (u, p_measured, fs) with u[n] the input over [t_n, t_n+1] and p[n] the rate at
-t_n, the convention of sim.sysid.identify and of `boxfish sysid` (groundstation/cli_design.py).
+t_n, the convention of sim.sysid.identify and of `boxfish sysid` (groundstation/cli/design.py).
 The loop mirrors sim.vehicle.Vehicle (physics 1 kHz, IMU + filter 200 Hz, control 50 Hz, 1 s of
 start-up calibration at u = 0) but drives u directly, since the onboard controller has no open-loop
 sine mode for the validation record of Fig. 3.

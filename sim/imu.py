@@ -129,7 +129,8 @@ class Imu:
         return (b[0] + s * w[0], b[1] + s * w[1], b[2] + s * w[2])
 
     # -- the hot path --------------------------------------------------------------------------
-    def sample(self, omega_body: Sequence[float], specific_force_body: Sequence[float]) -> tuple[Vec3, Vec3]:
+    def sample(self, omega_body: Sequence[float] | npt.NDArray[np.float64],
+               specific_force_body: Sequence[float] | npt.NDArray[np.float64]) -> tuple[Vec3, Vec3]:
         """One sample: (gyro rad/s, accel m/s^2) in the body frame from the ideal rate and specific force."""
         i = self._i
         if i + _NORMALS_PER_SAMPLE > len(self._z):

@@ -1,7 +1,7 @@
 """Physical parameters of the robotic boxfish, its fins, its sensors and its tank.
 
 Every number says where it comes from: the paper (Barbera, Pi, Deng; equation/figure numbers are the
-paper's), a datasheet, or the derivation in ../shared/DESIGN.md ("Parameters that reproduce the
+paper's), a datasheet, or the derivation in docs/design.md ("Parameters that reproduce the
 paper's identified plant"). The anchor is the identified roll plant of Eq. 11,
 
     G(s) = 21.001 / (s (s + 1.923)),   k = k_f / J = 21.001,   a = -k_p / J = 1.923,
@@ -68,9 +68,9 @@ PAPER_A = 1.923  # 1/s
 class FinParams:
     """Pectoral fins (Eq. 7-9) and the passive caudal fin."""
 
-    area: float = 1.35e-3  # m^2, span 0.045 m x chord 0.030 m (DESIGN.md)
-    r_cp: float = 0.027  # m, radius of the centre of pressure along the span (0.6 span, DESIGN.md)
-    d: float = 0.057  # m, lateral lever of the fin force about the centre of mass (DESIGN.md)
+    area: float = 1.35e-3  # m^2, span 0.045 m x chord 0.030 m (docs/design.md)
+    r_cp: float = 0.027  # m, radius of the centre of pressure along the span (0.6 span, docs/design.md)
+    d: float = 0.057  # m, lateral lever of the fin force about the centre of mass (docs/design.md)
     # m, fore-aft position of the fin centre of pressure ahead of the CG. Boxfish pectoral fins sit
     # just behind the eyes, about a quarter body length ahead of the CG of the 12 cm carapace (Bartol
     # et al., the paper's [15]-[16]; Fig. 5-6 prototype). With the trim ballast under the fins this
@@ -94,7 +94,7 @@ class FinParams:
 class ImuParams:
     """Two InvenSense IDG300 dual-axis gyros and an Analog Devices ADXL330 accelerometer (§IV)."""
 
-    rate_hz: float = 200.0  # sample rate (DESIGN.md rates: IMU + estimator 200 Hz)
+    rate_hz: float = 200.0  # sample rate (docs/design.md rates: IMU + estimator 200 Hz)
     gyro_resolution: float = math.radians(2.44)  # rad/s per LSB (§IV: 2.44 deg/s)
     gyro_full_scale: float = math.radians(500.0)  # rad/s, IDG300 datasheet +-500 deg/s
     gyro_noise_density: float = math.radians(0.014)  # rad/s/sqrt(Hz), IDG300 datasheet 0.014 deg/s/rtHz
@@ -122,12 +122,12 @@ class TankParams:
 class BoxfishParams:
     """Rigid body, hydrodynamics, restoring terms and fins of Eq. 1-9.
 
-    Hull: box 0.12 x 0.06 x 0.055 m with fill factor 0.7 -> V = 2.772e-4 m^3 (DESIGN.md).
+    Hull: box 0.12 x 0.06 x 0.055 m with fill factor 0.7 -> V = 2.772e-4 m^3 (docs/design.md).
     Mass m = rho V = 0.2772 kg (displacement), plus the trim ballast that balances the mean fin lift.
     Ixx = m (b^2 + c^2) / 12 = 1.530e-4 kg m^2; Iyy, Izz likewise (solid box of the same mass).
     Ixz: product of inertia of Eq. 2 from electronics sitting 2 mm aft and 2 mm low (m * dx * dz
     of a ~30 % payload), small and negative.
-    Added mass: m44 = 6.03e-5 kg m^2 (DESIGN.md, J = Ixx + m44 = 2.133e-4). The others use Lamb's
+    Added mass: m44 = 6.03e-5 kg m^2 (docs/design.md, J = Ixx + m44 = 2.133e-4). The others use Lamb's
     k-factors of a prolate spheroid with the hull's length-to-diameter ratio (L = 0.12 m, D from the
     0.06 x 0.055 m section: L/D = 2.09; k1 = 0.197, k2 = 0.717, k' = 0.267) applied to the displaced
     mass rho V and its inertia rho V (a^2 + b^2) / 5. (Strip theory, which ignores the 3-D end flow
@@ -155,7 +155,7 @@ class BoxfishParams:
     m11: float = 0.055  # kg, surge: k1 rho V, k1 = 0.197 (prolate spheroid, L/D = 2.09)
     m22: float = 0.198  # kg, sway: k2 rho V, k2 = 0.717
     m33: float = 0.198  # kg, heave: k2 rho V (near-square section: as sway)
-    m44: float = 6.03e-5  # kg m^2 (DESIGN.md)
+    m44: float = 6.03e-5  # kg m^2 (docs/design.md)
     m55: float = 6.5e-5  # kg m^2, pitch: k' rho V (a^2 + b^2) / 5, k' = 0.267
     m66: float = 6.5e-5  # kg m^2, yaw: as pitch
     k_p: float = -PAPER_A * (1.530e-4 + 6.03e-5)  # N m s/rad, linear roll damping (Eq. 4, 6)
@@ -272,7 +272,7 @@ def roll_damping_split() -> tuple[float, float]:
     within 0.3 %). The paper's numbers are what its identification returned, so the fish is the one
     whose identification returns them. The latch makes one record far more repeatable than u
     changing mid-stroke did (then sigma_a was 7 %).
-    Why k_|p| = -1.0e-5: the face-drag estimate of DESIGN.md (C_d = 1 on the four faces rotating as
+    Why k_|p| = -1.0e-5: the face-drag estimate of docs/design.md (C_d = 1 on the four faces rotating as
     independent plates) gives -8.3e-5, but the paper found the linear model good for both the
     white-noise and the slow-sinusoid validation (Fig. 3); the larger the quadratic share, the
     smaller the calibrated k_p and the further a small slow step departs from G(s): with -2.5e-5 the
@@ -306,7 +306,7 @@ def neutral() -> BoxfishParams:
 
 def bottom_heavy() -> BoxfishParams:
     """Bottom-heavy preset: CG 1 mm below CB, omega_n = sqrt(rho V g z_b / J) ~ 3.6 rad/s
-    (DESIGN.md; Fig. 10 solid). With |u| <= 0.5 it can hold at most ~55 deg of roll."""
+    (docs/design.md; Fig. 10 solid). With |u| <= 0.5 it can hold at most ~55 deg of roll."""
     return _base("bottom_heavy", 1.0e-3)
 
 

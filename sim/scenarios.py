@@ -22,6 +22,7 @@ import numpy as np
 from sim.control import Setpoint
 from sim.experiments import sysid_experiment, sysid_validation_experiment  # noqa: F401 (re-exported)
 from sim.frames import wrap_angle
+from sim.metrics import step_metrics_deg
 from sim.params import PRESETS, BoxfishParams
 from sim.vehicle import Vehicle, VehicleConfig, VehicleSnapshot
 
@@ -29,7 +30,7 @@ Progress = Callable[[float], None]  # called with the fraction done, 0..1
 
 CALIBRATION_S = 1.0
 SCENARIO_OPTIONS = ("preset", "fin_mode", "seed", "target", "amp", "freq", "tethered", "noise", "aoa",
-                    "tank_length", "tank_width", "sigma", "start")
+                    "tank_length", "tank_width", "sigma", "start", "estimator")
 
 
 @dataclass
@@ -55,16 +56,21 @@ class ScenarioResult:
 
 def make_vehicle(opts: dict[str, Any], params: dict[str, float] | None = None, *,
                  tethered: bool = False) -> Vehicle:
-    """A vehicle from scenario options (preset, fin_mode, seed, tank size, noise) and onboard params."""
-    base: BoxfishParams = PRESETS[str(opts.get("preset", "neutral"))]()
+    """A vehicle from scenario options (preset, fin_mode, seed, tank size, noise, estimator) and onboard
+    params; ValueError for an unknown preset or estimator, or a parameter out of its range."""
+    preset = str(opts.get("preset", "neutral"))
+    if preset not in PRESETS:
+        raise ValueError(f"unknown preset {preset!r}; one of {', '.join(sorted(PRESETS))}")
+    base: BoxfishParams = PRESETS[preset]()
     if "tank_length" in opts or "tank_width" in opts:
         tank = replace(base.tank, length=float(opts.get("tank_length", base.tank.length)),
                        width=float(opts.get("tank_width", base.tank.width)))
         base = replace(base, tank=tank)
     start = opts.get("start")
+    start_position = None if start is None else (float(start[0]), float(start[1]), float(start[2]))
     cfg = VehicleConfig(fin_mode=str(opts.get("fin_mode", "flapping")), seed=int(opts.get("seed", 0)),
                         tethered=bool(opts.get("tethered", tethered)), calibration_s=CALIBRATION_S,
-                        start_position=None if start is None else tuple(float(v) for v in start))
+                        start_position=start_position, estimator=str(opts.get("estimator", "cf")))
     veh = Vehicle(base, cfg)
     if "noise" in opts:
         veh.set_noise_scale(float(opts["noise"]))
@@ -95,29 +101,18 @@ def _run(veh: Vehicle, res: ScenarioResult, duration: float, sp_at: Callable[[fl
         progress(1.0)
 
 
-def step_metrics(t: np.ndarray, y: np.ndarray, target: float, t0: float, tol: float = 0.02) -> dict[str, float]:
-    """Overshoot (%), 2 % settling time and 10-90 % rise time of a step from y(t0) to target."""
-    sel = t >= t0
-    t, y = t[sel] - t0, y[sel]
-    y0 = float(y[0])
-    span = target - y0
-    out: dict[str, float] = {"final_error_deg": math.degrees(abs(float(np.mean(y[-25:])) - target))}
-    if abs(span) < 1e-6:
-        out.update(overshoot_percent=0.0, settling_s=0.0, rise_s=0.0,
-                   max_deviation_deg=math.degrees(float(np.max(np.abs(y - target)))))
-        return out
-    norm = (y - y0) / span
-    out["overshoot_percent"] = max(0.0, float(np.max(norm)) - 1.0) * 100.0
-    band = np.abs(y - target) > tol * abs(span)
-    out["settling_s"] = float(t[np.nonzero(band)[0][-1] + 1]) if band.any() and band[-1] == 0 else (
-        0.0 if not band.any() else float("inf"))
-    try:
-        t10 = float(t[np.nonzero(norm >= 0.1)[0][0]])
-        t90 = float(t[np.nonzero(norm >= 0.9)[0][0]])
-        out["rise_s"] = t90 - t10
-    except IndexError:
-        out["rise_s"] = float("inf")
-    return out
+def after_calibration(sp: Setpoint) -> Callable[[float], Setpoint | None]:
+    """An sp_at for _run: `sp` once, at the first control step after the start-up calibration (t = 1 s)."""
+    sent = False
+
+    def sp_at(t: float) -> Setpoint | None:
+        nonlocal sent
+        if not sent and t >= CALIBRATION_S - 1e-9:
+            sent = True
+            return sp
+        return None
+
+    return sp_at
 
 
 # -- the scenarios --------------------------------------------------------------------------------------
@@ -128,17 +123,9 @@ def roll_step(duration: float = 8.0, opts: dict[str, Any] | None = None, params:
     target = float(opts.get("target", math.pi / 2))
     veh = make_vehicle(opts, params, tethered=True)
     res = ScenarioResult("roll-step")
-    sent = [False]
-
-    def sp_at(t: float) -> Setpoint | None:
-        if not sent[0] and t >= CALIBRATION_S - 1e-9:
-            sent[0] = True
-            return Setpoint(mode="roll_hold", roll_ref=target)
-        return None
-
-    _run(veh, res, duration, sp_at, progress)
+    _run(veh, res, duration, after_calibration(Setpoint(mode="roll_hold", roll_ref=target)), progress)
     t, roll = res.array("t"), res.array("true_roll")
-    m = step_metrics(t, roll, target, CALIBRATION_S)
+    m = step_metrics_deg(t, roll, target, CALIBRATION_S)
     m["target_rad"] = target
     m["est_rms_error_deg"] = math.degrees(float(np.sqrt(np.mean(
         (res.array("est_roll") - roll)[t > CALIBRATION_S] ** 2))))
@@ -154,15 +141,8 @@ def roll_sine(duration: float = 20.0, opts: dict[str, Any] | None = None, params
     freq = float(opts.get("freq", 0.2))
     veh = make_vehicle(opts, params)
     res = ScenarioResult("roll-sine")
-    sent = [False]
-
-    def sp_at(t: float) -> Setpoint | None:
-        if not sent[0] and t >= CALIBRATION_S - 1e-9:
-            sent[0] = True
-            return Setpoint(mode="roll_sine", sine_amp=amp, sine_freq=freq)
-        return None
-
-    _run(veh, res, duration, sp_at, progress)
+    sine = Setpoint(mode="roll_sine", sine_amp=amp, sine_freq=freq)
+    _run(veh, res, duration, after_calibration(sine), progress)
     t = res.array("t")
     sel = t >= CALIBRATION_S + 1.0 / freq
     err = res.array("true_roll")[sel] - res.array("roll_ref")[sel]
@@ -241,15 +221,7 @@ def loops(duration: float = 240.0, opts: dict[str, Any] | None = None, params: d
     opts.setdefault("start", (0.5 * base.length - 0.1, 0.5 * base.width - math.copysign(radius, rate), 0.3))
     veh = make_vehicle(opts, params)
     res = ScenarioResult("loops")
-    sent = [False]
-
-    def sp_at(t: float) -> Setpoint | None:
-        if not sent[0] and t >= CALIBRATION_S - 1e-9:
-            sent[0] = True
-            return Setpoint(mode="loops")
-        return None
-
-    _run(veh, res, duration, sp_at, progress)
+    _run(veh, res, duration, after_calibration(Setpoint(mode="loops")), progress)
     tank = veh.params.tank
     x, y, z = res.array("x"), res.array("y"), res.array("z")
     half = 0.5 * veh.params.length
@@ -273,15 +245,7 @@ def sysid_noise(duration: float = 60.0, opts: dict[str, Any] | None = None, para
     if "sigma" in opts:
         veh.set_param("SYSID_SIGMA", float(opts["sigma"]))
     res = ScenarioResult("sysid-noise")
-    sent = [False]
-
-    def sp_at(t: float) -> Setpoint | None:
-        if not sent[0] and t >= CALIBRATION_S - 1e-9:
-            sent[0] = True
-            return Setpoint(mode="sysid")
-        return None
-
-    _run(veh, res, duration + CALIBRATION_S, sp_at, progress)
+    _run(veh, res, duration + CALIBRATION_S, after_calibration(Setpoint(mode="sysid")), progress)
     res.metrics = {"sigma": veh.get_param("SYSID_SIGMA"), "duration_s": duration}
     return res
 
@@ -298,15 +262,8 @@ def estimator_compare(duration: float = 12.0, opts: dict[str, Any] | None = None
     opts.setdefault("freq", 0.2)
     veh = make_vehicle(opts, params, tethered=True)
     res = ScenarioResult("estimator-compare")
-    sent = [False]
-
-    def sp_at(t: float) -> Setpoint | None:
-        if not sent[0] and t >= CALIBRATION_S - 1e-9:
-            sent[0] = True
-            return Setpoint(mode="roll_sine", sine_amp=float(opts["amp"]), sine_freq=float(opts["freq"]))
-        return None
-
-    _run(veh, res, duration, sp_at, progress, keep_imu=True)
+    sine = Setpoint(mode="roll_sine", sine_amp=float(opts["amp"]), sine_freq=float(opts["freq"]))
+    _run(veh, res, duration, after_calibration(sine), progress, keep_imu=True)
     fs = float(veh.config.imu_hz)
     gyr = np.array([s[1] for s in res.imu])
     acc = np.array([s[2] for s in res.imu])

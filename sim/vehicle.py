@@ -1,38 +1,26 @@
-"""The onboard loop of the robotic boxfish at fixed rates: sensors -> estimator -> controller -> fins.
+"""The simulated robotic boxfish: the plant (sim.dynamics), its IMU (sim.imu) and its flight software
+(sim.flight) advanced together at fixed rates: sensors -> estimator -> controller -> fins.
 
 One object serves the headless sim server, the MAVLink SITL, the dashboard's in-process simulator and
-batch scenarios, so all of them fly the same software. Rates (DESIGN.md): physics 1 kHz RK4, IMU and
-complementary filter 200 Hz, roll/yaw control 50 Hz. The first second is the start-up calibration of
-Fig. 2 and 14: the estimator learns the gyro bias and the initial attitude while u = 0.
-
-The parameters the ground station may read and write are the vehicle's own table (PARAM_SPECS); the
-wire names (ROLL_KP, ...) are shared with the MAVLink SITL and bridge.
+batch scenarios, so all of them fly the same software (and the bridge's ground placement flies the same
+sim.flight.FlightComputer). Rates: physics 1 kHz RK4, IMU and estimator 200 Hz, roll/yaw control 50 Hz.
+The first second is the start-up calibration of Fig. 2 and 14: the estimator learns the gyro bias and the
+initial attitude while u = 0.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 from dataclasses import dataclass, replace
 
-from sim.control import DEFAULT_KD, DEFAULT_KP, ControlGains, Controller, Setpoint
+from sim.control import Setpoint
 from sim.dynamics import Plant
-from sim.estimator import ComplementaryFilter
+from sim.flight import FlightComputer, ParamSpec
 from sim.frames import quat_to_euler
 from sim.imu import Imu
-from sim.params import PAPER_A, PAPER_K, PRESETS, BoxfishParams, neutral
+from sim.params import PRESETS, BoxfishParams, neutral
 
-
-@dataclass(frozen=True)
-class ParamSpec:
-    """One onboard parameter: wire name, unit, inclusive range, default and meaning."""
-
-    name: str
-    unit: str
-    minimum: float
-    maximum: float
-    default: float
-    description: str
+__all__ = ["ParamSpec", "Vehicle", "VehicleConfig", "VehicleSnapshot"]
 
 
 @dataclass(frozen=True)
@@ -43,6 +31,7 @@ class VehicleConfig:
     imu_hz: int = 200
     control_hz: int = 50
     fin_mode: str = "flapping"
+    estimator: str = "cf"  # the onboard attitude estimator: "cf" (the paper's, made robust) or "vqf"
     seed: int | None = 0
     calibration_s: float = 1.0
     failsafe_hold_s: float = 3.0  # hold roll 0 this long after a failsafe, then idle
@@ -92,31 +81,6 @@ class VehicleSnapshot:
     true_quat: tuple[float, float, float, float]
 
 
-def default_gains() -> tuple[float, float]:
-    """(Kp, Kd) of the paper's Bode design (45 deg phase margin on the Eq. 11 plant, Fig. 4); the
-    constants in sim.control are checked against sim.design.design_pd by the tests, so that starting a
-    vehicle does not import python-control."""
-    return DEFAULT_KP, DEFAULT_KD
-
-
-def _param_specs(kp: float, kd: float, cf_kp: float, cf_ki: float, p: BoxfishParams) -> tuple[ParamSpec, ...]:
-    return (
-        ParamSpec("ROLL_KP", "1/rad", 0.0, 5.0, kp, "roll PD proportional gain (u per rad of roll error)"),
-        ParamSpec("ROLL_KD", "s/rad", 0.0, 2.0, kd, "roll PD derivative gain on the measured roll rate"),
-        ParamSpec("ROLL_KI", "1/(rad s)", 0.0, 5.0, 0.0, "roll integral gain (anti-windup), for bottom-heavy"),
-        ParamSpec("ROLL_FF", "-", 0.0, 1.0, 0.0, "feedforward weight from the identified model (0 off, 1 full)"),
-        ParamSpec("YAW_KP", "rad/rad", 0.0, 5.0, 2.0, "yaw-through-roll gain: roll_ref = YAW_KP * yaw error"),
-        ParamSpec("ROLL_SAT", "rad", 0.0, math.pi / 2, math.pi / 3, "bank limit of the yaw loop (Fig. 13)"),
-        ParamSpec("CF_KP", "1/s", 0.0, 50.0, cf_kp, "complementary filter accelerometer correction gain"),
-        ParamSpec("CF_KI", "1/s^2", 0.0, 10.0, cf_ki, "complementary filter gyro-bias learning gain"),
-        ParamSpec("FIN_FREQ", "Hz", 0.5, 6.0, p.fins.freq_hz, "pectoral fin beat frequency (Eq. 8)"),
-        ParamSpec("FIN_AOA", "rad", 0.0, math.pi / 2, p.fins.aoa, "fin angle of attack: thrust vs roll authority"),
-        ParamSpec("LOOP_RATE", "rad/s", -1.0, 1.0, 0.3, "yaw-reference ramp rate of the loops mode (Fig. 15)"),
-        ParamSpec("SYSID_SIGMA", "-", 0.0, 0.5, 0.3, "white-noise excitation level of the sysid mode (Fig. 3)"),
-        ParamSpec("FAILSAFE_S", "s", 0.2, 30.0, 1.0, "ground-station loss timeout before failsafe"),
-    )
-
-
 class Vehicle:
     """The boxfish with its onboard software, advanced in fixed-rate ticks."""
 
@@ -127,28 +91,10 @@ class Vehicle:
             raise ValueError("rates must divide: physics_hz % imu_hz == 0 and imu_hz % control_hz == 0")
         self._params = params or neutral()
         self._steps_per_imu = c.physics_hz // c.imu_hz
-        self._imu_per_control = c.imu_hz // c.control_hz
         self._dt_physics = 1.0 / c.physics_hz
-        kp, kd = default_gains()
-        probe = ComplementaryFilter(fs=float(c.imu_hz))
-        self._specs = _param_specs(kp, kd, probe.kp, probe.ki, self._params)
-        self._spec_by_name = {s.name: s for s in self._specs}
-        self._values = {s.name: s.default for s in self._specs}
-        self._appliers: dict[str, Callable[[float], None]] = {
-            "ROLL_KP": lambda v: setattr(self._gains, "kp", v),
-            "ROLL_KD": lambda v: setattr(self._gains, "kd", v),
-            "ROLL_KI": lambda v: setattr(self._gains, "ki", v),
-            "ROLL_FF": lambda v: setattr(self._gains, "ff", v),
-            "YAW_KP": lambda v: setattr(self._gains, "yaw_kp", v),
-            "ROLL_SAT": lambda v: setattr(self._gains, "roll_sat", v),
-            "CF_KP": lambda v: setattr(self._estimator, "kp", v),
-            "CF_KI": lambda v: setattr(self._estimator, "ki", v),
-            "FIN_FREQ": lambda v: self._set_fins(freq_hz=v),
-            "FIN_AOA": lambda v: self._set_fins(aoa=v),
-            "LOOP_RATE": lambda v: setattr(self._gains, "loop_rate", v),
-            "SYSID_SIGMA": lambda v: setattr(self._gains, "sysid_sigma", v),
-            "FAILSAFE_S": lambda v: None,  # read by the node that watches the ground stations
-        }
+        self.flight = FlightComputer(c.imu_hz, c.control_hz, calibration_s=c.calibration_s, seed=c.seed,
+                                     failsafe_hold_s=c.failsafe_hold_s, fins=self._params.fins,
+                                     on_fins=self._on_fins, estimator=c.estimator)
         self._build()
 
     # -- construction -------------------------------------------------------------------------
@@ -161,30 +107,17 @@ class Vehicle:
                             position=start, attitude_wxyz=c.start_attitude, seed=c.seed,
                             holder=start if c.tethered else None)
         self._imu = Imu(self._params.imu, seed=c.seed)
-        v = self._values
-        self._estimator = ComplementaryFilter(fs=float(c.imu_hz), kp=v["CF_KP"], ki=v["CF_KI"],
-                                              calibration_s=c.calibration_s)
-        self._gains = ControlGains(kp=v["ROLL_KP"], kd=v["ROLL_KD"], ki=v["ROLL_KI"], ff=v["ROLL_FF"],
-                                   yaw_kp=v["YAW_KP"], roll_sat=v["ROLL_SAT"], loop_rate=v["LOOP_RATE"],
-                                   sysid_sigma=v["SYSID_SIGMA"], plant_k=PAPER_K, plant_a=PAPER_A)
-        self._controller = Controller(self._gains, dt=1.0 / c.control_hz, seed=c.seed)
-        self._setpoint = Setpoint()
-        self._u = 0.0
-        self._imu_count = 0
+        self.flight.reset()
         self._imu_log: list[tuple[float, tuple[float, float, float], tuple[float, float, float]]] = []
-        self._failsafe = False
-        self._failsafe_until = 0.0
         self._kick_until = -1.0
         self._external_u: float | None = None
-        for name in ("FIN_FREQ", "FIN_AOA"):
-            self._appliers[name](v[name])
 
     def reset(self) -> None:
-        """Back to the start position at rest, re-running the start-up calibration; keeps parameters."""
-        sp = self._setpoint
+        """Back to the start position at rest, re-running the start-up calibration; keeps parameters
+        and the setpoint."""
+        sp = self.flight.setpoint
         self._build()
-        self._setpoint = sp
-        self._controller.set_setpoint(sp, 0.0)
+        self.flight.set_setpoint(sp, 0.0)
 
     # -- the loop -------------------------------------------------------------------------------
     @property
@@ -199,7 +132,7 @@ class Vehicle:
 
     def _tick(self) -> None:
         plant = self._plant
-        plant.step(self._u, self._steps_per_imu)
+        plant.step(self._fin_command(), self._steps_per_imu)
         if self._kick_until >= 0.0 and plant.t >= self._kick_until:
             plant.external_wrench[:] = 0.0
             self._kick_until = -1.0
@@ -207,25 +140,13 @@ class Vehicle:
         self._imu_log.append((plant.t, gyr, acc))
         if len(self._imu_log) > 4096:  # nobody drains (batch runs): keep memory bounded
             del self._imu_log[:2048]
-        est = self._estimator
-        est.update(gyr, acc)
-        self._imu_count += 1
-        if self._imu_count % self._imu_per_control == 0:
-            self._control_step()
+        self.flight.imu_sample(plant.t, gyr, acc)
 
-    def _control_step(self) -> None:
-        t = self._plant.t
-        if self._failsafe and self._setpoint.mode != "idle" and t >= self._failsafe_until:
-            self._setpoint = Setpoint(mode="idle")
-            self._controller.set_setpoint(self._setpoint, t)
-        if self._estimator.calibrating:
-            self._u = 0.0  # Fig. 2/14: the fish is kept still while the sensors calibrate
-            return
-        roll, pitch, yaw = self._estimator.euler
-        p, q, r = self._estimator.rate
-        self._u = self._controller.update(t, roll, pitch, yaw, p, r)
-        if self._external_u is not None and not self._failsafe:
-            self._u = self._external_u
+    def _fin_command(self) -> float:
+        """The onboard controller's u, unless ground-side control commands the fins (not in failsafe)."""
+        if self._external_u is not None and not self.flight.failsafe:
+            return self._external_u
+        return self.flight.u
 
     def set_external_u(self, u: float | None) -> None:
         """Fin command from outside (ground-side control, the paper's tethered set-up): while set and
@@ -237,27 +158,23 @@ class Vehicle:
     # -- commands ---------------------------------------------------------------------------------
     @property
     def setpoint(self) -> Setpoint:
-        return self._setpoint
+        return self.flight.setpoint
 
     def set_setpoint(self, sp: Setpoint) -> None:
         """A fresh setpoint from a ground station; it also ends a failsafe."""
-        self._failsafe = False
-        self._setpoint = sp
-        self._controller.set_setpoint(sp, self._plant.t)
+        self.flight.set_setpoint(sp, self._plant.t)
 
     @property
     def failsafe(self) -> bool:
-        return self._failsafe
+        return self.flight.failsafe
+
+    @property
+    def failsafe_reason(self) -> str:
+        return self.flight.failsafe_reason
 
     def enter_failsafe(self, reason: str = "") -> None:
         """Link lost: hold roll 0 for failsafe_hold_s, then idle; flagged until a fresh setpoint."""
-        if self._failsafe:
-            return
-        self._failsafe = True
-        self.failsafe_reason = reason
-        self._failsafe_until = self._plant.t + self.config.failsafe_hold_s
-        self._setpoint = Setpoint(mode="roll_hold", roll_ref=0.0)
-        self._controller.set_setpoint(self._setpoint, self._plant.t)
+        self.flight.enter_failsafe(reason, self._plant.t)
 
     def kick(self, roll_rate: float) -> None:
         """Disturbance: a roll torque pulse of 50 ms that adds `roll_rate` rad/s of roll rate."""
@@ -281,35 +198,42 @@ class Vehicle:
             raise ValueError("noise scale must be a finite number in [0, 10]")
         self._imu.params = replace(self._imu.params, noise_scale=scale)
 
-    def _set_fins(self, **changes: float) -> None:
-        self._params = replace(self._params, fins=replace(self._params.fins, **changes))
-        self._plant.set_params(self._params)
+    SIM_ACTIONS = ("reset", "preset", "kick", "noise", "aoa")  # what the vehicle does itself
+
+    def apply_sim_action(self, action: str, value: float = 0.0, preset: str = "") -> None:
+        """A simulator command that changes the simulated fish (the runner handles pause, resume and
+        speed): reset, preset, kick (roll rate, rad/s), noise (scale), aoa (fin angle of attack, rad).
+        ValueError for an unknown action or a value out of range (nothing changes)."""
+        if action == "reset":
+            self.reset()
+        elif action == "preset":
+            self.set_preset(preset)
+        elif action == "kick":
+            self.kick(float(value))
+        elif action == "noise":
+            self.set_noise_scale(float(value))
+        elif action == "aoa":
+            self.set_param("FIN_AOA", float(value))
+        else:
+            raise ValueError(f"{action!r} is not a vehicle action; one of {self.SIM_ACTIONS}")
+
+    def _on_fins(self, name: str, value: float) -> None:
+        """FIN_FREQ / FIN_AOA set on the flight computer: the fin driver takes them up."""
+        change = {"FIN_FREQ": "freq_hz", "FIN_AOA": "aoa"}[name]
+        self._params = replace(self._params, fins=replace(self._params.fins, **{change: value}))
+        if hasattr(self, "_plant"):
+            self._plant.set_params(self._params)
 
     # -- parameters ----------------------------------------------------------------------------------
     def param_specs(self) -> list[ParamSpec]:
-        return list(self._specs)
+        return self.flight.param_specs()
 
     def get_param(self, name: str) -> float:
-        if name not in self._values:
-            raise KeyError(f"unknown parameter {name!r}")
-        return self._values[name]
+        return self.flight.get_param(name)
 
     def set_param(self, name: str, value: float) -> float:
         """Validate and apply; on any error nothing changes."""
-        spec = self._spec_by_name.get(name)
-        if spec is None:
-            raise KeyError(f"unknown parameter {name!r}")
-        try:
-            value = float(value)
-        except (TypeError, ValueError):
-            raise ValueError(f"{name}: value must be a number, got {value!r}") from None
-        if not math.isfinite(value):
-            raise ValueError(f"{name}: value must be finite, got {value}")
-        if not spec.minimum <= value <= spec.maximum:
-            raise ValueError(f"{name}: {value} outside [{spec.minimum}, {spec.maximum}] {spec.unit}")
-        self._appliers[name](value)
-        self._values[name] = value
-        return value
+        return self.flight.set_param(name, value)
 
     @property
     def params(self) -> BoxfishParams:
@@ -321,7 +245,7 @@ class Vehicle:
         return out
 
     def snapshot(self) -> VehicleSnapshot:
-        plant, est, ctl = self._plant, self._estimator, self._controller
+        plant, est, ctl = self._plant, self.flight.estimator, self.flight.controller
         q_true = tuple(float(x) for x in plant.quaternion)
         tr, tp, ty = quat_to_euler(*q_true)
         er, ep, ey = est.euler
@@ -330,11 +254,11 @@ class Vehicle:
         pos = plant.position
         beta_l, beta_r = plant.fin_angles
         amp = self._params.fins.amplitude
-        u = self._u
+        u = self._fin_command()
         u_fins = float(getattr(plant, "u_applied", u))
-        calibrating = bool(est.calibrating)
+        calibrating = self.flight.calibrating
         return VehicleSnapshot(
-            t=plant.t, mode=self._setpoint.mode,
+            t=plant.t, mode=self.flight.setpoint.mode,
             est_roll=er, est_pitch=ep, est_yaw=ey, est_p=p, est_q=q, est_r=r,
             true_roll=tr, true_pitch=tp, true_yaw=ty,
             true_p=float(om[0]), true_q=float(om[1]), true_r=float(om[2]),
@@ -347,7 +271,7 @@ class Vehicle:
             beta_l=float(beta_l), beta_r=float(beta_r),
             amp_l=amp * (0.5 + u_fins), amp_r=amp * (0.5 - u_fins),
             gyro_bias=tuple(float(b) for b in est.gyro_bias),  # type: ignore[arg-type]
-            failsafe=self._failsafe, calibrating=calibrating,
+            failsafe=self.flight.failsafe, calibrating=calibrating,
             in_contact=bool(plant.in_contact), saturated=bool(getattr(ctl, "saturated", False)),
             est_quat=tuple(float(x) for x in est.quaternion),  # type: ignore[arg-type]
             true_quat=q_true,  # type: ignore[arg-type]

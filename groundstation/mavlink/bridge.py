@@ -15,16 +15,18 @@ their COMMAND_ACK. ``param/<NAME>`` get/set become PARAM_REQUEST_READ / PARAM_SE
 with the value the vehicle echoes (units and ranges come from the vehicle's parameter table,
 sim.vehicle's ParamSpec, as the wire names are shared); ``param/*`` lists the vehicle's table.
 
-Ground-station watch (as in sim_node): a ground station is present while its liveliness token exists,
-and if it sends GsHeartbeats only while they are fresh. With none present the State carries LINK_LOST;
-after FAILSAFE_S (the vehicle's own parameter) the bridge commands the vehicle's failsafe
-(CMD_FAILSAFE), as it does when a setpoint's ttl runs out. The watch is armed once a ground station
-was seen or a setpoint accepted. The bridge keeps sending its GCS HEARTBEAT while it runs, so the
-vehicle's own heartbeat failsafe covers a dead bridge.
+What the vehicle serves on the bus (setpoint subscription, ground-station watch, parameter and info
+queryables, counters) is the shared groundstation.endpoint.VehicleEndpoint, as for the simulator; its
+parameters are the MAVLink parameter protocol (groundstation.mavlink.param_client). With no ground
+station present the State carries LINK_LOST; after FAILSAFE_S (the vehicle's own parameter) the bridge
+commands the vehicle's failsafe (CMD_FAILSAFE), as it does when a setpoint's ttl runs out. The bridge
+keeps sending its GCS HEARTBEAT while it runs, so the vehicle's own heartbeat failsafe covers a dead
+bridge.
 
---control ground: the vehicle streams every IMU sample; the bridge runs sim's ComplementaryFilter and
-Controller (the same classes, gains mirrored from the vehicle's parameters) and sends the fin command
-u as SET_ACTUATOR_CONTROL_TARGET each control tick: the paper's tethered set-up with the loop on shore.
+--control ground: the vehicle streams every IMU sample; the bridge runs the flight software
+(sim.flight.FlightComputer, the very object the simulator flies, with the estimator of --estimator and
+the gains mirrored from the vehicle's parameters) and sends the fin command u as
+SET_ACTUATOR_CONTROL_TARGET each control tick: the paper's tethered set-up with the loop on shore.
 """
 
 from __future__ import annotations
@@ -36,23 +38,19 @@ import time
 from dataclasses import dataclass, field
 from typing import Any
 
-import zenoh
-
 from groundstation import protocol
-from groundstation.bus import Bus, BusConfig, Request, open_session
+from groundstation.bus import Bus, BusConfig, open_session
+from groundstation.endpoint import VehicleEndpoint, flight_setpoint
 from groundstation.mavlink import dialect as d
 from groundstation.mavlink import vocab as v
 from groundstation.mavlink.link import MavLink, Received
+from groundstation.mavlink.param_client import RemoteParams
 from groundstation.protocol import Flags, ProtocolError
 
 log = logging.getLogger(__name__)
 
-LINK_LOST_AFTER_S = 0.3  # no sign of a ground station this long: LINK_LOST flag (as sim_node)
 COMMAND_RETRY_S = 0.3
 COMMAND_TRIES = 4
-PARAM_RETRY_S = 0.3
-PARAM_TRIES = 4
-FLOAT32_MAX = 3.4028234663852886e38
 SIM_STATE_FRESH_S = 0.5  # truth older than this is not reported
 STOPPING = "bridge stopping"
 
@@ -68,6 +66,7 @@ class BridgeConfig:
     component_id: int = d.MAV_COMP_ID_MISSIONPLANNER
     link_timeout: float = 1.2
     bus: BusConfig = field(default_factory=BusConfig)
+    estimator: str = "cf"  # --control ground: the attitude estimator run in the bridge
 
 
 @dataclass
@@ -75,75 +74,6 @@ class _Pending:
     msg: d.MAVLink_message
     due: float
     tries: int = 1
-
-
-@dataclass
-class _ParamWait:
-    name: str
-    want: float | None  # for a set: the value asked for
-    event: threading.Event = field(default_factory=threading.Event)
-    value: float | None = None
-
-
-def _param_specs() -> dict[str, Any]:
-    """The vehicle firmware's parameter table (names, units, ranges): sim.vehicle's ParamSpec."""
-    from sim.vehicle import Vehicle
-
-    return {s.name: s for s in Vehicle().param_specs()}
-
-
-class _GroundLoop:
-    """Estimator + controller run on the ground (--control ground), mirrored from vehicle parameters."""
-
-    def __init__(self, imu_hz: float = 200.0, control_hz: float = 50.0) -> None:
-        from sim.control import ControlGains, Controller
-        from sim.estimator import ComplementaryFilter
-        from sim.params import PAPER_A, PAPER_K
-
-        self.imu_hz, self.control_hz = imu_hz, control_hz
-        self.per_control = int(round(imu_hz / control_hz))
-        self.est = ComplementaryFilter(fs=imu_hz)
-        self.gains = ControlGains(plant_k=PAPER_K, plant_a=PAPER_A)
-        self.ctl = Controller(self.gains, dt=1.0 / control_hz, seed=0)
-        self._est_cls = ComplementaryFilter
-        self.count = 0
-        self.last_t: float | None = None
-        self.u = 0.0
-        self.appliers = {
-            "ROLL_KP": lambda x: setattr(self.gains, "kp", x), "ROLL_KD": lambda x: setattr(self.gains, "kd", x),
-            "ROLL_KI": lambda x: setattr(self.gains, "ki", x), "ROLL_FF": lambda x: setattr(self.gains, "ff", x),
-            "YAW_KP": lambda x: setattr(self.gains, "yaw_kp", x),
-            "ROLL_SAT": lambda x: setattr(self.gains, "roll_sat", x),
-            "LOOP_RATE": lambda x: setattr(self.gains, "loop_rate", x),
-            "SYSID_SIGMA": lambda x: setattr(self.gains, "sysid_sigma", x),
-            "CF_KP": lambda x: setattr(self.est, "kp", x), "CF_KI": lambda x: setattr(self.est, "ki", x),
-        }
-
-    def restart(self) -> None:
-        """A (re)connected vehicle: calibrate again, forget the controller's dynamic state."""
-        kp, ki = self.est.kp, self.est.ki
-        self.est = self._est_cls(fs=self.imu_hz, kp=kp, ki=ki)
-        self.ctl.reset()
-        self.count = 0
-        self.last_t = None
-        self.u = 0.0
-
-    def sample(self, t: float, gyro: tuple[float, float, float], acc: tuple[float, float, float]) -> bool:
-        """Feed one IMU sample; True when a control step ran (u updated)."""
-        if self.last_t is not None and t <= self.last_t:
-            return False  # duplicate or out of order
-        self.last_t = t
-        self.est.update(gyro, acc)
-        self.count += 1
-        if self.count % self.per_control:
-            return False
-        if self.est.calibrating:
-            self.u = 0.0  # Fig. 2/14: still while the sensors calibrate
-        else:
-            roll, pitch, yaw = self.est.euler
-            p, _q, r = self.est.rate
-            self.u = self.ctl.update(t, roll, pitch, yaw, p, r)
-        return True
 
 
 class Bridge:
@@ -161,85 +91,79 @@ class Bridge:
         self.link = link or MavLink(cfg.mavlink, system_id=cfg.system_id, component_id=cfg.component_id,
                                     key=cfg.key)
         self.mav = self.link.mav
-        # The parameter table needs a Vehicle() (which imports python-control, seconds of CPU): built on
-        # the first parameter query, not on the start-up path.
-        self._specs: dict[str, Any] | None = None
-        self._specs_lock = threading.Lock()
-        self.loop = _GroundLoop() if self.ground else None
         self._lock = threading.RLock()
         # vehicle link
         self.target_system = cfg.target_system
         self.target_component = 0
         self.link_up = False
         self._last_frame = -math.inf
-        self._token: Any = None
         # latest telemetry pieces
         self._att: Any = None
         self._target: tuple[float, float] = (0.0, 0.0)
         self._act: list[float] = [0.0] * v.ACT_COUNT
-        self._flags = (None, False, False, False, False)  # mode, failsafe, calibrating, in_contact, saturated
+        self._act_active = 0  # ACTUATOR_OUTPUT_STATUS.active: the slots the vehicle fills
+        # mode, failsafe, calibrating, in_contact, saturated (NAMED_VALUE_INT BF_FLAGS)
+        self._flags: tuple[str | None, bool, bool, bool, bool] = (None, False, False, False, False)
         self._hb_mode: str = "idle"
         self._pos: Any = None
         self._sim: Any = None
         self._sim_t = -math.inf
+        self._firmware = ""
         self._imu: list[tuple[float, tuple[float, float, float], tuple[float, float, float]]] = []
         self._imu_dt = 0.02
-        # parameters: name -> (value, index, count)
-        self.params: dict[str, tuple[float, int, int]] = {}
-        self._param_count = 0
-        self._param_waits: list[_ParamWait] = []
         self._param_list_due = -math.inf
+        self.remote = RemoteParams(self.vid, self.link.send, self.mav,
+                                   lambda: (self.target_system, self.target_component), lambda: self.link_up)
+        self.flight = self._ground_flight_computer() if self.ground else None
+        self.endpoint = VehicleEndpoint(bus, self.vid, self.remote, on_setpoint=self._on_setpoint,
+                                        on_sim_command=self._on_sim_command, info=self.info)
         # commands awaiting COMMAND_ACK, by command id
         self._pending: dict[int, _Pending] = {}
         self._acks: dict[int, int] = {}
-        # ground-station watch (as sim_node)
-        self._gs_tokens: set[str] = set()
-        self._gs_hb: dict[str, float] = {}
-        self._gs_seen = -math.inf
-        self._armed = False
-        self._ttl_deadline: float | None = None
-        self._ttl_expired = False
-        self._ttl_pending = False
         self._failsafe_sent = -math.inf
         self.failsafe_commands = 0
-        # counters
         self.seq = 0
         self.imu_seq = 0
-        self.commands = 0
-        self.rejected = 0
-        self.last_cmd_from = ""
         self.tel_errors = 0
-        self._entities: list[Any] = []
         self._last_hb_sent = -math.inf
 
-    @property
-    def specs(self) -> dict[str, Any]:
-        with self._specs_lock:
-            if self._specs is None:
+    def _ground_flight_computer(self) -> Any:
+        """The flight software run here (--control ground), gains mirrored from the vehicle's parameters."""
+        from sim.flight import FIN_PARAMS, FlightComputer
+
+        fc = FlightComputer(200, 50, estimator=self.cfg.estimator)
+
+        def mirror(name: str, value: float) -> None:
+            if name in FIN_PARAMS:
+                return  # the fins are the vehicle's
+            with self._lock:
                 try:
-                    self._specs = _param_specs()
-                except Exception:
-                    log.exception("parameter table unavailable: parameters are served without units and ranges")
-                    self._specs = {}
-            return self._specs
+                    fc.set_param(name, value)
+                except (KeyError, ValueError):
+                    pass  # a parameter this software does not have, or out of its range: the vehicle's own
+
+        self.remote.add_listener(mirror)
+        return fc
+
+    def info(self) -> protocol.VehicleInfo:
+        """What the vehicle behind the link is (the ``info`` queryable): a real robot knows no tank."""
+        fc = self.flight
+        return protocol.VehicleInfo(vid=self.vid, source="mavlink", firmware=self._firmware[:protocol.MAX_TEXT],
+                                    imu_hz=float(fc.imu_hz) if fc is not None else 0.0,
+                                    control_hz=float(fc.control_hz) if fc is not None else 0.0)
 
     # -- lifetime -----------------------------------------------------------------------------------
     def start_bus(self) -> None:
-        b, vid = self.bus, self.vid
-        self._state_pub = b.publisher(protocol.state_key(vid))
-        self._imu_pub = b.publisher(protocol.imu_key(vid))
-        self._entities += [self._state_pub, self._imu_pub]
-        self._entities.append(b.subscribe(protocol.setpoint_key(vid), protocol.Setpoint, self._on_setpoint,
-                                          on_reject=self._on_reject))
-        self._entities.append(b.subscribe(protocol.GS_HB_SELECTOR, protocol.GsHeartbeat, self._on_gs_heartbeat))
-        self._entities.append(b.watch_liveliness(protocol.GS_ALIVE_SELECTOR, self._on_gs_liveliness))
-        self._entities.append(b.queryable(protocol.param_list_selector(vid), self._on_param_query))
+        self._state_pub = self.bus.publisher(protocol.state_key(self.vid))
+        self._imu_pub = self.bus.publisher(protocol.imu_key(self.vid))
+        self.endpoint.start()
 
     def close(self) -> None:
-        for e in reversed(self._entities):
-            self.bus.undeclare(e)
-        self._entities.clear()
         self._set_link(False, STOPPING)
+        self.endpoint.stop()
+        for pub in (getattr(self, "_state_pub", None), getattr(self, "_imu_pub", None)):
+            if pub is not None:
+                self.bus.undeclare(pub)
         self.link.close()
 
     def run(self, stop: threading.Event | None = None, duration: float | None = None) -> None:
@@ -265,19 +189,15 @@ class Bridge:
                 return
             self.link_up = up
             if up:
-                self._token = self.bus.declare_token(protocol.vehicle_alive_key(self.vid))
                 self._param_list_due = time.monotonic()
-                if self.loop is not None:
-                    self.loop.restart()
-            elif self._token is not None:
-                self.bus.undeclare(self._token)
-                self._token = None
+                if self.flight is not None:
+                    self.flight.reset()  # a (re)connected vehicle: calibrate again
+        self.endpoint.set_alive(up)
         if up:
             log.info("vehicle %s (MAVLink %d/%d) online", self.vid, self.target_system, self.target_component)
         else:
             log.log(logging.INFO if why == STOPPING else logging.WARNING, "vehicle %s: LINK LOST (%s)", self.vid, why)
-            for w in list(self._param_waits):
-                w.event.set()
+            self.remote.link_lost()
 
     def _on_mavlink(self, r: Received) -> None:
         m = r.msg
@@ -317,10 +237,11 @@ class Bridge:
             try:
                 self._target = v.quat_roll_yaw(m.q)
             except ValueError:
-                self.rejected += 1
+                self.endpoint.count_reject()
 
     def _h_actuators(self, m: Any, now: float) -> None:
         self._act = [float(x) for x in m.actuator[: v.ACT_COUNT]]
+        self._act_active = int(m.active)
 
     def _h_named_int(self, m: Any, now: float) -> None:
         if m.name == v.FLAGS_NAME:
@@ -332,6 +253,10 @@ class Bridge:
     def _h_sim_state(self, m: Any, now: float) -> None:
         self._sim, self._sim_t = m, now
 
+    def _h_version(self, m: Any, now: float) -> None:
+        sw = int(m.flight_sw_version)
+        self._firmware = f"MAVLink autopilot {sw >> 24 & 0xFF}.{sw >> 16 & 0xFF}.{sw >> 8 & 0xFF}"
+
     def _h_imu(self, m: Any, now: float) -> None:
         t = m.time_usec * 1e-6
         sample = (t, (m.xgyro, m.ygyro, m.zgyro), (m.xacc, m.yacc, m.zacc))
@@ -340,33 +265,23 @@ class Bridge:
         self._imu.append(sample)
         if len(self._imu) > protocol.MAX_IMU_SAMPLES:
             del self._imu[0]
-        loop = self.loop
-        if loop is None:
+        fc = self.flight
+        if fc is None:
             return
         with self._lock:
-            stepped = loop.sample(*sample)
-            u = loop.u
-            est = loop.est
+            stepped = fc.imu_sample(*sample)
+            u = fc.u
+            est = fc.estimator
             state = (*est.euler, *est.rate)
+            bias = tuple(float(b) for b in est.gyro_bias)
         if stepped:
             self.link.send(self.mav.set_actuator_control_target_encode(
                 m.time_usec, 0, self.target_system, self.target_component, [u] + [0.0] * 7))
             self._publish_state(t, state)
-            self._publish_imu(tuple(float(b) for b in est.gyro_bias))
+            self._publish_imu(bias)
 
     def _h_param_value(self, m: Any, now: float) -> None:
-        name = v.param_name(m.param_id)
-        value = float(m.param_value)
-        with self._lock:
-            self.params[name] = (value, int(m.param_index), int(m.param_count))
-            self._param_count = int(m.param_count)
-            if self.loop is not None and name in self.loop.appliers and math.isfinite(value):
-                self.loop.appliers[name](value)
-            for w in self._param_waits:
-                if w.name == name:
-                    w.value = value
-                    if w.want is None or _same_float32(value, w.want):
-                        w.event.set()
+        self.remote.on_param_value(m)
 
     def _h_ack(self, m: Any, now: float) -> None:
         if m.target_system not in (0, self.cfg.system_id):
@@ -374,7 +289,13 @@ class Bridge:
         with self._lock:
             self._pending.pop(m.command, None)
             self._acks[m.command] = m.result
-        if m.result != d.MAV_RESULT_ACCEPTED:
+        if m.result == d.MAV_RESULT_ACCEPTED:
+            return
+        if m.command == v.CMD_SIM:
+            self.endpoint.count_reject()
+            why = "it is not a simulator" if m.result == d.MAV_RESULT_UNSUPPORTED else "value refused"
+            log.warning("vehicle %s refused the simulator command (%s; MAV_RESULT %d)", self.vid, why, m.result)
+        else:
             log.warning("vehicle refused command %d (result %d)", m.command, m.result)
 
     # -- publishing ------------------------------------------------------------------------------------------
@@ -385,17 +306,20 @@ class Bridge:
         roll_ref, yaw_ref = self._target
         act = self._act
         u, u_exc = act[v.ACT_U], act[v.ACT_U_EXC]
-        loop = self.loop
-        if loop is not None and not failsafe:  # the loop on the ground decides mode, references and u
+        u_applied = act[v.ACT_U_APPLIED] if self._act_active >> v.ACT_U_APPLIED & 1 else None
+        fc = self.flight
+        if fc is not None and not failsafe:  # the software on the ground decides mode, references and u
             with self._lock:
-                mode = loop.ctl.setpoint.mode
-                roll_ref, yaw_ref = loop.ctl.roll_ref_eff, loop.ctl.yaw_ref_eff
-                u, u_exc = loop.u, loop.ctl.u_exc
-                calibrating, saturated = bool(loop.est.calibrating), bool(loop.ctl.saturated)
+                ctl = fc.controller
+                mode = fc.setpoint.mode
+                roll_ref, yaw_ref = ctl.roll_ref_eff, ctl.yaw_ref_eff
+                u, u_exc = fc.u, ctl.u_exc
+                calibrating, saturated = fc.calibrating, bool(ctl.saturated)
+        watch = self.endpoint.watch
         flags = Flags(0)
         for on, bit in ((failsafe, Flags.FAILSAFE), (calibrating, Flags.CALIBRATING), (contact, Flags.CONTACT),
-                        (saturated, Flags.SATURATED), (self._ttl_expired, Flags.TTL_EXPIRED),
-                        (self._armed and now - self._gs_seen > LINK_LOST_AFTER_S, Flags.LINK_LOST)):
+                        (saturated, Flags.SATURATED), (watch.ttl_expired, Flags.TTL_EXPIRED),
+                        (watch.link_lost(now), Flags.LINK_LOST)):
             if on:
                 flags |= bit
         roll, pitch, yaw, p, q, r = est
@@ -410,12 +334,13 @@ class Bridge:
             kw.update(x=pos.x, y=pos.y, z=pos.z)
             cp = math.cos(pitch)
             speed = pos.vx * math.cos(yaw) * cp + pos.vy * math.sin(yaw) * cp - pos.vz * math.sin(pitch)
+        rejected, commands, last_from = self.endpoint.counters()
         msg = protocol.State(
             vid=self.vid, source="mavlink", seq=self.seq, t=float(t), stamp_ns=time.time_ns(), mode=mode,
             flags=int(flags), roll=roll, pitch=pitch, yaw=yaw, p=p, q=q, r=r, roll_ref=roll_ref, yaw_ref=yaw_ref,
             u=u, u_exc=u_exc, beta_l=act[v.ACT_BETA_L], beta_r=act[v.ACT_BETA_R], amp_l=act[v.ACT_AMP_L],
-            amp_r=act[v.ACT_AMP_R], speed=speed, rejected=self.rejected + self.bus.counts().get("rejected", 0),
-            commands=self.commands, last_cmd_from=self.last_cmd_from, **kw)
+            amp_r=act[v.ACT_AMP_R], speed=speed, rejected=rejected, commands=commands, last_cmd_from=last_from,
+            u_applied=u_applied, **kw)
         try:
             self._state_pub.put(msg)
         except ProtocolError as e:  # e.g. a NaN from the vehicle: never published
@@ -430,7 +355,7 @@ class Bridge:
             return
         msg = protocol.Imu(vid=self.vid, seq=self.imu_seq, t0=samples[0][0], dt=min(1.0, max(1e-5, self._imu_dt)),
                            gyro=[s[1] for s in samples], accel=[s[2] for s in samples],
-                           gyro_bias=bias)  # type: ignore[arg-type]
+                           gyro_bias=None if bias is None else (float(bias[0]), float(bias[1]), float(bias[2])))
         try:
             self._imu_pub.put(msg)
         except ProtocolError as e:
@@ -465,37 +390,21 @@ class Bridge:
             self.link.send(*resend)
         if now >= self._param_list_due:
             self._param_list_due = math.inf
-            self.link.send(self.mav.param_request_list_encode(self.target_system, self.target_component))
+            self.remote.request_list()
         self._watch_ground_stations(now)
 
     def _watch_ground_stations(self, now: float) -> None:
-        with self._lock:
-            hb_timeout = self._failsafe_s()
-            present = [g for g in self._gs_tokens if g not in self._gs_hb or now - self._gs_hb[g] <= hb_timeout]
-            if present:
-                self._gs_seen = now
-            failsafe = self._flags[1]
-            if self._ttl_deadline is not None and now > self._ttl_deadline:
-                self._ttl_expired = True  # flagged until the next setpoint
-                self._ttl_deadline = None
-                self._ttl_pending = True
-            if failsafe:
-                self._ttl_pending = False  # the vehicle is in failsafe: done
-            reason = ""
-            if self._armed and now - self._gs_seen > hb_timeout:
-                reason = f"no ground station for {now - self._gs_seen:.2f} s"
-            elif self._ttl_pending:
-                reason = "setpoint ttl expired"
-            if not reason or failsafe or now - self._failsafe_sent < 1.0:
-                return
-            self._failsafe_sent = now
+        watch = self.endpoint.watch
+        reason = watch.failsafe_reason(now, self.remote.value("FAILSAFE_S", 1.0))
+        if self._flags[1]:  # the vehicle reports failsafe: done
+            watch.failsafe_entered()
+            return
+        if not reason or now - self._failsafe_sent < 1.0:
+            return
+        self._failsafe_sent = now
         log.warning("vehicle %s: commanding failsafe: %s", self.vid, reason)
         self.failsafe_commands += 1
         self._command(v.CMD_FAILSAFE, 1.0)
-
-    def _failsafe_s(self) -> float:
-        entry = self.params.get("FAILSAFE_S")
-        return entry[0] if entry and math.isfinite(entry[0]) and entry[0] > 0 else 1.0
 
     def _command(self, command: int, *params: float, send: bool = True) -> d.MAVLink_message:
         p = [float(x) for x in params] + [0.0] * (7 - len(params))
@@ -508,38 +417,11 @@ class Bridge:
         return msg
 
     # -- bus inbound (zenoh threads) ---------------------------------------------------------------------
-    def _on_reject(self, key: str, err: ProtocolError) -> None:
-        with self._lock:
-            self.rejected += 1
-
-    def _on_gs_heartbeat(self, hb: protocol.GsHeartbeat, key: str) -> None:
-        if protocol.parse_gsid(key) != hb.gs_id:
-            return
-        with self._lock:
-            self._gs_hb[hb.gs_id] = time.monotonic()
-            self._armed = True
-
-    def _on_gs_liveliness(self, key: str, alive: bool) -> None:
-        gsid = protocol.parse_gsid(key)
-        if gsid is None:
-            return
-        now = time.monotonic()
-        with self._lock:
-            if alive:
-                self._gs_tokens.add(gsid)
-                self._armed = True
-            else:
-                self._gs_tokens.discard(gsid)
-                self._gs_hb.pop(gsid, None)
-            self._gs_seen = max(self._gs_seen, now)
-
-    def _on_setpoint(self, sp: protocol.Setpoint, key: str) -> None:
+    def _on_setpoint(self, sp: protocol.Setpoint) -> None:
         if not self.link_up:
-            with self._lock:
-                self.rejected += 1
+            self.endpoint.count_reject()
             self.bus.rlog.log(logging.WARNING, "sp-nolink", "setpoint dropped: vehicle link lost")
             return
-        now = time.monotonic()
         shape = self._command(v.CMD_SET_SHAPE, sp.sine_amp, sp.sine_freq,
                               math.nan if sp.sysid_sigma is None else sp.sysid_sigma, sp.excitation_sigma,
                               send=False)
@@ -548,115 +430,22 @@ class Bridge:
         target = self.mav.set_attitude_target_encode(
             0, self.target_system, self.target_component, v.ATTITUDE_TYPE_MASK,
             v.setpoint_quat(sp.roll_ref, sp.yaw_ref), 0.0, 0.0, 0.0, 0.0)
-        with self._lock:
-            if self.loop is not None:
-                from groundstation.sim_node import to_vehicle_setpoint
-
-                t = self.loop.last_t if self.loop.last_t is not None else 0.0
-                self.loop.ctl.set_setpoint(to_vehicle_setpoint(sp), t)
-            self.commands += 1
-            self.last_cmd_from = sp.gs_id
-            self._armed = True
-            self._gs_seen = max(self._gs_seen, now)
-            self._ttl_deadline = now + sp.ttl_s if sp.ttl_s > 0 else None
-            self._ttl_expired = self._ttl_pending = False
-            self._failsafe_sent = -math.inf  # a fresh setpoint ends a failsafe; the next one is sent at once
+        if self.flight is not None:
+            with self._lock:
+                self.flight.set_setpoint(flight_setpoint(sp))
+        self._failsafe_sent = -math.inf  # a fresh setpoint ends a failsafe; the next one is sent at once
+        self.endpoint.accepted(sp)
         self.link.send(shape, mode, target)
 
-    def _on_param_query(self, req: Request) -> None:
-        name = protocol.parse_param_name(req.key)
+
+    def _on_sim_command(self, cmd: protocol.SimCommand) -> None:
+        """cmd/sim -> COMMAND_LONG CMD_SIM (vocab.CMD_SIM); a vehicle that is no simulator refuses it."""
         if not self.link_up:
-            raise ValueError(f"vehicle {self.vid}: MAVLink link lost")
-        if req.payload is None:
-            if name is not None:
-                value = self._param_read(name)
-                req.reply(protocol.param_key(self.vid, name), self._param_value(name, value))
-                return
-            sel = zenoh.KeyExpr(req.key)
-            values = self._param_list()
-            hits = [(n, x) for n, x in values if sel.intersects(protocol.param_key(self.vid, n))]
-            if not hits:
-                raise KeyError(f"no parameter matches {req.key!r}")
-            for n, x in hits:
-                req.reply(protocol.param_key(self.vid, n), self._param_value(n, x))
+            self.endpoint.count_reject()
             return
-        if name is None:
-            raise ProtocolError(f"a parameter set needs one concrete name, not {req.key!r}")
-        try:
-            ps = protocol.decode(req.payload, protocol.ParamSet)
-            value = self._param_set(name, ps.value)
-        except (ProtocolError, ValueError, KeyError):
-            with self._lock:
-                self.rejected += 1
-            raise
-        with self._lock:
-            self.commands += 1
-        log.info("param %s set to %g by %s", name, value, ps.gs_id or "?")
-        req.reply(protocol.param_key(self.vid, name), self._param_value(name, value))
-
-    # -- parameter protocol (blocking; called from zenoh query threads) ------------------------------------
-    def _param_value(self, name: str, value: float) -> protocol.ParamValue:
-        spec = self.specs.get(name)
-        if spec is None:  # a parameter the vehicle has and our table does not know
-            return protocol.ParamValue(name=name, value=value, unit="", minimum=-FLOAT32_MAX,
-                                       maximum=FLOAT32_MAX, default=value)
-        return protocol.ParamValue(name=name, value=value, unit=spec.unit, minimum=float(spec.minimum),
-                                   maximum=float(spec.maximum), default=float(spec.default),
-                                   description=spec.description[: protocol.MAX_TEXT])
-
-    def _await_param(self, name: str, want: float | None, request: d.MAVLink_message) -> _ParamWait:
-        w = _ParamWait(name, want)
-        with self._lock:
-            self._param_waits.append(w)
-        try:
-            for _ in range(PARAM_TRIES):
-                self.link.send(request)
-                if w.event.wait(PARAM_RETRY_S) or not self.link_up:
-                    break
-        finally:
-            with self._lock:
-                self._param_waits.remove(w)
-        return w
-
-    def _param_read(self, name: str) -> float:
-        req = self.mav.param_request_read_encode(self.target_system, self.target_component, v.param_id(name), -1)
-        w = self._await_param(name, None, req)
-        if w.value is None:
-            raise KeyError(f"vehicle {self.vid} did not answer for parameter {name!r}")
-        return w.value
-
-    def _param_set(self, name: str, value: float) -> float:
-        spec = self.specs.get(name)
-        if spec is not None and not (spec.minimum <= value <= spec.maximum):
-            raise ValueError(f"{name}: {value} outside [{spec.minimum}, {spec.maximum}] {spec.unit}")
-        req = self.mav.param_set_encode(self.target_system, self.target_component, v.param_id(name), value,
-                                        v.PARAM_TYPE)
-        w = self._await_param(name, value, req)
-        if w.value is None:
-            raise ValueError(f"vehicle {self.vid} did not answer the set of {name}")
-        if not _same_float32(w.value, value):
-            raise ValueError(f"vehicle {self.vid} refused {name} = {value:g}; it stays {w.value:g}")
-        return w.value
-
-    def _param_list(self) -> list[tuple[str, float]]:
-        deadline = time.monotonic() + 2.0
-        asked = False
-        while time.monotonic() < deadline:
-            with self._lock:
-                count = self._param_count
-                have = sorted(self.params.items(), key=lambda kv: kv[1][1])
-            if count and len(have) >= count:
-                return [(n, e[0]) for n, e in have]
-            if not asked:
-                asked = True
-                self.link.send(self.mav.param_request_list_encode(self.target_system, self.target_component))
-            time.sleep(0.02)
-        raise ValueError(f"vehicle {self.vid}: parameter list incomplete")
-
-
-def _same_float32(a: float, b: float) -> bool:
-    """Equal after a round trip through MAVLink's float32."""
-    return abs(a - b) <= 1e-6 * max(1.0, abs(b))
+        preset = float(v.PRESET_IDS.get(cmd.preset, 0))
+        self._command(v.CMD_SIM, float(v.SIM_ACTION_IDS[cmd.action]), float(cmd.value), preset)
+        self.endpoint.accepted()
 
 
 _HANDLERS = {
@@ -669,6 +458,7 @@ _HANDLERS = {
     "HIGHRES_IMU": Bridge._h_imu,
     "PARAM_VALUE": Bridge._h_param_value,
     "COMMAND_ACK": Bridge._h_ack,
+    "AUTOPILOT_VERSION": Bridge._h_version,
 }
 
 

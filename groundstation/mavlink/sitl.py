@@ -22,11 +22,11 @@ import time
 from dataclasses import dataclass
 
 from groundstation import protocol
+from groundstation.endpoint import flight_setpoint as to_vehicle_setpoint
 from groundstation.mavlink import dialect as d
 from groundstation.mavlink import vocab as v
 from groundstation.mavlink.link import MavLink, Received
-from groundstation.mavlink.params import ParamTable
-from groundstation.sim_node import to_vehicle_setpoint
+from groundstation.mavlink.param_server import ParamTable
 from sim.control import MODES, Setpoint
 from sim.params import PRESETS
 from sim.vehicle import Vehicle, VehicleConfig, VehicleSnapshot
@@ -143,30 +143,37 @@ class Sitl:
         self._busy_t0 = time.monotonic()
         self.load = 0.0
         self.counts: dict[str, int] = {"commands": 0, "setpoints": 0, "param_sets": 0, "fin_commands": 0,
-                                       "ignored": 0, "failsafes": 0}
+                                       "ignored": 0, "failsafes": 0, "sim_commands": 0}
+        self._speed = float(cfg.speed)
+        self._paused = False
+        self._wall0, self._sim0 = time.monotonic(), self.veh.t
 
     # -- main loop --------------------------------------------------------------------------------
+    def _reanchor(self) -> None:
+        """Simulated time follows the wall clock from now (after a reset, pause, speed change, stall)."""
+        self._wall0, self._sim0 = time.monotonic(), self.veh.t
+
     def run(self, stop: threading.Event | None = None, duration: float | None = None) -> None:
         stop = stop or threading.Event()
-        wall0 = time.monotonic()
-        sim0 = self.veh.t
-        end = None if duration is None else wall0 + duration
+        self._reanchor()
+        end = None if duration is None else self._wall0 + duration
         while not stop.is_set() and (end is None or time.monotonic() < end):
             now = time.monotonic()
-            target = sim0 + (now - wall0) * self.cfg.speed
+            target = self._sim0 + (now - self._wall0) * self._speed if not self._paused else self.veh.t
             out: list[d.MAVLink_message] = []
             ticks = 0
             busy0 = time.perf_counter()
             while self.veh.t + 0.5 * self.dt <= target and ticks < MAX_CATCHUP_TICKS:
                 self._tick(out)
                 ticks += 1
-            if ticks == MAX_CATCHUP_TICKS:  # too slow to keep up: let simulated time lag the wall
-                wall0, sim0 = now, self.veh.t
+            if ticks == MAX_CATCHUP_TICKS or self._paused:  # too slow to keep up: simulated time lags
+                self._reanchor()
             self._watchdogs(now, out)
             if out:
                 self.link.send(*out)
             self._busy += time.perf_counter() - busy0
-            next_wall = wall0 + (self.veh.t + self.dt - sim0) / self.cfg.speed
+            step = self.dt if not self._paused else 0.02
+            next_wall = self._wall0 + (self.veh.t + step - self._sim0) / self._speed
             for r in self.link.poll(max(0.0, next_wall - time.monotonic())):
                 self._dispatch(r)
             self._update_load()
@@ -260,6 +267,7 @@ class Sitl:
         act[v.ACT_U], act[v.ACT_U_EXC] = s.u, s.u_exc
         act[v.ACT_BETA_L], act[v.ACT_BETA_R] = s.beta_l, s.beta_r
         act[v.ACT_AMP_L], act[v.ACT_AMP_R] = s.amp_l, s.amp_r
+        act[v.ACT_U_APPLIED] = s.u_applied
         return self.mav.actuator_output_status_encode(int(s.t * 1e6), (1 << v.ACT_COUNT) - 1, act)
 
     def _flags(self) -> d.MAVLink_message:
@@ -340,6 +348,34 @@ class Sitl:
         # Broadcast (the sender is a peer): every ground station learns the value now in force.
         self.link.send(self.params.value_msg(self.mav, res.index))
 
+    def _on_sim_command(self, m: d.MAVLink_message) -> int:
+        """CMD_SIM: the bus's cmd/sim (vocab.CMD_SIM), with the contract's own value ranges."""
+        action = v.SIM_ACTION_NAMES.get(int(m.param1)) if math.isfinite(m.param1) else None
+        preset = v.PRESET_BY_ID.get(int(m.param3), "") if action == "preset" and math.isfinite(m.param3) else ""
+        if action is None:
+            return d.MAV_RESULT_DENIED
+        try:
+            cmd = protocol.SimCommand(action=action, value=float(m.param2), preset=preset)
+            protocol.validate(cmd)
+            if action == "pause":
+                self._paused = True
+            elif action == "resume":
+                self._paused = False
+            elif action == "speed":
+                self._speed = float(cmd.value)
+            else:
+                self.veh.apply_sim_action(action, cmd.value, cmd.preset)
+                if action == "reset":  # vehicle time starts again at 0: so do the telemetry schedules
+                    for st in self.streams.values():
+                        st.due = 0.0
+        except ValueError as e:
+            log.warning("SITL: simulator command %s refused: %s", action, e)
+            return d.MAV_RESULT_DENIED
+        self._reanchor()
+        self._snap = self.veh.snapshot()
+        self.counts["sim_commands"] += 1
+        return d.MAV_RESULT_ACCEPTED
+
     def _ack(self, r: Received, command: int, result: int) -> None:
         m = r.msg
         self.link.send(self.mav.command_ack_encode(command, result, 0, 0, m.get_srcSystem(), m.get_srcComponent()),
@@ -349,7 +385,8 @@ class Sitl:
         """Compose the vehicle setpoint from its current mode/references, `changes` and the stored shape
         (the same wire -> vehicle mapping as the sim node), and apply it if it changes anything."""
         cur = self.veh.setpoint
-        fields_ = {"mode": cur.mode, "roll_ref": cur.roll_ref, "yaw_ref": cur.yaw_ref, **self._shape}
+        fields_: dict[str, object] = {"mode": cur.mode, "roll_ref": cur.roll_ref, "yaw_ref": cur.yaw_ref,
+                                      **self._shape}
         fields_.update(changes)
         try:
             sp: Setpoint = to_vehicle_setpoint(protocol.Setpoint(**fields_))  # type: ignore[arg-type]
@@ -385,6 +422,8 @@ class Sitl:
             if m.param1 >= 0.5:
                 self._failsafe("commanded by the ground station")
             result = d.MAV_RESULT_ACCEPTED
+        elif cmd == v.CMD_SIM:
+            result = self._on_sim_command(m)
         elif cmd == d.MAV_CMD_COMPONENT_ARM_DISARM:
             if m.param1 < 0.5:  # disarm = stop the fins (idle)
                 result = self._apply_setpoint(mode="idle")

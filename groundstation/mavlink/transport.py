@@ -69,7 +69,8 @@ class Transport(Protocol):
 
 def _resolve(host: str, port: int) -> tuple[str, int]:
     info = socket.getaddrinfo(host, port, socket.AF_INET, socket.SOCK_DGRAM)
-    return info[0][4][0], info[0][4][1]
+    addr = info[0][4]
+    return str(addr[0]), int(addr[1])
 
 
 def _source_address_for(remote: tuple[str, int]) -> str:
@@ -130,7 +131,7 @@ class UdpTransport:
 
     def send(self, data: bytes, addr: Address) -> None:
         try:
-            self.sock.sendto(data, addr)  # type: ignore[arg-type]
+            self.sock.sendto(data, addr)
         except OSError:  # peer gone (ICMP unreachable) or buffer full: UDP is lossy anyway
             self.send_errors += 1
 

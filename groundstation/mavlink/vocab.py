@@ -9,7 +9,7 @@ Vehicle -> ground (default rates; each can be changed with MAV_CMD_SET_MESSAGE_I
 - ATTITUDE, ATTITUDE_QUATERNION 50 Hz: the *estimated* attitude (world frame = tank frame, z down,
   which is MAVLink's NED with "north" along the tank); time_boot_ms = vehicle time.
 - ATTITUDE_TARGET 50 Hz: q = the effective (roll_ref, 0, yaw_ref) reference, rates ignored.
-- ACTUATOR_OUTPUT_STATUS 50 Hz: actuator[ACT_*] = u, u_exc, beta_l, beta_r, amp_l, amp_r (rad).
+- ACTUATOR_OUTPUT_STATUS 50 Hz: actuator[ACT_*] = u, u_exc, beta_l, beta_r, amp_l, amp_r (rad), u_applied.
 - NAMED_VALUE_INT "BF_FLAGS" 50 Hz: FLAG_* bits | MODE_IDS[mode] << 8 (the mode at 50 Hz).
 - SIM_STATE 50 Hz, simulator only: the true attitude and body rates (the holder's angle sensors of
   Fig. 6 play this role on the tethered robot).
@@ -26,6 +26,8 @@ Ground -> vehicle:
   field unchanged. The vehicle keeps the shape across failsafes and mode changes.
 - COMMAND_LONG CMD_FAILSAFE (MAV_CMD_DO_FLIGHTTERMINATION, param1 = 1): enter the vehicle failsafe
   (hold roll 0, then idle), sent by the bridge when no ground station is left.
+- COMMAND_LONG CMD_SIM (MAV_CMD_USER_2): a simulator command of the bus (cmd/sim): param1 the action
+  (SIM_ACTION_IDS), param2 its value, param3 the preset (PRESET_IDS); a real vehicle answers UNSUPPORTED.
 - SET_ACTUATOR_CONTROL_TARGET (--control ground): controls[0] = u, the fin command, at 50 Hz.
 - Parameters: PARAM_REQUEST_LIST / PARAM_REQUEST_READ / PARAM_SET, REAL32 values; the vehicle echoes
   a PARAM_VALUE after every set (to every ground station), with the old value when it refused the new
@@ -55,11 +57,23 @@ FLAG_IN_CONTACT = 1 << 2
 FLAG_SATURATED = 1 << 3
 FLAGS_NAME = "BF_FLAGS"
 
-ACT_U, ACT_U_EXC, ACT_BETA_L, ACT_BETA_R, ACT_AMP_L, ACT_AMP_R = range(6)
-ACT_COUNT = 6
+# ACTUATOR_OUTPUT_STATUS.actuator slots; `active` has a bit per slot the vehicle fills (u_applied: the u
+# the fins execute, latched at stroke reversals; a vehicle that does not report it leaves its bit clear).
+ACT_U, ACT_U_EXC, ACT_BETA_L, ACT_BETA_R, ACT_AMP_L, ACT_AMP_R, ACT_U_APPLIED = range(7)
+ACT_COUNT = 7
 
 CMD_SET_SHAPE = d.MAV_CMD_USER_1
 CMD_FAILSAFE = d.MAV_CMD_DO_FLIGHTTERMINATION
+# A simulator command (the bus's cmd/sim) as COMMAND_LONG MAV_CMD_USER_2: param1 the action's id
+# (SIM_ACTION_IDS), param2 its value, param3 the preset's id for "preset" (PRESET_IDS). A simulated vehicle
+# answers MAV_RESULT_ACCEPTED, or DENIED for a value out of range; a real vehicle answers UNSUPPORTED, as
+# MAVLink vehicles do for a command they do not know, and the bridge reports it as refused.
+CMD_SIM = d.MAV_CMD_USER_2
+SIM_ACTION_IDS: dict[str, int] = {"reset": 1, "pause": 2, "resume": 3, "speed": 4, "preset": 5, "kick": 6,
+                                  "noise": 7, "aoa": 8}  # fixed ids (a test checks protocol.SIM_ACTIONS)
+SIM_ACTION_NAMES = {i: name for name, i in SIM_ACTION_IDS.items()}
+PRESET_IDS: dict[str, int] = {"neutral": 1, "free_swimming": 2, "bottom_heavy": 3}
+PRESET_BY_ID = {i: name for name, i in PRESET_IDS.items()}
 
 # SET_ATTITUDE_TARGET / ATTITUDE_TARGET: ignore the three body rates and the thrust.
 ATTITUDE_TYPE_MASK = (

@@ -13,8 +13,9 @@ from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any
 
-from groundstation.ui.link import VehicleLink
-from groundstation.ui.state import Fleet, Selection
+from groundstation.telemetry import Fleet
+from groundstation.ui.gateway import VehicleLink
+from groundstation.ui.selection import Selection
 
 log = logging.getLogger(__name__)
 

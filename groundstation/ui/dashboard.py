@@ -1,6 +1,6 @@
 """The dashboard: layout of scene, plots and panels, plus the UI loop that feeds them.
 
-Data flow (DESIGN.md: the UI never knows what is behind the bus): zenoh callbacks only store the
+Data flow (docs/design.md: the UI never knows what is behind the bus): zenoh callbacks only store the
 latest State and append one ring row (state.py); the UI loop thread reads the selected vehicle at
 `pose_hz` for the scene, at `plot_hz` for the charts and at 10 Hz for the status panels, each batch
 inside `server.atomic()` so a browser applies it as one update.
@@ -22,18 +22,19 @@ from dataclasses import dataclass
 from typing import Any, TypeVar
 
 from groundstation.bus import Bus
-from groundstation.protocol import State
+from groundstation.protocol import State, VehicleInfo
+from groundstation.telemetry import Fleet
 from groundstation.ui.context import UiContext
-from groundstation.ui.link import VehicleLink
+from groundstation.ui.gateway import VehicleLink
 from groundstation.ui.origin_guard import OriginGuard, is_all_interfaces, make_server
 from groundstation.ui.panels.control import ControlPanel
-from groundstation.ui.panels.link_panel import LinkPanel
+from groundstation.ui.panels.gains import GainsPanel
 from groundstation.ui.panels.simtab import SimPanel
-from groundstation.ui.panels.tuning import TuningPanel
+from groundstation.ui.panels.status import StatusPanel
 from groundstation.ui.panels.view import ViewPanel
 from groundstation.ui.plots import WINDOW_S, Plots
 from groundstation.ui.scene import Pose, TankScene
-from groundstation.ui.state import Fleet, Selection
+from groundstation.ui.selection import Selection
 from sim.frames import euler_to_quat
 from sim.params import TankParams
 
@@ -44,7 +45,7 @@ warnings.filterwarnings("ignore", message=r"Queued a .* on a closed connection")
 TITLE = "Boxfish ground station"
 # (tab label, module, class taking a UiContext): panels added by later issues, shown when present.
 EXTRA_TABS: tuple[tuple[str, str, str], ...] = (
-    ("Tune", "groundstation.ui.panels.tune", "TunePanel"),
+    ("Auto-tune", "groundstation.ui.panels.autotune", "AutotunePanel"),
     ("Fleet", "groundstation.ui.panels.fleet", "FleetPanel"),
     ("Record", "groundstation.ui.panels.recording", "RecordPanel"),
     ("Analysis", "groundstation.ui.panels.analysis", "AnalysisPanel"),
@@ -92,6 +93,7 @@ class Dashboard:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self.frames = 0
+        self.vehicle_info: VehicleInfo | None = None
         self._last_drawn: tuple[str | None, int] = (None, -1)
         self._every: dict[str, int] = {}
         self._build()
@@ -123,12 +125,12 @@ class Dashboard:
         # Right: the control panel.
         gui.main_panel.dock_right()
         gui.main_panel.set_width(370)
-        self.link_panel = LinkPanel(ctx)
+        self.link_panel = StatusPanel(ctx)
         tabs = gui.add_tab_group()
         with tabs.add_tab("Control"):
             self.control = ControlPanel(ctx)
-        with tabs.add_tab("Tuning"):
-            self.tuning = TuningPanel(ctx)
+        with tabs.add_tab("Gains"):
+            self.tuning = GainsPanel(ctx)
         with tabs.add_tab("Sim"):
             self.sim = SimPanel(ctx)
         with tabs.add_tab("View"):
@@ -140,7 +142,7 @@ class Dashboard:
                 self.extra[label] = self.add_tab(label, getattr(importlib.import_module(module), cls))
         self.tuning.on_confirmed(self._on_param)
         self.sim.on_action.append(self._on_sim_action)
-        self.selection.on_change(lambda _vid: self.scene.clear_trail())
+        self.selection.on_change(self._on_select)
 
         @server.on_client_connect
         def _(client: Any) -> None:
@@ -155,6 +157,23 @@ class Dashboard:
         creates its GUI elements and follows `ctx.selection` like every other panel."""
         with self.tabs.add_tab(label):
             return build(self.ctx)
+
+    def _on_select(self, vid: str | None) -> None:
+        self.scene.clear_trail()
+        if vid is not None:
+            self.ctx.submit(self._load_info, vid)
+
+    def _load_info(self, vid: str) -> None:
+        """The selected vehicle's description: draw its own tank (a real robot reports none: the default
+        tank stays, labelled as such)."""
+        info = self.link.vehicle_info(vid)
+        if vid != self.selection.vid:
+            return
+        self.vehicle_info = info
+        if info is not None and info.tank is not None:
+            tank = TankParams(length=info.tank[0], width=info.tank[1], depth=info.tank[2])
+            if self.scene.set_tank(tank):
+                self.tank = tank
 
     def _on_sim_action(self, action: str) -> None:
         if action == "reset":

@@ -203,7 +203,7 @@ def install() -> None:
 
         server_view = _Delegate(ws_server, serve=serve)
         asyncio_view = _Delegate(websockets.asyncio, server=server_view)
-        _infra.websockets = _Delegate(websockets, asyncio=asyncio_view)  # type: ignore[attr-defined]
+        _infra.websockets = _Delegate(websockets, asyncio=asyncio_view)  # type: ignore[assignment]
         _installed = True
 
 
@@ -231,5 +231,5 @@ def make_server(host: str, port: int, guard: OriginGuard | None = None, **kwargs
                 ws.unregister_handler(msg)
             except (AssertionError, KeyError, ValueError):
                 pass
-    server.origin_guard = guard  # type: ignore[attr-defined]
+    server.origin_guard = guard
     return server

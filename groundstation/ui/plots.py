@@ -16,8 +16,8 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from groundstation.telemetry import COL
 from groundstation.ui import assets
-from groundstation.ui.state import COL
 
 WINDOW_S = 10.0
 POINTS_PER_S = 25.0  # decimation of the 50 Hz telemetry for display

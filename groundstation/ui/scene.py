@@ -180,6 +180,15 @@ class TankScene:
 
     # ---- per-frame -------------------------------------------------------------------------
 
+    def set_tank(self, tank: TankParams) -> bool:
+        """Draw another tank (the selected vehicle's own, from its VehicleInfo); True if it changed."""
+        if (tank.length, tank.width, tank.depth) == (self.tank.length, self.tank.width, self.tank.depth):
+            return False
+        self.tank = tank
+        self._build_tank()  # same node names: viser replaces them
+        self.clear_trail()
+        return True
+
     def set_fin_aoa(self, aoa: float) -> None:
         if math.isfinite(aoa):
             self._aoa = aoa

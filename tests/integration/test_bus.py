@@ -95,15 +95,20 @@ def test_config_defaults() -> None:
 
 
 def test_sim_cli_defaults_to_loopback() -> None:
-    from groundstation.bus import config_from_args
-    from groundstation.cli import build_parser
+    from groundstation.cli.common import bus_config
+    from groundstation.cli.parser import build_parser
 
     args = build_parser().parse_args(["sim"])
-    cfg = config_from_args(args)
+    cfg = bus_config(args)
     assert cfg.listen_endpoints() == ["tcp/127.0.0.1:7447"]
     assert cfg.scouting_multicast is False and cfg.mode == "peer" and cfg.lease_ms == 1000
     args = build_parser().parse_args(["sim", "--listen", "tcp/127.0.0.1:9999", "--connect", "tcp/127.0.0.1:1"])
-    assert config_from_args(args).listen_endpoints() == ["tcp/127.0.0.1:9999"]
+    assert bus_config(args).listen_endpoints() == ["tcp/127.0.0.1:9999"]
+    # --connect without --listen: never the fixed default port, so several vehicles run on one host
+    args = build_parser().parse_args(["sim", "--connect", "tcp/127.0.0.1:1"])
+    assert bus_config(args).listen_endpoints() == ["tcp/127.0.0.1:0"]
+    args = build_parser().parse_args(["sim", "--mode", "client", "--connect", "tcp/127.0.0.1:1"])
+    assert bus_config(args).listen_endpoints() == []
 
 
 @pytest.fixture

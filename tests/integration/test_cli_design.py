@@ -13,8 +13,8 @@ from tests.support.ports import ROOT
 
 
 def test_cli_design_json_subprocess(subprocess_env: dict[str, str]) -> None:
-    code = "import sys; from groundstation.cli_design import main; sys.exit(main())"
-    out = subprocess.run([sys.executable, "-c", code, "design", "--pm", "45", "--json"], capture_output=True,
+    out = subprocess.run([sys.executable, "-m", "groundstation.cli", "design", "--pm", "45", "--json"],
+                         capture_output=True,
                          text=True, env=subprocess_env, cwd=ROOT, timeout=60)
     assert out.returncode == 0, out.stderr
     data = json.loads(out.stdout)
@@ -27,6 +27,7 @@ def test_cli_design_json_subprocess(subprocess_env: dict[str, str]) -> None:
     assert data["crossover_rad_s"] == pytest.approx(wc, rel=1e-6)
     assert data["gain_margin_db"] is None  # infinite -> null in strict JSON
 
-    bad = subprocess.run([sys.executable, "-c", code, "design", "--wc", "1.0", "--json"], capture_output=True,
+    bad = subprocess.run([sys.executable, "-m", "groundstation.cli", "design", "--wc", "1.0", "--json"],
+                         capture_output=True,
                          text=True, env=subprocess_env, cwd=ROOT, timeout=60)
     assert bad.returncode == 2 and "infeasible" in bad.stderr and bad.stdout == ""

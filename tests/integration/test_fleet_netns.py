@@ -10,7 +10,7 @@ Topology (each host joined to the router host by its own veth pair, its own 10.2
 Every process connects in zenoh client mode to the router address on its own link, so everything
 goes through the router and its access control. The "dashboard" is a headless ground station (the
 agent below, run as `python tests/test_fleet_netns.py agent ...`): it announces itself
-(boxfish/gs/<id>/alive + heartbeats), follows the fleet with groundstation.fleet.FleetDirectory and
+(boxfish/gs/<id>/alive + heartbeats), follows the fleet with the dashboard's VehicleLink (groundstation.ui.gateway) and
 answers JSON commands on stdin, one JSON line per command on stdout.
 
 These tests need root (ip netns); they skip, saying why, only where a namespace cannot be created.
@@ -55,7 +55,7 @@ FIGURES: dict[str, Any] = {}  # measured here, written to test-artifacts/fleet_n
 def agent_main(argv: list[str]) -> int:
     from groundstation import protocol
     from groundstation.bus import BusConfig, open_session
-    from groundstation.fleet import FleetDirectory
+    from groundstation.ui.gateway import VehicleLink
 
     ap = argparse.ArgumentParser(prog="fleet-agent")
     ap.add_argument("--connect", required=True)
@@ -64,17 +64,17 @@ def agent_main(argv: list[str]) -> int:
     args = ap.parse_args(argv)
 
     bus = open_session(BusConfig(mode="client", connect=(args.connect,)))
-    presence = bus.announce_ground_station(args.gs_id)
-    fleet = FleetDirectory(bus).start()
+    link = VehicleLink(bus, args.gs_id)  # the dashboard's bus side: presence, heartbeats, the fleet view
+    fleet = link.fleet
     seq = 0
     log: list[dict[str, Any]] = []
 
     def summary() -> dict[str, Any]:
         out = {}
-        for v in fleet.vehicles():
+        for v in fleet.snapshots():
             s = v.state
             out[v.vid] = {
-                "present": v.present, "link": str(v.link), "rate_hz": v.rate_hz, "received": v.received,
+                "present": v.alive, "link": str(v.link), "rate_hz": v.rate_hz, "received": v.received,
                 "age_s": v.age_s if math.isfinite(v.age_s) else None, "mode": v.mode, "flags": v.flags,
                 "source": v.source, "owners": len(v.owners), "last_cmd_from": v.last_cmd_from,
                 "commands": s.commands if s else None, "roll_ref": s.roll_ref if s else None,
@@ -86,18 +86,20 @@ def agent_main(argv: list[str]) -> int:
         nonlocal seq
         cmd = req["cmd"]
         if cmd == "snapshot":
-            return {"ok": True, "vehicles": summary(), "rejected": fleet.rejected}
+            return {"ok": True, "vehicles": summary(), "rejected": sum(v.rejected_here for v in fleet.snapshots())}
         if cmd == "measure":
-            before = {v.vid: v.received for v in fleet.vehicles()}
-            fleet.reset_stats()
+            before = {v.vid: v.received for v in fleet.snapshots()}
+            tracks = {vid: fleet.track(vid) for vid in fleet.vids()}
+            for tr in tracks.values():
+                tr.reset_stats()
             t0 = time.monotonic()
             time.sleep(float(req["seconds"]))
             dt = time.monotonic() - t0
             rates, lat = {}, {}
-            for v in fleet.vehicles():
-                rates[v.vid] = v.received / dt  # received restarted at reset_stats
-                ls = sorted(fleet.latencies_ms(v.vid))
-                lat[v.vid] = ls[min(len(ls) - 1, int(0.99 * len(ls)))] if ls else None
+            for vid, tr in tracks.items():
+                rates[vid] = tr.snapshot().received / dt  # received restarted at reset_stats
+                ls = sorted(tr.latencies_ms())
+                lat[vid] = ls[min(len(ls) - 1, int(0.99 * len(ls)))] if ls else None
             return {"ok": True, "seconds": dt, "rates": rates, "p99_ms": lat, "before": before}
         if cmd == "setpoint":
             seq += 1
@@ -134,8 +136,7 @@ def agent_main(argv: list[str]) -> int:
         if args.report:
             Path(args.report).write_text(json.dumps({"gs_id": args.gs_id, "log": log, "final": summary()},
                                                     indent=1))
-        fleet.close()
-        presence.close()
+        link.close()
         bus.close()
     return 0
 
@@ -243,7 +244,7 @@ class Fleet:
         self.sims: dict[str, Proc] = {}
         # `boxfish router` without the rest of the CLI's imports (tests/test_router.py runs the CLI itself):
         # the restart below is timed, and on a loaded machine those imports take seconds
-        self.router_argv = [PY, "-m", "groundstation.router", "--acl", str(ROOT / "examples" / "acl.json5")]
+        self.router_argv = [PY, "-m", "groundstation.cli", "router", "--acl", str(ROOT / "examples" / "acl.json5")]
         for h in topo.hosts.values():
             self.router_argv += ["--listen", f"tcp/{h.hub_addr}:{PORT}"]
 

@@ -13,6 +13,7 @@ import pytest
 from groundstation import protocol
 from groundstation.bus import BusConfig, open_session
 from groundstation.mavlink import dialect as d
+from groundstation.mavlink import vocab
 from groundstation.mavlink.link import MavLink
 from groundstation.protocol import Flags
 from sim.control import MODES
@@ -301,3 +302,51 @@ def test_garbage_datagrams_cost_no_valid_frames(rigs) -> None:
     assert "Traceback" not in out, out
     # The bridge counted the garbage as malformed (it logs its link statistics on exit).
     assert "'malformed': 0," not in out and "'garbage_bytes': 0," not in out
+
+
+def test_sim_commands_reach_the_sitl_over_mavlink(rig: Rig) -> None:
+    """cmd/sim on the bus -> the bridge's COMMAND_LONG CMD_SIM -> the SITL: a kick rolls the fish, a reset
+    restarts its clock (and its start-up calibration)."""
+    rig.setpoint(mode="roll_hold", roll_ref=0.0)
+    assert rig.watch.wait_state(lambda s: s.mode == "roll_hold", 5.0) is not None
+    t0 = time.monotonic()
+    rig.bus.put(protocol.sim_cmd_key(VID), protocol.SimCommand(action="kick", value=3.0, gs_id="gs-test"))
+    kicked = rig.watch.wait_state(lambda s: s.true_p is not None and abs(s.true_p) > 1.0, 5.0, after=t0)
+    assert kicked is not None, "the kick never reached the simulated fish"
+    assert rig.watch.wait_state(lambda s: s.t > 2.5, 10.0) is not None
+    t1 = time.monotonic()
+    rig.bus.put(protocol.sim_cmd_key(VID), protocol.SimCommand(action="reset", gs_id="gs-test"))
+    reset = rig.watch.wait_state(lambda s: s.t < 1.0 and s.flags & Flags.CALIBRATING, 5.0, after=t1)
+    assert reset is not None, "the reset never reached the SITL"
+    bad = protocol.SimCommand(action="speed", value=5.0, gs_id="gs-test")
+    rig.bus.put(protocol.sim_cmd_key(VID), bad)  # accepted: a valid value is forwarded
+    assert rig.watch.wait_state(lambda s: s.commands >= 3, 5.0, after=t1) is not None
+
+
+def test_a_vehicle_that_is_no_simulator_refuses_sim_commands() -> None:
+    """A vehicle that does not know CMD_SIM answers UNSUPPORTED, as MAVLink vehicles do: the bridge reports
+    the command as rejected (State.rejected) and the vehicle carries on."""
+    g = GarbageRig()
+    veh = MavLink(f"udpout:127.0.0.1:{g.mport}", system_id=1, component_id=1)
+    refused: list[int] = []
+    try:
+        def tick() -> None:
+            veh.send(veh.mav.heartbeat_encode(d.MAV_TYPE_SUBMARINE, d.MAV_AUTOPILOT_GENERIC,
+                                              d.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 0, d.MAV_STATE_STANDBY),
+                     veh.mav.attitude_encode(int(time.monotonic() * 1000) & 0xFFFFFFFF, 0.1, 0.0, 0.0, 0, 0, 0))
+            for r in veh.poll(0.02):
+                m = r.msg
+                if m.get_type() == "COMMAND_LONG" and m.command == vocab.CMD_SIM:
+                    refused.append(int(m.param1))
+                    veh.send(veh.mav.command_ack_encode(m.command, d.MAV_RESULT_UNSUPPORTED, 0, 0,
+                                                        m.get_srcSystem(), m.get_srcComponent()))
+
+        assert wait_until(lambda: (tick(), g.watch.last() is not None)[1], 30.0), g.bridge.output()
+        rejected0 = g.watch.last().rejected
+        g.bus.put(protocol.sim_cmd_key(VID), protocol.SimCommand(action="kick", value=1.0, gs_id="gs-test"))
+        assert wait_until(lambda: (tick(), g.watch.last().rejected > rejected0)[1], 10.0), g.bridge.output()
+        assert refused and refused[0] == vocab.SIM_ACTION_IDS["kick"]
+        assert "not a simulator" in g.bridge.output()
+    finally:
+        veh.close()
+        g.close()

@@ -17,7 +17,9 @@ from typing import Any
 import numpy as np
 import pytest
 
-from groundstation import paper
+from groundstation.report.experiments import cold_start_convergence
+from groundstation.report.results import STEP_TARGETS_DEG, SUMMARY_KEYS
+from groundstation.report.summary import yaw_rate_fit
 from sim.params import PAPER_A, PAPER_K
 from tests.support.child import child_env
 from tests.support.ports import PYTHON, ROOT
@@ -56,11 +58,11 @@ def test_every_paper_figure_is_written(report) -> None:
 
 def test_summary_holds_every_figure_named_in_the_issue(report) -> None:
     out, s, _ = report
-    for key in paper.SUMMARY_KEYS:
+    for key in SUMMARY_KEYS:
         assert key in s, key
     assert (s["paper_k"], s["paper_a"]) == (PAPER_K, PAPER_A)
     assert s["paper_phase_margin_deg"] == 45.0 and s["paper_estimator_convergence_s"] == 0.5
-    for target in paper.STEP_TARGETS_DEG:
+    for target in STEP_TARGETS_DEG:
         m = s["roll_step"][f"phi_ref_{target}deg"]
         assert {"overshoot_percent", "settling_s", "final_error_deg"} <= set(m)
         assert m["final_error_deg"] is not None and m["final_error_deg"] >= 0.0
@@ -89,20 +91,20 @@ def test_the_pipeline_reproduces_what_the_paper_claims(report) -> None:
 
 
 def test_cold_start_convergence_is_measured_on_the_filter() -> None:
-    c = paper.cold_start_convergence(hold_s=1.5)
-    t, err = c["t"], c["cold_error_deg"]
+    c = cold_start_convergence(hold_s=1.5)
+    t, err = c.t, c.cold_error_deg
     assert err[0] > 20.0  # started level, the fish is held at 30 deg of roll
-    tc = c["cold_convergence_s"]
-    assert 0.0 < tc < 1.5 and np.all(err[t >= tc] < c["tol_deg"]) and err[t < tc][-1] >= c["tol_deg"]
+    tc = c.cold_convergence_s
+    assert 0.0 < tc < 1.5 and np.all(err[t >= tc] < c.tol_deg) and err[t < tc][-1] >= c.tol_deg
 
 
 def test_yaw_rate_slope_is_the_fit_of_held_roll_runs() -> None:
     t = np.linspace(0.0, 15.0, 751)
     held = []
     for roll_deg, rate in ((10.0, 1.7), (20.0, 3.3), (30.0, 5.2)):
-        held.append({"cols": {"t": t, "true_roll": np.full_like(t, math.radians(roll_deg)),
-                              "true_yaw": np.radians(((rate * t + 180.0) % 360.0) - 180.0)}})  # wrapped
-    fit = paper._slope_yaw_rate(held)
-    assert fit["yaw_rate_deg_s"] == pytest.approx([1.7, 3.3, 5.2], rel=1e-9)
+        held.append({"t": t, "true_roll": np.full_like(t, math.radians(roll_deg)),
+                     "true_yaw": np.radians(((rate * t + 180.0) % 360.0) - 180.0)})  # wrapped
+    fit = yaw_rate_fit(held)
+    assert fit.yaw_rate_deg_s == pytest.approx([1.7, 3.3, 5.2], rel=1e-9)
     r, w = np.array([10.0, 20.0, 30.0]), np.array([1.7, 3.3, 5.2])
-    assert fit["slope"] == pytest.approx(float(r @ w / (r @ r)), rel=1e-9)
+    assert fit.slope == pytest.approx(float(r @ w / (r @ r)), rel=1e-9)

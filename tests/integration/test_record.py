@@ -19,7 +19,7 @@ from mcap.reader import make_reader
 
 from groundstation import protocol as P
 from groundstation.bus import BusConfig, open_session, wait_for
-from groundstation.record import (
+from groundstation.recording import (
     Recorder,
     encode_for_storage,
     export_csv,

@@ -15,20 +15,22 @@ from pathlib import Path
 import msgspec
 import pytest
 
+from groundstation import protocol as P
 from groundstation.bus import BusConfig, open_session, wait_for
-from groundstation.record import (
-    Recorder,
-    ReplayCommand,
-    ReplayStatus,
-    read_messages,
-    recording_span,
-    replay_cmd_key,
-    replay_status_key,
-)
+from groundstation.protocol import ReplayCommand, ReplayStatus, replay_cmd_key, replay_status_key
+from groundstation.recording import Recorder, RecordingFile, Replayer, read_messages, recording_span
 from tests.support.bus import StateLog, client, start_sim
 from tests.support.child import Child, child_env
 from tests.support.ports import PYTHON, ROOT, free_port
-from tests.support.synth import IMU_PER_TICK, record_cli, start_publisher, synth_imu, synth_state, wait_exit
+from tests.support.synth import (
+    IMU_PER_TICK,
+    STAMP0,
+    record_cli,
+    start_publisher,
+    synth_imu,
+    synth_state,
+    wait_exit,
+)
 
 
 def replay_cli(path: Path, *extra: str) -> Child:
@@ -211,3 +213,27 @@ def test_loop_starts_over_from_the_first_sample_at_full_rate(sim_recording: Path
     seqs = [s.seq for _, s in log.snapshot()]
     first = [s.seq for s in states]
     assert seqs[: 2 * len(first)] == first + first
+
+
+def test_invalid_commands_are_counted_and_dropped_never_acted_on(tmp_path: Path) -> None:
+    """In process, two sessions: the replayer's typed command subscription drops what does not decode or
+    validate (counted by the bus and by the replayer) and obeys the next valid command."""
+    path = tmp_path / "small.mcap"
+    with RecordingFile(path) as out:
+        for i in range(100):
+            out.write(STAMP0 + i * 20_000_000, P.state_key("ip1"), P.encode(synth_state("ip1", i)))
+    port = free_port()
+    with open_session(BusConfig(listen=(f"tcp/127.0.0.1:{port}",))) as a, \
+            open_session(BusConfig(listen=(), connect=(f"tcp/127.0.0.1:{port}",))) as b:
+        statuses: list[ReplayStatus] = []
+        a.subscribe(replay_status_key("ip1"), ReplayStatus, lambda st, _k: statuses.append(st))
+        with Replayer(b, path, paused=True, exit_at_end=False) as rep:
+            cmd = a.session.declare_publisher(replay_cmd_key("ip1"))
+            assert wait_for(lambda: cmd.matching_status.matching and statuses, 20.0)
+            cmd.put(b"\x00garbage")
+            cmd.put(msgspec.msgpack.encode(ReplayCommand(action="explode")))
+            cmd.put(msgspec.msgpack.encode(ReplayCommand(action="seek", position_s=1e12)))  # out of range
+            cmd.put(P.encode(ReplayCommand(action="seek", position_s=1.0)))
+            assert wait_for(lambda: abs(statuses[-1].position_s - 1.0) < 1e-9, 20.0), statuses[-1]
+            assert rep.rejected == 3 and b.counts().get("rejected:ReplayCommand") == 3
+            assert not statuses[-1].playing and rep.sent == 0  # none of them started the replay

@@ -197,17 +197,16 @@ def test_a_bad_acl_file_stops_the_router_with_a_clear_reason(tmp_path: Path) -> 
     with pytest.raises(AclError, match="not enabled"):
         load_acl(off)
     assert load_acl(EXAMPLE_ACL)["default_permission"] == "deny"
-    said: list[str] = []
-    assert run_router(RouterOptions(listen=(f"tcp/127.0.0.1:{free_port()}",), acl_file=bad), say=said.append) == 2
-    assert str(bad) in said[0] and "not a valid zenoh config" in said[0], said
+    with pytest.raises(AclError, match="not a valid zenoh config") as err:
+        run_router(RouterOptions(listen=(f"tcp/127.0.0.1:{free_port()}",), acl_file=bad))
+    assert str(bad) in str(err.value)
 
 
 def test_a_taken_endpoint_is_reported(clients: Callable[[str], Bus]) -> None:
     ep = f"tcp/127.0.0.1:{free_port()}"
     first = open_router(RouterOptions(listen=(ep,)))
     try:
-        said: list[str] = []
-        assert run_router(RouterOptions(listen=(ep,)), say=said.append) == 1
-        assert "cannot start" in said[0] and "in use" in said[0], said
+        with pytest.raises(Exception, match="in use"):
+            run_router(RouterOptions(listen=(ep,)))
     finally:
         first.close()

@@ -2,7 +2,7 @@
 
 The simulated fish sits on the 2-DoF holder of Fig. 6 (tethered: roll and yaw free, no translation), as
 the paper's identification did: free-swimming, the neutral fish swims into a wall within ~25 s even at
-rest, and with excitation it pitches up past 80 deg (DESIGN.md, "Caveat"). `boxfish sim` has no
+rest, and with excitation it pitches up past 80 deg (docs/design.md, "Caveat"). `boxfish sim` has no
 tethered option, so the sim node runs in-process here (the real SimNode on a real zenoh session); the
 tuner runs as the `boxfish tune` CLI in a child process.
 """
@@ -24,20 +24,19 @@ from groundstation import protocol
 from groundstation.bus import Bus, BusConfig, open_session, wait_for
 from groundstation.protocol import Flags
 from groundstation.sim_node import SimNode
-from groundstation.tune import (
+from groundstation.tune import TuneAborted, Tuner
+from sim import design
+from sim.closed_loop_id import (
     Identification,
-    TuneAborted,
-    Tuner,
     applied_from_amplitudes,
     applied_input,
     fit_record,
     interval_means,
     latch_phase,
 )
-from sim import design
 from sim.control import DEFAULT_DELAY_S, DEFAULT_KD, DEFAULT_KP, Setpoint
+from sim.metrics import step_metrics_deg as step_metrics
 from sim.params import PAPER_A, PAPER_K, neutral
-from sim.scenarios import step_metrics
 from sim.vehicle import Vehicle, VehicleConfig
 from tests.support.ports import ROOT, free_port
 
@@ -126,7 +125,7 @@ def test_tune_apply_from_poor_gains(rig: Rig) -> None:
 
     res = run_tune(rig.port, "--apply")
 
-    # identified plant vs the sim's calibrated plant (Eq. 11, DESIGN.md)
+    # identified plant vs the sim's calibrated plant (Eq. 11, docs/design.md)
     assert abs(res["k"] / PAPER_K - 1.0) < 0.05, res
     assert abs(res["a"] / PAPER_A - 1.0) < 0.10, res
     assert res["method"] == "oe" and res["n_samples"] > 300 and res["input_shift"] == 0
@@ -146,7 +145,7 @@ def test_tune_apply_from_poor_gains(rig: Rig) -> None:
     assert len(run) > 300
     assert max(abs(m.true_roll) for m in run) < math.radians(45.0)
     fish = neutral()
-    tank, half = fish.tank, 0.5 * fish.length  # contact sphere of radius L/2 (DESIGN.md, "Tank")
+    tank, half = fish.tank, 0.5 * fish.length  # contact sphere of radius L/2 (docs/design.md, "Tank")
     for m in run:
         assert half <= m.x <= tank.length - half and half <= m.y <= tank.width - half and 0.0 <= m.z <= tank.depth
         assert not m.flags & (Flags.CONTACT | Flags.FAILSAFE)

@@ -6,6 +6,7 @@ from __future__ import annotations
 import math
 import threading
 import time
+from dataclasses import replace
 
 import pytest
 
@@ -16,10 +17,12 @@ from groundstation.sim_node import SimNode
 from groundstation.ui.dashboard import Dashboard, UiConfig, pose_of
 from groundstation.ui.panels.control import MODE_LABELS
 from groundstation.ui.panels.simtab import PRESET_LABELS
-from sim.params import TankParams
+from sim.params import TankParams, free_swimming
+from sim.vehicle import Vehicle, VehicleConfig
 from tests.support.ports import free_port
 
 GS = "gs-uitest"
+OTHER_TANK = TankParams(length=3.0, width=1.5, depth=1.2)
 
 
 class Observer:
@@ -72,7 +75,9 @@ def rig():
     obs = None
     try:
         nodes.append(SimNode(bus, "boxfish1", seed=1).start())  # the in-process simulator, as `boxfish ui`
-        nodes.append(SimNode(remote, "boxfish2", seed=2).start())  # a vehicle elsewhere on the network
+        # a vehicle elsewhere on the network, in a tank of its own
+        other = Vehicle(replace(free_swimming(), tank=OTHER_TANK), VehicleConfig(seed=2))
+        nodes.append(SimNode(remote, "boxfish2", vehicle=other).start())
         obs = Observer(endpoint)
         dash = Dashboard(bus, GS, UiConfig(port=free_port())).start()
         assert wait_for(lambda: set(dash.fleet.alive_vids()) >= {"boxfish1", "boxfish2"}, 30.0), dash.fleet.vids()
@@ -145,6 +150,17 @@ def test_commands_follow_the_selection(rig):
     dash.control.stop.value = True  # STOP button
     assert wait_for(lambda: obs.last_setpoint("boxfish2").mode == "idle", 5.0)
     select(dash, "boxfish1")
+
+
+def test_the_scene_draws_the_selected_vehicles_own_tank(rig):
+    dash, _obs, _ = rig
+    select(dash, "boxfish2")
+    assert wait_for(lambda: dash.scene.tank == OTHER_TANK, 10.0), dash.scene.tank
+    info = dash.vehicle_info
+    assert info is not None and info.source == "sim" and info.preset == "free_swimming"
+    assert info.tank == (3.0, 1.5, 1.2) and info.imu_hz == 200.0 and info.firmware.startswith("boxfish-sim")
+    select(dash, "boxfish1")
+    assert wait_for(lambda: dash.scene.tank == TankParams(), 10.0), dash.scene.tank
 
 
 def test_sine_and_sysid_controls(rig):

@@ -12,7 +12,7 @@ import pytest
 
 from groundstation import protocol
 from groundstation.bus import BusConfig, open_session, wait_for
-from groundstation.record import Replayer, read_messages, recording_span
+from groundstation.recording import Replayer, read_messages, recording_span
 from groundstation.sim_node import SimNode
 from groundstation.ui.dashboard import Dashboard, UiConfig
 from groundstation.ui.panels.analysis import AnalysisPanel

@@ -88,7 +88,7 @@ def tune_rig() -> Iterator[tuple[Dashboard, Watch, SimNode]]:
 
 def test_tune_identify_apply_undo(tune_rig):
     dash, watch, _node = tune_rig
-    panel = dash.extra["Tune"]
+    panel = dash.extra["Auto-tune"]
     poor = DEFAULT_KP / 2.0
     assert dash.tuning.set_now("ROLL_KP", poor).value == pytest.approx(poor)
     before = {"ROLL_KP": watch.param("tunefish", "ROLL_KP"), "ROLL_KD": watch.param("tunefish", "ROLL_KD")}
@@ -124,7 +124,7 @@ def test_tune_identify_apply_undo(tune_rig):
 
 def test_tune_abort_restores_mode_and_gains(tune_rig):
     dash, watch, _node = tune_rig
-    panel = dash.extra["Tune"]
+    panel = dash.extra["Auto-tune"]
     dash.control.roll.value = 10.0  # the operator's roll hold at 10 deg
     assert wait_for(lambda: (s := watch.state("tunefish")).mode == "roll_hold"
                     and abs(s.roll_ref - math.radians(10.0)) < 1e-6, 10.0)

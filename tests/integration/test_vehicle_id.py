@@ -1,5 +1,6 @@
-"""Vehicle-id uniqueness (groundstation.fleet.claim_vehicle_id) and the fleet directory, on loopback
-through real zenoh routers (in-process router sessions, client sessions, real TCP)."""
+"""Vehicle-id uniqueness (groundstation.fleet.claim_vehicle_id) and the ground station's fleet view
+(groundstation.telemetry: Fleet fed by FleetFeed, what the dashboard uses), on loopback through real zenoh
+routers (in-process router sessions, client sessions, real TCP)."""
 
 from __future__ import annotations
 
@@ -15,16 +16,10 @@ import pytest
 
 from groundstation import protocol
 from groundstation.bus import Bus, BusConfig, open_session, wait_for
-from groundstation.fleet import (
-    FleetDirectory,
-    LinkState,
-    OwnerRecord,
-    VehicleIdTaken,
-    claim_vehicle_id,
-    parse_owner_key,
-    vehicle_holder,
-)
+from groundstation.fleet import VehicleIdTaken, claim_vehicle_id, vehicle_holder
+from groundstation.protocol import OwnerRecord, parse_owner_key
 from groundstation.router import RouterOptions, open_router
+from groundstation.telemetry import Fleet, FleetFeed, LinkState
 from tests.support.ports import PYTHON, ROOT, free_port
 
 pytestmark = pytest.mark.timeout(120)
@@ -174,53 +169,65 @@ def test_a_late_conflict_between_joined_networks_is_reported_and_flagged(client:
         seen: list[OwnerRecord] = []
         claim_a = claim_vehicle_id(a, "fish5", host="left", settle_s=0.1, on_conflict=seen.append)
         claim_b = claim_vehicle_id(b, "fish5", host="right", settle_s=0.1)
-        with FleetDirectory(watcher) as fleet:
-            assert wait_for(lambda: _owners(fleet, "fish5") != (), 3)
-            assert not fleet.get("fish5").duplicate
-            # a third router joins the two networks
-            r3 = open_router(RouterOptions(listen=(f"tcp/127.0.0.1:{free_port()}",), connect=(ep1, ep2)))
-            assert wait_for(lambda: claim_a.conflicts != [], 10), "the conflict was not noticed"
-            assert seen == [claim_b.record] and claim_a.conflicts == [claim_b.record]
-            assert wait_for(lambda: fleet.get("fish5").duplicate, 5)
-            assert {o.host for o in fleet.get("fish5").owners} == {"left", "right"}
+        feed = FleetFeed(watcher)
+        fleet = feed.fleet
+        assert wait_for(lambda: _owners(fleet, "fish5") != (), 3)
+        assert not _info(fleet, "fish5").duplicate
+        # a third router joins the two networks
+        r3 = open_router(RouterOptions(listen=(f"tcp/127.0.0.1:{free_port()}",), connect=(ep1, ep2)))
+        assert wait_for(lambda: claim_a.conflicts != [], 10), "the conflict was not noticed"
+        assert seen == [claim_b.record] and claim_a.conflicts == [claim_b.record]
+        assert wait_for(lambda: _info(fleet, "fish5").duplicate, 5)
+        assert {o.host for o in _info(fleet, "fish5").owners} == {"left", "right"}
+        feed.close()
     finally:
         for r in (r3, r2, r1):
             if r is not None:
                 r.close()
 
 
-def _owners(fleet: FleetDirectory, vid: str) -> tuple[OwnerRecord, ...]:
-    info = fleet.get(vid)
-    return () if info is None else info.owners
+def _info(fleet: Fleet, vid: str, now: float | None = None):  # noqa: ANN202 - TelemetrySnapshot
+    track = fleet.get(vid)
+    assert track is not None, f"{vid} never seen"
+    return track.snapshot(now)
 
 
-def test_fleet_directory_follows_presence_rate_and_link_state(client: Callable[..., Bus]) -> None:
+def _owners(fleet: Fleet, vid: str) -> tuple[OwnerRecord, ...]:
+    track = fleet.get(vid)
+    return () if track is None else track.snapshot().owners
+
+
+def test_fleet_view_follows_presence_rate_and_link_state(client: Callable[..., Bus]) -> None:
     from groundstation.sim_node import SimNode
 
     vbus, gbus = client(), client()
-    with FleetDirectory(gbus) as fleet:
+    feed = FleetFeed(gbus)
+    fleet = feed.fleet
+    try:
         claim = claim_vehicle_id(vbus, "fish4", source="sim", host="simhost", settle_s=0.05)
         node = SimNode(vbus, "fish4", failsafe_s=0.5).start()
         try:
-            assert wait_for(lambda: (i := fleet.get("fish4")) is not None and i.present, 5)
-            assert wait_for(lambda: fleet.get("fish4").received > 120, 15)  # > the 2 s rate window
-            info = fleet.get("fish4")
+            assert wait_for(lambda: (i := fleet.get("fish4")) is not None and i.alive, 5)
+            assert wait_for(lambda: _info(fleet, "fish4").received > 120, 15)  # > the 2 s rate window
+            info = _info(fleet, "fish4")
             assert info is not None and info.source == "sim" and info.host == "simhost"
             assert 40.0 <= info.rate_hz <= 60.0, info.rate_hz
             assert info.link == LinkState.OK and not info.duplicate and info.received > 80
             # a ground station comes and goes: the vehicle reports link loss, then failsafe
             presence = gbus.announce_ground_station("gs-t")
             time.sleep(0.5)
-            assert fleet.get("fish4").link == LinkState.OK
+            assert _info(fleet, "fish4").link == LinkState.OK
             presence.close()
-            assert wait_for(lambda: fleet.get("fish4").link == LinkState.FAILSAFE, 5), fleet.get("fish4")
+            assert wait_for(lambda: _info(fleet, "fish4").link == LinkState.FAILSAFE, 5), _info(fleet, "fish4")
         finally:
             node.stop()
             claim.release()
-        assert wait_for(lambda: fleet.get("fish4").link == LinkState.GONE, 5)
-        assert wait_for(lambda: fleet.get("fish4").owners == (), 3)
+        assert wait_for(lambda: _info(fleet, "fish4").link == LinkState.GONE, 5)
+        assert wait_for(lambda: _info(fleet, "fish4").owners == (), 3)
         fleet.forget("fish4")
         assert fleet.vids() == []
+    finally:
+        feed.close()
 
 
 def test_boxfish_sim_refuses_to_start_with_a_taken_id(endpoint: str, client: Callable[..., Bus]) -> None:
@@ -236,39 +243,43 @@ def test_boxfish_sim_refuses_to_start_with_a_taken_id(endpoint: str, client: Cal
     assert "vehicle id 'fish6' is already on the bus (first seen from sim on host first" in out, out
 
 
-def test_fleet_directory_accounting_from_fed_states() -> None:
-    fleet = FleetDirectory()
-    changes: list[int] = []
-    fleet.add_listener(lambda: changes.append(fleet.version))
+def test_fleet_accounting_from_fed_states() -> None:
+    fleet = Fleet()
+    changes: list[list[str]] = []
+    fleet.on_change(lambda: changes.append(fleet.vids()))
     t0, ns0 = 1000.0, 1_700_000_000_000_000_000
 
     def state(seq: int, flags: int = 0) -> protocol.State:
         return protocol.State(vid="fishA", source="mavlink", seq=seq, t=seq * 0.02, stamp_ns=ns0 + seq * 20_000_000,
                               mode="roll_hold", flags=flags, last_cmd_from="gs-1")
 
-    fleet.set_present("fishA", True)
+    track = fleet.track("fishA")
+    track.set_alive(True)
     for seq in range(100):  # 2 s at 50 Hz, 3 ms after publication each
         if seq in (40, 41):  # two lost
             continue
-        fleet.on_state(state(seq), now_mono=t0 + seq * 0.02, now_ns=ns0 + seq * 20_000_000 + 3_000_000)
-    fleet.on_state(state(99), now_mono=t0 + 1.99)  # a duplicate is ignored
-    info = fleet.get("fishA", now_mono=t0 + 2.0)
-    assert info is not None and info.received == 98 and info.dropped == 2
+        track.on_state(state(seq), now_mono=t0 + seq * 0.02, now_ns=ns0 + seq * 20_000_000 + 3_000_000)
+    assert not track.on_state(state(99), now_mono=t0 + 1.99)  # a duplicate is ignored
+    info = track.snapshot(t0 + 2.0)
+    assert info.received == 98 and info.dropped == 2
     assert 47.0 <= info.rate_hz <= 50.0, info.rate_hz
     assert info.latency_ms == pytest.approx(3.0)
     assert (info.link, info.source, info.mode, info.last_cmd_from) == (LinkState.OK, "mavlink", "roll_hold", "gs-1")
-    assert fleet.get("fishA", now_mono=t0 + 2.6).link == LinkState.STALE  # > 0.5 s without a state
-    fleet.on_state(state(100, flags=int(protocol.Flags.FAILSAFE)), now_mono=t0 + 2.7)
-    assert fleet.get("fishA", now_mono=t0 + 2.7).link == LinkState.FAILSAFE
-    fleet.on_state(state(101, flags=int(protocol.Flags.LINK_LOST)), now_mono=t0 + 2.72)
-    assert fleet.get("fishA", now_mono=t0 + 2.72).link == LinkState.LINK_LOST
-    fleet.on_state(state(0), now_mono=t0 + 3.0)  # a restarted vehicle (big step back) counts anew
-    assert fleet.get("fishA", now_mono=t0 + 3.0).received == 101
-    fleet.set_present("fishA", False)
-    assert fleet.get("fishA", now_mono=t0 + 3.0).link == LinkState.GONE
+    assert track.snapshot(t0 + 3.1).link == LinkState.STALE  # > 1 s without a state
+    assert track.snapshot(t0 + 3.1).lost
+    track.on_state(state(100, flags=int(protocol.Flags.FAILSAFE)), now_mono=t0 + 3.2)
+    assert track.snapshot(t0 + 3.2).link == LinkState.FAILSAFE
+    track.on_state(state(101, flags=int(protocol.Flags.LINK_LOST)), now_mono=t0 + 3.22)
+    assert track.snapshot(t0 + 3.22).link == LinkState.NO_GS
+    track.on_state(state(0), now_mono=t0 + 3.5)  # a restarted vehicle (big step back) counts anew
+    assert track.snapshot(t0 + 3.5).received == 101
+    track.set_alive(False)
+    assert track.snapshot(t0 + 3.5).link == LinkState.GONE
     rec = OwnerRecord(vid="fishA", nonce="00000000000000aa", source="mavlink", host="bridge-pc", pid=7, since_ms=1)
-    fleet.on_owner(rec.key, True)
-    fleet.on_owner(OwnerRecord(**{**rec.__dict__, "nonce": "00000000000000bb", "host": "other"}).key, True)
-    info = fleet.get("fishA")
+    track.set_owner(rec, True)
+    track.set_owner(OwnerRecord(**{**rec.__dict__, "nonce": "00000000000000bb", "host": "other", "since_ms": 2}), True)
+    info = track.snapshot()
     assert info.duplicate and info.host == "bridge-pc" and len(info.owners) == 2
-    assert changes == [1, 2, 3, 4]  # appeared, gone, two owners: membership changes only, each once
+    fleet.track("fishB")
+    fleet.forget("fishA")
+    assert changes == [["fishA"], ["fishA", "fishB"], ["fishB"]]  # membership changes only, each once

@@ -130,7 +130,7 @@ def test_anti_windup_clamps_integrator() -> None:
 
 @pytest.mark.parametrize("variant", ["integral", "feedforward"])
 def test_bottom_heavy_reaches_pi_over_4(variant: str) -> None:
-    wn2 = 3.6**2  # bottom-heavy preset: omega_n ~ 3.6 rad/s (DESIGN.md), restoring -wn^2 sin(phi)
+    wn2 = 3.6**2  # bottom-heavy preset: omega_n ~ 3.6 rad/s (docs/design.md), restoring -wn^2 sin(phi)
     pd_only = run_plant(make(roll_ref=math.pi / 4), 15.0, wn2=wn2)
     assert math.degrees(abs(pd_only["phi"][-1] - math.pi / 4)) > 10.0  # the PD alone cannot hold it
     if variant == "integral":

@@ -3,7 +3,6 @@ by evaluating L(j w) with numpy, step metrics against the closed-form second-ord
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 from pathlib import Path
@@ -18,7 +17,6 @@ from sim.design import (
     design_pd,
     feasible_crossover,
     loop_margins,
-    step_metrics,
     step_response,
 )
 from sim.params import PAPER_A, PAPER_K
@@ -100,17 +98,6 @@ def test_step_metrics_match_second_order_formulas() -> None:
     assert y[-1] == pytest.approx(1.0, abs=1e-3)
 
 
-def test_step_metrics_on_first_order() -> None:
-    t = np.linspace(0.0, 20.0, 200001)
-    y = 2.0 * (1.0 - np.exp(-t / 0.5))
-    overshoot, settling, rise = step_metrics(t, y, final=2.0)
-    assert overshoot == 0.0
-    assert settling == pytest.approx(0.5 * math.log(50.0), abs=1e-3)
-    assert rise == pytest.approx(0.5 * math.log(9.0), abs=1e-3)
-    _, never, _ = step_metrics(t[:100], y[:100], final=2.0)
-    assert math.isinf(never)
-
-
 def test_infeasible_requests_raise() -> None:
     # arg G(j w) = -90 - atan(w / a): for pm = 45 a PD needs w >= a (no lag available)
     w_min, w_max = feasible_crossover(PAPER_K, PAPER_A, 45.0)
@@ -143,13 +130,12 @@ def test_bode_data_shapes_and_crossover() -> None:
 
 
 def test_cli_design_options_via_register(capsys: pytest.CaptureFixture[str]) -> None:
-    from groundstation.cli_design import register
+    from groundstation.cli.parser import build_parser
 
-    parser = argparse.ArgumentParser()
-    register(parser.add_subparsers(dest="command"))
+    parser = build_parser()
     args = parser.parse_args(["design", "--k", "15", "--a", "2.5", "--pm", "55", "--wc", "5", "--delay", "0.05",
                               "--json"])
-    assert args.func(args) == 0
+    assert args.handler(args) == 0
     data = json.loads(capsys.readouterr().out)
     pm, wc = independent_margin(15.0, 2.5, data["kp"], data["kd"], 0.05)
     assert pm == pytest.approx(55.0, abs=0.5) and wc == pytest.approx(5.0, rel=1e-6)

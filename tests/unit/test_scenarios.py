@@ -14,7 +14,6 @@ from sim.scenarios import (
     loops,
     roll_sine,
     roll_step,
-    step_metrics,
     yaw_steps,
 )
 
@@ -54,16 +53,6 @@ def test_estimator_compare_reproduces_fig7() -> None:
     assert m["fused_roll_rms_deg"] <= 1.0 and m["fused_pitch_rms_deg"] <= 1.0
     assert m["accel_only_roll_rms_deg"] > 3.0 * m["fused_roll_rms_deg"]  # lags (low-pass)
     assert m["gyro_only_final_roll_error_deg"] > m["fused_final_roll_error_deg"]  # drifts
-
-
-def test_step_metrics_on_a_known_second_order_response() -> None:
-    t = np.linspace(0.0, 10.0, 5001)
-    zeta, wn = 0.5, 4.0
-    wd = wn * math.sqrt(1 - zeta**2)
-    y = 1 - np.exp(-zeta * wn * t) * (np.cos(wd * t) + zeta / math.sqrt(1 - zeta**2) * np.sin(wd * t))
-    m = step_metrics(t, y, 1.0, 0.0)
-    assert m["overshoot_percent"] == pytest.approx(100 * math.exp(-zeta * math.pi / math.sqrt(1 - zeta**2)), rel=1e-2)
-    assert 1.5 < m["settling_s"] < 2.2
 
 
 @pytest.mark.slow

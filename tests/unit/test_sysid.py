@@ -3,7 +3,6 @@ model with the IDG300's 2.44 deg/s quantisation and noise, open loop (Fig. 3) an
 
 from __future__ import annotations
 
-import argparse
 import csv
 import json
 import math
@@ -176,12 +175,10 @@ def test_bad_inputs_raise() -> None:
 
 
 def _cli(argv: list[str], capsys: pytest.CaptureFixture[str]) -> tuple[int, dict]:
-    from groundstation.cli_design import register
+    """The real entry point in process: parsing, the handler and the one error path."""
+    from groundstation.cli import main
 
-    parser = argparse.ArgumentParser()
-    register(parser.add_subparsers(dest="command"))
-    args = parser.parse_args(argv)
-    rc = args.func(args)
+    rc = main(argv)
     out = capsys.readouterr()
     return rc, (json.loads(out.out) if rc == 0 else {"stderr": out.err})
 
@@ -217,7 +214,8 @@ def test_cli_sysid_from_csv_and_json(tmp_path: Path, capsys: pytest.CaptureFixtu
     assert rc == 0 and data["method"] == "ls" and data["fit_percent"] > 90.0
 
     rc, err = _cli(["sysid", "--from", str(tmp_path / "missing.csv"), "--json"], capsys)
-    assert rc == 2 and "error" in err["stderr"]
+    assert rc == 2 and err["stderr"].startswith("boxfish sysid: error: record ") and "does not exist" in err["stderr"]
+    assert len(err["stderr"].strip().splitlines()) == 1
 
 
 def test_cli_sysid_linear_plant(capsys: pytest.CaptureFixture[str]) -> None:

@@ -1,4 +1,4 @@
-"""Analysis tab: run the paper's experiments (groundstation.paper.build_report) from the dashboard.
+"""Analysis tab: run the paper's experiments (groundstation.report.build_report) from the dashboard.
 
 Why in the dashboard: the summary table (our identified plant, designed phase margin, estimator
 convergence, step and tracking figures beside the paper's) and the figure PNGs are the project's
@@ -28,15 +28,15 @@ log = logging.getLogger(__name__)
 DEFAULT_OUT = "reports/paper"
 IMAGE_WIDTH = 720  # px sent to the browser: the panel is ~370 px wide, so this is sharp enough
 
-Builder = Callable[..., dict[str, Any]]  # the signature of groundstation.paper.build_report
+Builder = Callable[..., dict[str, Any]]  # the signature of groundstation.report.build_report
 
 
 def load_png(path: str | Path, width: int = IMAGE_WIDTH) -> npt.NDArray[np.uint8]:
     """An RGB uint8 array of a PNG, scaled down to `width` (viser re-encodes it for the page)."""
     from PIL import Image
 
-    with Image.open(path) as im:
-        im = im.convert("RGB")
+    with Image.open(path) as src:
+        im = src.convert("RGB")
         if im.width > width:
             im = im.resize((width, max(1, round(im.height * width / im.width))), Image.Resampling.LANCZOS)
         return np.asarray(im, dtype=np.uint8)
@@ -125,9 +125,10 @@ class AnalysisPanel:
     def _job(self, out: Path, quick: bool) -> None:
         t0 = time.perf_counter()
         try:
-            build = self._builder
-            if build is None:
-                from groundstation.paper import build_report as build
+            if self._builder is not None:
+                build = self._builder
+            else:
+                from groundstation.report import build_report as build
             result = build(out, quick=quick, progress=self._progress, jobs=self.jobs)
             with self._lock:
                 self.result = result

@@ -12,9 +12,9 @@ import math
 import threading
 from typing import Any
 
+from groundstation.telemetry import TelemetrySnapshot
 from groundstation.ui.context import UiContext
-from groundstation.ui.link import Desired
-from groundstation.ui.state import LinkSnapshot
+from groundstation.ui.gateway import Desired
 
 MODE_LABELS: dict[str, str] = {
     "idle": "Idle (fins symmetric)",
@@ -110,7 +110,7 @@ class ControlPanel:
             self._quiet.on = False
 
     # -- readout ------------------------------------------------------------------------------------
-    def _readout_html(self, link: LinkSnapshot | None, roll_ref: float = 0.0, yaw_ref: float = 0.0) -> str:
+    def _readout_html(self, link: TelemetrySnapshot | None, roll_ref: float = 0.0, yaw_ref: float = 0.0) -> str:
         if link is None or link.mode == "?":
             body = "no telemetry from the selected vehicle yet"
         else:
@@ -119,7 +119,7 @@ class ControlPanel:
                     f"<b>{math.degrees(yaw_ref):+.1f}&deg;</b>")
         return f'<div style="font-size:0.8em;opacity:0.85;padding:2px 0 4px 0">{body}</div>'
 
-    def refresh(self, link: LinkSnapshot | None) -> None:
+    def refresh(self, link: TelemetrySnapshot | None) -> None:
         """UI-loop tick (a few Hz): update the vehicle-reported readout if it changed."""
         track = self.ctx.fleet.get(self.ctx.vid)
         s = track.latest if track is not None else None

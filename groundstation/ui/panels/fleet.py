@@ -1,7 +1,7 @@
 """Fleet tab: every vehicle on the bus in one table, a picker for the one every panel follows, and
 the other vehicles drawn in the tank as small markers.
 
-Why: several vehicles and several ground stations share one zenoh network (DESIGN.md); an operator
+Why: several vehicles and several ground stations share one zenoh network (docs/design.md); an operator
 must see who is there, how their links are, and who last commanded each one (State.last_cmd_from:
 two dashboards flying the same vehicle see each other's setpoints and who sent them). The table is
 fed from `ctx.fleet` only (the bus snapshots the dashboard already keeps). A small thread refreshes
@@ -18,9 +18,9 @@ import threading
 from typing import Any
 
 from groundstation.protocol import State
+from groundstation.telemetry import TelemetrySnapshot
 from groundstation.ui import assets
 from groundstation.ui.context import UiContext
-from groundstation.ui.state import LinkSnapshot
 from sim.frames import euler_to_quat
 
 log = logging.getLogger(__name__)
@@ -33,7 +33,7 @@ MARKER_COLOURS = ((255, 140, 60), (120, 200, 90), (200, 110, 220), (240, 210, 70
 MARKER_SCALE = 0.8  # of the selected fish's size: the others read as "other vehicles" at a glance
 
 
-def _row_status(snap: LinkSnapshot) -> tuple[str, str]:
+def _row_status(snap: TelemetrySnapshot) -> tuple[str, str]:
     if snap.lost:
         return "LOST", "#e53935"
     if snap.failsafe:

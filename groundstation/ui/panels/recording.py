@@ -1,42 +1,38 @@
 """Record tab: record the bus to MCAP from the dashboard, and drive a replayed vehicle.
 
 Why here: an operator who sees something interesting wants one button, not a second terminal running
-`boxfish record`. Recording uses groundstation.record.Recorder on the dashboard's own bus (everything
+`boxfish record`. Recording uses groundstation.recording.Recorder on the dashboard's own bus (everything
 under boxfish/**, so the file holds every vehicle, like the CLI). Files go to `recordings/` under the
 current directory unless the folder field says otherwise.
 
 Replay: when the selected vehicle's State.source is "replay" (a `boxfish replay` somewhere on the bus),
 the REPLAY section sends ReplayCommand on protocol.replay_cmd_key(vid) (play/pause, speed, seek) and
-follows the ReplayStatus that the replayer publishes on protocol.replay_status_key(vid) at 5 Hz. Those
-two messages are not validated by protocol.encode/decode (they are the recording issue's own), so they
-are encoded with msgspec and checked with protocol.decode_replay_command's rules.
+follows the ReplayStatus that the replayer publishes on protocol.replay_status_key(vid) at 5 Hz. The wire
+contract (groundstation.protocol) validates both like every message: a command is checked before it is
+sent (never send what the replayer would drop), a status that does not validate is counted and dropped.
 """
 
 from __future__ import annotations
 
 import html
 import logging
-import math
 import threading
 import time
 from pathlib import Path
 from typing import Any
 
-import msgspec
-
 from groundstation import protocol
-from groundstation.protocol import MAX_REPLAY_SPEED, ReplayCommand, ReplayStatus
-from groundstation.record import Recorder
+from groundstation.protocol import MAX_REPLAY_SPEED, ProtocolError, ReplayCommand, ReplayStatus
+from groundstation.recording import Recorder
+from groundstation.recording.writer import CHUNK_BYTES
 from groundstation.ui.context import UiContext
 
 log = logging.getLogger(__name__)
 
 DEFAULT_FOLDER = "recordings"
 REFRESH_S = 0.5
-CHUNK_BYTES = 1024 * 1024  # mcap Writer's default chunk size: the file grows a chunk at a time
 SPEED_MAX = 8.0  # the slider's range; the wire allows up to MAX_REPLAY_SPEED
 STATUS_STALE_S = 1.5  # no ReplayStatus for this long: the replayer is gone
-_STATUS_DECODER = msgspec.msgpack.Decoder(ReplayStatus, strict=True)
 
 
 def recording_name(now: float | None = None) -> str:
@@ -50,19 +46,6 @@ def human_size(n: int) -> str:
             return f"{n:.0f} {unit}" if unit == "B" else f"{n:.1f} {unit}"
         n /= 1024  # type: ignore[assignment]
     return f"{n} B"
-
-
-def decode_status(payload: bytes) -> ReplayStatus:
-    """Strict ReplayStatus decode; ValueError for anything off (never acted on)."""
-    try:
-        st = _STATUS_DECODER.decode(payload)
-    except (msgspec.DecodeError, msgspec.ValidationError) as e:
-        raise ValueError(f"ReplayStatus: {e}") from None
-    if st.v != protocol.SCHEMA_VERSION:
-        raise ValueError(f"ReplayStatus: schema version {st.v}")
-    if not all(math.isfinite(x) for x in (st.position_s, st.duration_s, st.speed)):
-        raise ValueError("ReplayStatus: non-finite number")
-    return st
 
 
 def _fmt_time(s: float) -> str:
@@ -221,8 +204,8 @@ class RecordPanel:
         if vid is None:
             return
         try:
-            st = decode_status(payload)
-        except ValueError:
+            st = protocol.decode(payload, ReplayStatus)
+        except ProtocolError:
             self.ctx.link.bus.count("rejected:ReplayStatus")
             return
         with self._lock:
@@ -254,8 +237,7 @@ class RecordPanel:
             return None
         speed = max(0.0, min(MAX_REPLAY_SPEED, speed))
         cmd = ReplayCommand(action=action, position_s=max(0.0, position_s), speed=speed)
-        data = msgspec.msgpack.encode(cmd)
-        protocol.decode_replay_command(data)  # the replayer's own rules: never send what it would drop
+        data = protocol.encode(cmd)  # validated: never send what the replayer would drop
         key = protocol.replay_cmd_key(vid)
         with self._lock:
             pub = self._publishers.get(key)

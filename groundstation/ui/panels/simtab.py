@@ -11,8 +11,8 @@ import threading
 from collections.abc import Callable
 
 from groundstation.protocol import Flags
+from groundstation.telemetry import TelemetrySnapshot
 from groundstation.ui.context import UiContext
-from groundstation.ui.state import LinkSnapshot
 
 PRESET_LABELS = {"neutral": "Neutral (z_b = 0, pitch unstable free)",
                  "free_swimming": "Free-swimming trim (z_b = 0.1 mm)",
@@ -87,7 +87,7 @@ class SimPanel:
         self.resume.visible = paused
 
     @staticmethod
-    def _note(link: LinkSnapshot | None) -> str:
+    def _note(link: TelemetrySnapshot | None) -> str:
         if link is None or link.source == "?":
             text = "waiting for telemetry"
         elif link.source == "sim":
@@ -96,7 +96,7 @@ class SimPanel:
             text = f"the selected vehicle is <b>{link.source}</b>: simulator commands do not apply"
         return f'<div style="font-size:0.8em;opacity:0.8">{text}</div>'
 
-    def refresh(self, link: LinkSnapshot | None) -> None:
+    def refresh(self, link: TelemetrySnapshot | None) -> None:
         note = self._note(link)
         if note != self._last_note:
             self._last_note = note

@@ -1,7 +1,7 @@
 """Browser-test harness: Debian Chromium driven by Playwright, and a real `boxfish ui` child process.
 
 Chromium runs headless with software WebGL (SwiftShader) and a fresh user-data dir per module
-(DESIGN.md launch arguments); Playwright's own browser download is never used. The dashboard runs
+(docs/design.md launch arguments); Playwright's own browser download is never used. The dashboard runs
 as the user would start it (the CLI, in-process simulator) with its zenoh peer listening on a known
 loopback port, so the test can watch the bus from its own session.
 """
@@ -165,7 +165,7 @@ def dismiss_webgl_notice(page: Any) -> None:
 
 
 def slider(page: Any, label: str) -> Any:
-    """The Mantine slider thumb of the viser slider labelled `label` (DESIGN.md: label for=ID)."""
+    """The Mantine slider thumb of the viser slider labelled `label` (docs/design.md: label for=ID)."""
     ident = page.locator("label", has_text=label).first.get_attribute("for")
     return page.locator(f"[id='{ident}'] [role=slider]")
 

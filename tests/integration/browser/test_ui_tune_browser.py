@@ -1,4 +1,4 @@
-"""The Tune tab in real headless Chromium: Identify, then Apply, changes the vehicle's parameters (seen
+"""The Auto-tune tab in real headless Chromium: Identify, then Apply, changes the vehicle's parameters (seen
 on the bus from the test's own zenoh peer); Undo restores them. The Fleet tab is shown afterwards
 (screenshot) with a second vehicle drawn as a marker.
 
@@ -71,19 +71,19 @@ def test_identify_apply_undo_from_the_browser(chromium, rig, artifacts):
     before = {n: _param(watch, n) for n in ("ROLL_KP", "ROLL_KD")}
     page = open_dashboard(chromium, dash.url)
     try:
-        page.get_by_role("tab", name="Tune").click()
+        page.get_by_role("tab", name="Auto-tune").click()
         press(page, "Duration [s]", "Home", 1)  # 6 s ...
         press(page, "Duration [s]", "ArrowRight", 4)  # ... + 4 = 10 s of vehicle time (2.5 s at speed 4)
         assert wait_js(page, lambda: slider_value(page, "Duration [s]") == 10.0, 5.0)
         page.get_by_role("button", name="Identify").click()
         assert wait_js(page, lambda: page.get_by_text("validation NRMSE").count() > 0, 60.0), \
-            dash.extra["Tune"].progress_text.content
+            dash.extra["Auto-tune"].progress_text.content
         apply_btn = page.get_by_role("button", name="Apply")
         assert wait_js(page, lambda: apply_btn.is_enabled(), 15.0)
         page.wait_for_timeout(500)  # plots drawn
         page.get_by_text("Predicted roll step").first.scroll_into_view_if_needed()
         page.screenshot(path=str(artifacts / "ui_tune_design.png"))
-        prop = dash.extra["Tune"]._proposal[VID]
+        prop = dash.extra["Auto-tune"]._proposal[VID]
         apply_btn.click()
         assert wait_for(lambda: abs(_param(watch, "ROLL_KP") - prop.kp) < 1e-9, 10.0), _param(watch, "ROLL_KP")
         assert _param(watch, "ROLL_KD") == pytest.approx(prop.kd)

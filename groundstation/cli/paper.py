@@ -1,0 +1,41 @@
+"""`boxfish paper`: run the paper's experiments in the simulator, write figures and a summary."""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+from groundstation.cli.common import number_in, output_dir
+
+
+def run(args: argparse.Namespace) -> int:
+    out = output_dir(args.out, "--out folder")
+    from tqdm import tqdm
+
+    from groundstation.report import build_report
+
+    bar = tqdm(total=1000, desc="paper", unit="", bar_format="{l_bar}{bar}| {elapsed} {postfix}")
+
+    def progress(frac: float, label: str) -> None:
+        bar.n = int(round(1000 * frac))
+        bar.set_postfix_str(label)
+        bar.refresh()
+
+    try:
+        summary = build_report(out, quick=args.quick, progress=progress, jobs=args.jobs)
+    finally:
+        bar.close()
+    for row in summary["table"]:
+        print(f"  {row[0]}: paper {row[1]}, ours {row[2]}")
+    print(f"wrote {len(summary['figures'])} figures, summary.json and summary.md to {out} "
+          f"in {summary['wall_s']:.1f} s", flush=True)
+    return 0
+
+
+def register(sub: Any) -> None:
+    p = sub.add_parser("paper", help="run the paper's experiments; write figures and a summary")
+    p.add_argument("--out", required=True, help="output folder (created if its parent exists)")
+    p.add_argument("--quick", action="store_true", help="shorter runs (tests, previews)")
+    p.add_argument("--jobs", type=number_in(1, 64, integer=True, what="--jobs"), default=None,
+                   help="worker processes (default 2; 1 = in-process)")
+    p.set_defaults(handler=run)

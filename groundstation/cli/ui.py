@@ -1,0 +1,116 @@
+"""`boxfish ui` (and bare `boxfish`): the dashboard, with the in-process simulator unless --connect.
+
+Without --connect: a zenoh peer session on loopback, a SimNode publishing vehicle `--vehicle-id` on it,
+and the dashboard subscribing to that same bus like any remote client would (the UI only ever sees the
+bus). With --connect ENDPOINT: attach to a headless `boxfish sim`, a vehicle bridge or a router;
+vehicles are discovered by liveliness and picked in the Vehicle list. Web server: 127.0.0.1:8080 by
+default; --host opens it to a network on purpose.
+"""
+
+from __future__ import annotations
+
+import argparse
+import ipaddress
+import socket
+from typing import Any
+
+from groundstation.cli.common import add_bus_arguments, bus_config, number_in, port_number
+from groundstation.cli.errors import UsageError
+from groundstation.cli.signals import StopOnSignals
+from groundstation.cli.sim import vehicle_id
+from groundstation.protocol import DEFAULT_VID, PRESET_NAMES, is_valid_id
+
+
+def gs_id(text: str) -> str:
+    if not is_valid_id(text):
+        raise argparse.ArgumentTypeError(f"{text!r} is not a ground-station id: 1-16 of [A-Za-z0-9_-]")
+    return text
+
+
+def register(sub: Any) -> None:
+    p = sub.add_parser("ui", help="web dashboard (default: with the in-process simulator)",
+                       description="Viser web dashboard. Without --connect it runs the simulator in-process.")
+    p.add_argument("--host", default="127.0.0.1",
+                   help="address the web server binds (default 127.0.0.1; an all-interfaces address opens it "
+                        "to the network)")
+    p.add_argument("--port", type=port_number, default=8080, help="web server port (default 8080; next free if busy)")
+    p.add_argument("--allow-host", action="append", default=[], metavar="NAME",
+                   help="extra host name the page may be served under (e.g. a lab DNS name), repeatable")
+    p.add_argument("--vehicle-id", default=DEFAULT_VID, type=vehicle_id,
+                   help="id of the in-process simulated vehicle (default boxfish1)")
+    p.add_argument("--no-sim", action="store_true", help="do not start the in-process simulator")
+    p.add_argument("--speed", type=number_in(0.1, 10.0, what="--speed"), default=1.0,
+                   help="in-process simulator real-time factor")
+    p.add_argument("--tethered", action="store_true",
+                   help="in-process simulator on the 2-DoF holder of Fig. 6 (roll and yaw free; for identification)")
+    p.add_argument("--preset", default="free_swimming", choices=PRESET_NAMES,
+                   help="buoyancy preset of the in-process simulator")
+    p.add_argument("--plot-hz", type=number_in(0.5, 60.0, what="--plot-hz"), default=20.0,
+                   help="chart refresh rate (default 20)")
+    p.add_argument("--pose-hz", type=number_in(1.0, 120.0, what="--pose-hz"), default=50.0,
+                   help="3D pose refresh rate (default 50)")
+    p.add_argument("--gs-id", default=None, type=gs_id, help="ground-station id on the bus (default gs-<random>)")
+    p.add_argument("--duration", type=number_in(0.0, 1e9, what="--duration"), default=0.0,
+                   help="stop after this many seconds (0: until ^C)")
+    add_bus_arguments(p)
+    p.set_defaults(handler=run)
+
+
+def _check_bindable(host: str, port: int) -> None:
+    """Refuse, before anything starts, a --host this machine cannot listen on (not one of its addresses)."""
+    try:
+        infos = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM)
+    except socket.gaierror:
+        raise UsageError(f"--host {host}: unknown host name") from None
+    family, _, _, _, addr = infos[0]
+    with socket.socket(family, socket.SOCK_STREAM) as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            s.bind((addr[0], 0))
+        except OSError:
+            raise UsageError(f"--host {host} is not an address of this machine; use 127.0.0.1 (default), "
+                             "one of this machine's addresses, or 0.0.0.0 to open it to every network") from None
+
+
+def is_loopback_host(host: str) -> bool:
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return host == "localhost"
+
+
+def run(args: argparse.Namespace) -> int:
+    with StopOnSignals() as stop:
+        _check_bindable(args.host, args.port)
+        from groundstation.bus import new_gs_id, open_session
+        from groundstation.ui.dashboard import Dashboard, UiConfig
+
+        connect = list(args.connect or [])
+        with_sim = not connect and not args.no_sim
+        bus = open_session(bus_config(args))
+        node: Any = None
+        dash: Dashboard | None = None
+        try:
+            if with_sim:
+                from groundstation.sim_node import SimNode
+
+                node = SimNode(bus, args.vehicle_id, speed=args.speed, preset=args.preset,
+                               tethered=args.tethered).start()
+            gsid = args.gs_id or new_gs_id()
+            dash = Dashboard(bus, gsid, UiConfig(host=args.host, port=args.port, plot_hz=args.plot_hz,
+                                                 pose_hz=args.pose_hz, allowed_hosts=tuple(args.allow_host)))
+            dash.start()
+            source = (f"in-process simulator ({args.vehicle_id})" if with_sim
+                      else f"zenoh {', '.join(connect) or '(no --connect: peers on loopback only)'}")
+            print(f"boxfish dashboard: {dash.url}  [{source}; ground station {gsid}]", flush=True)
+            if not is_loopback_host(args.host):
+                print(f"boxfish dashboard: bound to {args.host}: reachable from the network (explicitly requested)",
+                      flush=True)
+            stop.wait(args.duration if args.duration > 0 else None)
+        finally:
+            if dash is not None:
+                dash.stop()
+            if node is not None:
+                node.stop()
+            bus.close()
+    return 0

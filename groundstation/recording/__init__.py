@@ -1,0 +1,44 @@
+"""MCAP recordings of the bus: `boxfish record | replay | export` and the dashboard's Record tab.
+
+One job per module, each importing only those above it:
+
+- `codec`: how a bus sample is stored (named JSON with a JSON Schema, exact round trip, else verbatim)
+  and how it comes back; pure, no bus and no file.
+- `session`: the bus a recorder or replayer works on (a Bus, or a raw zenoh session wrapped in one).
+- `writer`: `RecordingFile` (samples into an MCAP file, no bus) and `Recorder` (the bus into one).
+- `reader`: `read_messages`, `recording_span`, `check_mcap`; one `RecordingError` (a ValueError) per
+  unreadable file.
+- `export`: `export_csv`, one CSV per stream.
+- `replay`: `Replayer`, a recording back on the bus as a vehicle of source "replay".
+"""
+
+from __future__ import annotations
+
+from groundstation.recording.codec import (
+    Stored,
+    encode_for_storage,
+    json_schema,
+    message_type,
+    stored_to_message,
+    stored_to_obj,
+    stored_to_payload,
+)
+from groundstation.recording.export import export_csv, stream_filename
+from groundstation.recording.reader import (
+    MCAP_MAGIC,
+    RecordedMessage,
+    RecordingError,
+    check_mcap,
+    read_messages,
+    recording_span,
+)
+from groundstation.recording.replay import Replayer
+from groundstation.recording.session import as_bus
+from groundstation.recording.writer import DEFAULT_SELECTOR, Recorder, RecorderStats, RecordingFile
+
+__all__ = [
+    "DEFAULT_SELECTOR", "MCAP_MAGIC", "RecordedMessage", "Recorder", "RecorderStats", "RecordingError",
+    "RecordingFile", "Replayer", "Stored", "as_bus", "check_mcap", "encode_for_storage", "export_csv",
+    "json_schema", "message_type", "read_messages", "recording_span", "stored_to_message", "stored_to_obj",
+    "stored_to_payload", "stream_filename",
+]

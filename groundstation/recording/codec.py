@@ -1,0 +1,212 @@
+"""How a bus sample is stored in an MCAP recording, and how it comes back exactly.
+
+Storage choice: each sample is stored as JSON (message_encoding "json") with a JSON Schema (schema
+encoding "jsonschema"), one MCAP channel per key expression, because that is what Foxglove and
+PlotJuggler read; they do not read msgpack. Messages of the wire contract (groundstation/protocol/) are
+stored as JSON *objects* with named fields even though State and Imu travel as msgpack arrays, so the
+viewers show field names. The round trip stays exact: msgspec writes floats in shortest round-trip form,
+and `encode_for_storage` checks, sample by sample, that JSON -> msgpack gives back the very bytes it
+received. A payload that fails that check (unknown type, invalid, not msgpack) is stored verbatim with
+message_encoding "msgpack" or "application/octet-stream": nothing is silently altered.
+
+Timestamps (`stamp_and_seq`): log_time = receive time (wall clock, ns); publish_time = the message's
+stamp_ns when it has one, else the receive time. MCAP's sequence field carries the message's seq when it
+has one, else a per-topic counter.
+
+This module is pure (bytes in, bytes out): the writer, the reader and the export share these rules, and
+tests can check them without a bus or a file.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import cache
+from typing import Any
+
+import msgspec
+
+from groundstation import protocol
+
+JSON = "json"
+MSGPACK = "msgpack"
+OCTETS = "application/octet-stream"
+SCHEMA_ENCODING = "jsonschema"
+
+_TAIL_TYPES: dict[str, type] = {
+    "tel/state": protocol.State, "tel/imu": protocol.Imu, "cmd/setpoint": protocol.Setpoint,
+    "cmd/sim": protocol.SimCommand, "tel/replay": protocol.ReplayStatus, "cmd/replay": protocol.ReplayCommand,
+}
+_BAD_MSGPACK = (msgspec.DecodeError, ValueError, TypeError, RecursionError)
+_NOT_EXACT = (msgspec.DecodeError, msgspec.EncodeError, msgspec.ValidationError, TypeError, ValueError,
+              OverflowError)
+
+
+# -- message types per key and their JSON form --------------------------------------------------------
+def message_type(topic: str) -> type | None:
+    """The message struct carried on a key expression, or None when the key is not in the contract."""
+    parts = topic.split("/")
+    if len(parts) < 3 or parts[0] != protocol.ROOT:
+        return None
+    if parts[1] == protocol.GS:
+        return protocol.GsHeartbeat if len(parts) == 4 and parts[3] == "hb" else None
+    if len(parts) == 4 and parts[2] == "param":
+        return protocol.ParamValue
+    return _TAIL_TYPES.get("/".join(parts[2:]))
+
+
+@cache
+def _object_twin(cls: Any) -> Any:
+    """The same struct encoded as a JSON object (State/Imu are array-like on the wire)."""
+    if not cls.__struct_config__.array_like:
+        return cls
+    fields = [(f.name, f.type, f.default) if f.default is not msgspec.NODEFAULT else (f.name, f.type)
+              for f in msgspec.structs.fields(cls)]
+    return msgspec.defstruct(cls.__name__, fields, kw_only=True, forbid_unknown_fields=True)
+
+
+def _inline_refs(node: Any, defs: dict[str, Any]) -> Any:
+    """Inline "$ref"s: some viewers do not resolve them."""
+    if isinstance(node, dict):
+        ref = node.get("$ref")
+        if isinstance(ref, str) and ref.startswith("#/$defs/"):
+            return _inline_refs(defs[ref.rsplit("/", 1)[1]], defs)
+        return {k: _inline_refs(v, defs) for k, v in node.items() if k != "$defs"}
+    if isinstance(node, list):
+        return [_inline_refs(v, defs) for v in node]
+    return node
+
+
+@cache
+def json_schema(cls: type) -> bytes:
+    """JSON Schema (object form) of a message type."""
+    schema = msgspec.json.schema(_object_twin(cls))
+    schema = _inline_refs(schema, schema.get("$defs", {}))
+    schema.setdefault("title", cls.__name__)
+    if cls.__doc__:
+        schema["description"] = cls.__doc__.strip().splitlines()[0]
+    return msgspec.json.encode(schema)
+
+
+def _infer_schema(value: Any) -> dict[str, Any]:
+    """A JSON Schema describing one decoded sample (keys outside the contract)."""
+    if isinstance(value, bool):
+        return {"type": "boolean"}
+    if isinstance(value, int | float):
+        return {"type": "number"}
+    if isinstance(value, str):
+        return {"type": "string"}
+    if value is None:
+        return {"type": "null"}
+    if isinstance(value, list | tuple):
+        return {"type": "array", "items": _infer_schema(value[0]) if value else {}}
+    if isinstance(value, dict):
+        return {"type": "object", "properties": {str(k): _infer_schema(v) for k, v in value.items()}}
+    return {}
+
+
+# -- one stored sample ------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Stored:
+    """What is written for one bus sample."""
+
+    encoding: str  # JSON | MSGPACK | OCTETS
+    data: bytes
+    obj: Any  # the sample as builtins (a dict for contract messages), None if opaque
+    cls: type | None  # contract type when JSON-encoded from one
+
+
+def schema_for(topic: str, st: Stored) -> tuple[str, bytes] | None:
+    """(schema name, JSON Schema) of a JSON-stored sample; None for verbatim payloads (no schema).
+
+    Contract messages share one schema per type (boxfish.State, ...); other keys get one inferred from
+    their first sample, named after the key.
+    """
+    if st.encoding != JSON:
+        return None
+    if st.cls is not None:
+        return f"boxfish.{st.cls.__name__}", json_schema(st.cls)
+    name = topic.replace("/", ".")
+    return name, msgspec.json.encode({"title": name, **_infer_schema(st.obj)})
+
+
+def _to_json_obj(msg: Any, cls: Any) -> Any:
+    twin = _object_twin(cls)
+    if twin is cls:
+        return msg
+    return twin(**{f: getattr(msg, f) for f in cls.__struct_fields__})
+
+
+def _as_contract_json(topic: str, payload: bytes) -> Stored | None:
+    """Named JSON of a contract message, when it reproduces the payload exactly."""
+    cls = message_type(topic)
+    if cls is None:
+        return None
+    try:
+        msg: Any = msgspec.msgpack.decode(payload, type=cls, strict=True)
+        js = msgspec.json.encode(_to_json_obj(msg, cls))
+        if stored_to_payload(JSON, js, cls) == payload:
+            return Stored(JSON, js, msgspec.json.decode(js), cls)
+    except _NOT_EXACT:
+        pass
+    return None
+
+
+def encode_for_storage(topic: str, payload: bytes) -> Stored:
+    """Bus payload -> what is stored: JSON when that reproduces the payload exactly, else the payload."""
+    contract = _as_contract_json(topic, payload)
+    if contract is not None:
+        return contract
+    try:
+        obj = msgspec.msgpack.decode(payload)
+    except _BAD_MSGPACK:
+        return Stored(OCTETS, payload, None, None)
+    try:
+        js = msgspec.json.encode(obj)
+        if msgspec.msgpack.encode(msgspec.json.decode(js)) == payload:
+            return Stored(JSON, js, obj, None)
+    except _NOT_EXACT:
+        pass
+    return Stored(MSGPACK, payload, obj, None)
+
+
+def stored_to_message(data: bytes, cls: Any) -> Any:
+    """A stored JSON object back as the contract message."""
+    twin = _object_twin(cls)
+    obj: Any = msgspec.json.decode(data, type=twin, strict=True)
+    if twin is cls:
+        return obj
+    return cls(**{f: getattr(obj, f) for f in cls.__struct_fields__})
+
+
+def stored_to_payload(encoding: str, data: bytes, cls: type | None = None) -> bytes:
+    """The exact bus payload back from a stored message."""
+    if encoding == JSON:
+        if cls is not None:
+            return msgspec.msgpack.encode(stored_to_message(data, cls))
+        return msgspec.msgpack.encode(msgspec.json.decode(data))
+    return bytes(data)
+
+
+def stored_to_obj(encoding: str, data: bytes) -> Any:
+    """The stored sample as builtins (field-named dict for contract messages); None if opaque."""
+    if encoding == JSON:
+        return msgspec.json.decode(data)
+    if encoding == MSGPACK:
+        return msgspec.msgpack.decode(data)
+    return None
+
+
+def _is_int_in(value: Any, lo: int, hi: int) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool) and lo <= value < hi
+
+
+def stamp_and_seq(obj: Any, fallback_ns: int, counter: int) -> tuple[int, int]:
+    """(publish_time, sequence) of a sample: its stamp_ns and seq when it has valid ones."""
+    stamp, seq = fallback_ns, counter
+    if isinstance(obj, dict):
+        s, q = obj.get("stamp_ns"), obj.get("seq")
+        if isinstance(s, int) and _is_int_in(s, 1, 2**64):
+            stamp = s
+        if isinstance(q, int) and _is_int_in(q, 0, 2**32):
+            seq = q
+    return stamp, seq

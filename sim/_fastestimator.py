@@ -1,0 +1,573 @@
+"""Compiled fast path of the attitude filter (numba): one IMU sample per `cf_step`, a record per `cf_run`.
+
+This is the filter of `sim.estimator` (whose docstring names the published idea behind each part),
+written out in scalars over a flat float64 state vector `S` and a flat float64 configuration vector
+`C`, so that other @njit code (a compiled vehicle loop) can call `cf_step(S, C, gx, gy, gz, ax, ay, az)`
+directly. `sim.estimator.ComplementaryFilter` wraps it; `sim.estimator.ReferenceFilter` is the
+readable pure-Python version, and `tests/unit/test_estimator.py` checks that both give the same output.
+
+The small pure helpers below (quaternion algebra, filter coefficients) are plain Python functions used
+as they are by the reference and compiled here for the kernel, so both share one definition.
+
+Layout of C (configuration; `sim.estimator.pack_config` fills it, live gain changes rewrite it):
+    DT, GRAV            sample period (s), gravity (m/s^2)
+    KP, KI              accelerometer gain 1/tau (1/s), bias gain (1/s^2); the motion bias adapts at KI/KP
+    KP_BOOST, BOOST_S   start-up gain (1/s) and how long it is held (s)
+    BIAS_LIMIT          clamp of each bias component (rad/s)
+    TH_GYR, TH_ACC      rest / stillness thresholds: deviation of |gyr| (rad/s) and |acc| (m/s^2)
+    REST_MIN_S          time below the thresholds before "at rest"
+    REST_ALPHA          first-order low-pass gain of the rest detector (per sample)
+    REST_GAIN           per-sample gain of the bias update at rest
+    INNOV_CLIP          clamp of the motion-bias innovation (rad/s)
+    N_CAL, N_CAL_MIN    start-up calibration length, and the still stretch it needs (samples)
+    USE_GYRO            0: the gyros are ignored (accelerometer-only baseline)
+    HAS_Q0, Q0 (4)      start attitude given (1) and its quaternion (w, x, y, z)
+    RES_TILT            tilt (rad) that half a gyro quantisation step may cause over the filter lag
+    TAU1_MAX            longest lag (s) of the first-order stage; the rest goes to the Butterworth stage
+    DIST_ALPHA          per-sample gain of the disturbance estimate (1 s time constant)
+
+Layout of S (state; `reset_state` sets it):
+    Q (4)     output attitude q = q_c (x) q_g, body -> world (w, x, y, z)
+    QG (4)    gyro strapdown, body -> almost-inertial frame I
+    QC (4)    tilt correction, I -> world
+    B (3)     gyro bias;  RATE (3) last bias-corrected gyro
+    AX, AV    low-passed specific force in I (3) and its rate (3)
+    RX, RV    low-passed body -> world rotation matrix, row-major (9 + 9)
+    BX, BV    low-passed horizontal world components of R b (2 + 2)
+    GLP, ALP  rest-detector low-passes of the gyro (3) and of the accelerometer (3)
+    REST_T, REST, N, N_RUN, T_SCHED, INIT, ERR   counters and flags
+    CAL_K, CAL_SG (3), CAL_SA (3), CAL_FROM0      start-up: still stretch length, sums, still since 0
+    CORR      last correction rate (rad/s), for diagnostics
+    A1, R1, B1   first-order stage of the cascade for the force (3), R (9) and R b (2)
+    G_PREV (3), LSB   last gyro sample, smallest non-zero step of the gyro seen (its resolution)
+    TAU_C, COEF (5)   time constant of the cached low-pass coefficients, and (a1, p00, p01, p10, p11)
+    DIST      mean square deviation of the force in I from its low-pass: the non-gravitational part
+    T_LEARN   seconds of bias knowledge gathered (rest, calibration, trusted motion)
+
+The first call compiles (a few seconds); `cache=True` keeps the machine code in __pycache__.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+import numpy.typing as npt
+from numba import njit
+
+from sim.frames import GRAVITY
+
+# --- defaults (sim.estimator documents their meaning) --------------------------------------------
+# Nominal gains. kp = 1/3 s^-1: tau = 3 s, the accelerometer is trusted below ~0.05 Hz; VQF's default
+# tau_acc is 3 s as well. ki = kp / 20 s: in motion the bias adapts over ~20 s.
+DEFAULT_KP = 1.0 / 3.0
+DEFAULT_KI = DEFAULT_KP / 20.0
+DEFAULT_KP_BOOST = 10.0  # 1/s: tau = 0.1 s for the first BOOST_S, a 30 deg start error is gone in 0.5 s
+DEFAULT_BOOST_S = 0.5
+DEFAULT_ACCEL_ONLY_KP = 1.5  # the Fig. 7 accelerometer-only baseline: lag ~0.7 s
+DEFAULT_BIAS_LIMIT = math.radians(5.0)  # rad/s, clamp of the bias; the low-passed gyro above it is not "rest"
+DEFAULT_REST_TH_GYR = math.radians(3.0)  # rad/s: at rest the gyro stays this close to its 0.5 s mean
+DEFAULT_REST_TH_ACC = 0.3  # m/s^2: and the accelerometer this close to its own
+DEFAULT_REST_MIN_S = 1.5  # s below both thresholds before "at rest"
+DEFAULT_REST_TAU = 0.5  # s, low-pass of the rest detector
+DEFAULT_REST_BIAS_TAU = 1.0  # s, time constant of the bias update at rest
+DEFAULT_INNOV_CLIP = math.radians(2.0)  # rad/s, clamp of the motion-bias innovation (VQF's bias clip)
+DEFAULT_RES_TILT = 0.0142  # rad: tilt half a gyro step may cause; kp >= LSB / (2 RES_TILT): 1.5 for the paper's gyro
+DEFAULT_TAU1_MAX = 1.0  # s: lags up to this are Mahony's first-order filter, the rest a 2nd-order Butterworth
+
+
+# --- layout of the configuration vector C ------------------------------------------------------------
+DT, GRAV, KP, KI, KP_BOOST, BOOST_S, BIAS_LIMIT = 0, 1, 2, 3, 4, 5, 6
+TH_GYR, TH_ACC, REST_MIN_S, REST_ALPHA, REST_GAIN, INNOV_CLIP = 7, 8, 9, 10, 11, 12
+N_CAL, N_CAL_MIN, USE_GYRO, HAS_Q0, Q0, RES_TILT, TAU1_MAX, DIST_ALPHA = 13, 14, 15, 16, 17, 21, 22, 23
+N_CONFIG = 24
+
+# --- layout of the state vector S --------------------------------------------------------------------
+Q, QG, QC, B, RATE = 0, 4, 8, 12, 15
+AX, AV, RX, RV, BX, BV = 18, 21, 24, 33, 42, 44
+GLP, ALP = 46, 49
+REST_T, REST, N, N_RUN, T_SCHED, INIT, ERR = 52, 53, 54, 55, 56, 57, 58
+CAL_K, CAL_SG, CAL_SA, CAL_FROM0, CORR = 59, 60, 63, 66, 67
+A1, R1, B1 = 68, 71, 80  # first-order stage of the cascade: force (3), R (9), R b (2)
+G_PREV, LSB = 82, 85  # last gyro sample (3), smallest non-zero step of the gyro seen so far (rad/s)
+TAU_C, COEF = 86, 87  # time constant the cached coefficients are for, and (alpha1, p00, p01, p10, p11)
+DIST = 92  # mean square of the force's deviation from its low-pass in I (m^2/s^4): the disturbance
+T_LEARN = 93  # s of bias knowledge: rest, calibration, trusted motion; the motion gain is 1 / (T0 + it)
+N_STATE = 94
+
+DIST_LO, DIST_HI = 0.5, 2.0  # m/s^2 RMS: the resolution floor of kp holds below LO, is gone above HI
+LEARN_T0 = 5.0  # s: the first motion-bias gain is 1 / LEARN_T0, then 1 / (LEARN_T0 + T_LEARN) down to KI / KP
+CAL_WORTH_S = 10.0  # s of motion learning a still start-up calibration is worth
+TRUST_G = 0.1  # the motion bias is not learned when |LP force| is 10 % of g away from g
+ERR_ALPHA = 0.02  # per-sample smoothing of the misalignment behind `converged`
+EPS = 1e-12
+
+
+# --- shared pure helpers (plain Python; compiled copies below) ---------------------------------------
+def quat_mul(aw: float, ax: float, ay: float, az: float,
+             bw: float, bx: float, by: float, bz: float) -> tuple[float, float, float, float]:
+    """Hamilton product a (x) b."""
+    return (aw * bw - ax * bx - ay * by - az * bz,
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw)
+
+
+def quat_exp_step(w: float, x: float, y: float, z: float, ox: float, oy: float, oz: float,
+                  dt: float) -> tuple[float, float, float, float]:
+    """q (x) exp(omega dt / 2), renormalised: exact for a body rate held over the sample."""
+    n = math.sqrt(ox * ox + oy * oy + oz * oz)
+    half = 0.5 * n * dt
+    if half > 1e-9:
+        c = math.cos(half)
+        s = math.sin(half) / n
+    else:
+        c = 1.0 - 0.5 * half * half
+        s = 0.5 * dt
+    dx, dy, dz = ox * s, oy * s, oz * s  # q (x) (c, d), written out: helpers here call no helper
+    qw = w * c - x * dx - y * dy - z * dz
+    qx = w * dx + x * c + y * dz - z * dy
+    qy = w * dy - x * dz + y * c + z * dx
+    qz = w * dz + x * dy - y * dx + z * c
+    inv = 1.0 / math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+    return qw * inv, qx * inv, qy * inv, qz * inv
+
+
+def rotate(w: float, x: float, y: float, z: float, vx: float, vy: float, vz: float) -> tuple[float, float, float]:
+    """R(q) v: a body vector expressed in the frame q maps to."""
+    tx = 2.0 * (y * vz - z * vy)
+    ty = 2.0 * (z * vx - x * vz)
+    tz = 2.0 * (x * vy - y * vx)
+    return (vx + w * tx + y * tz - z * ty, vy + w * ty + z * tx - x * tz, vz + w * tz + x * ty - y * tx)
+
+
+def tilt_quaternion(ax: float, ay: float, az: float) -> tuple[float, float, float, float]:
+    """Body->world quaternion with yaw 0 whose gravity matches a specific-force reading.
+
+    At rest the accelerometer reads f = R^T (0, 0, -g): roll = atan2(-fy, -fz),
+    pitch = atan2(fx, sqrt(fy^2 + fz^2)).
+    """
+    roll = math.atan2(-ay, -az)
+    pitch = math.atan2(ax, math.sqrt(ay * ay + az * az))
+    cr, sr = math.cos(0.5 * roll), math.sin(0.5 * roll)
+    cp, sp = math.cos(0.5 * pitch), math.sin(0.5 * pitch)
+    return (cr * cp, sr * cp, cr * sp, -sr * sp)
+
+
+def lowpass_coeffs(tau: float, dt: float) -> tuple[float, float, float, float]:
+    """Exact zero-order-hold transition (p00, p01, p10, p11) of the 2nd-order Butterworth low-pass
+    x'' = (2 / tau^2) (u - x) - (2 / tau) x' (natural frequency sqrt(2) / tau, damping 1 / sqrt(2)).
+
+    Its group delay at low frequency is tau, the lag of a first-order filter of time constant tau,
+    with a 2nd-order roll-off above sqrt(2) / tau (as VQF's accelerometer filter, Laidig & Seel 2023,
+    Sec. 4.2). With d = x - u: x <- p00 d + p01 v + u, v <- p10 d + p11 v, stable for any tau > 0 and dt
+    (tau -> 0 passes u through), and the states stay meaningful when tau changes live.
+    """
+    a = dt / tau
+    e = math.exp(-a)
+    s, c = math.sin(a), math.cos(a)
+    return e * (c + s), e * tau * s, -2.0 * e * s / tau, e * (c - s)
+
+
+def correction_to_up(ux: float, uy: float, uz: float) -> tuple[float, float, float, float]:
+    """Shortest rotation (about a horizontal axis, so heading is untouched) taking the unit vector u to
+    'up' (0, 0, -1) of the z-down world; the cross-product innovation u x up gives its axis."""
+    c2 = 0.5 * (1.0 - uz)
+    if c2 < 1e-12:  # upside down: any horizontal axis
+        return 0.0, 1.0, 0.0, 0.0
+    c = math.sqrt(c2)
+    k = 0.5 / c
+    return c, -uy * k, ux * k, 0.0
+
+
+_quat_mul = njit(cache=True, error_model="numpy")(quat_mul)
+_quat_exp_step = njit(cache=True, error_model="numpy")(quat_exp_step)
+_rotate = njit(cache=True, error_model="numpy")(rotate)
+_tilt = njit(cache=True, error_model="numpy")(tilt_quaternion)
+_lowpass_coeffs = njit(cache=True, error_model="numpy")(lowpass_coeffs)
+_correction_to_up = njit(cache=True, error_model="numpy")(correction_to_up)
+
+
+@njit(cache=True, error_model="numpy")
+def _lp_step(S, ix, iv, u, p00, p01, p10, p11):  # noqa: ANN001
+    """Advance the low-pass whose value is S[ix] and rate S[iv] by one sample of input u."""
+    d = S[ix] - u
+    v = S[iv]
+    S[ix] = p00 * d + p01 * v + u
+    S[iv] = p10 * d + p11 * v
+
+
+@njit(cache=True, error_model="numpy")
+def _rot_rows(w, x, y, z, out, i0):  # noqa: ANN001
+    """Row-major rotation matrix R(q) (body -> world) into out[i0:i0 + 9]."""
+    out[i0 + 0] = 1.0 - 2.0 * (y * y + z * z)
+    out[i0 + 1] = 2.0 * (x * y - w * z)
+    out[i0 + 2] = 2.0 * (x * z + w * y)
+    out[i0 + 3] = 2.0 * (x * y + w * z)
+    out[i0 + 4] = 1.0 - 2.0 * (x * x + z * z)
+    out[i0 + 5] = 2.0 * (y * z - w * x)
+    out[i0 + 6] = 2.0 * (x * z - w * y)
+    out[i0 + 7] = 2.0 * (y * z + w * x)
+    out[i0 + 8] = 1.0 - 2.0 * (x * x + y * y)
+
+
+@njit(cache=True, error_model="numpy")
+def _set_quat(S, i, w, x, y, z):  # noqa: ANN001
+    S[i], S[i + 1], S[i + 2], S[i + 3] = w, x, y, z
+
+
+@njit(cache=True, error_model="numpy")
+def _restart_lowpasses(S):  # noqa: ANN001
+    """Steady low-pass states at the present attitude and force S[AX]: the filters start from 'what is'."""
+    _rot_rows(S[Q], S[Q + 1], S[Q + 2], S[Q + 3], S, RX)
+    b0, b1, b2 = S[B], S[B + 1], S[B + 2]
+    S[BX] = S[RX] * b0 + S[RX + 1] * b1 + S[RX + 2] * b2
+    S[BX + 1] = S[RX + 3] * b0 + S[RX + 4] * b1 + S[RX + 5] * b2
+    for k in range(9):
+        S[RV + k] = 0.0
+        S[R1 + k] = S[RX + k]
+    for k in range(3):
+        S[AV + k] = 0.0
+        S[A1 + k] = S[AX + k]
+    for k in range(2):
+        S[BV + k] = 0.0
+        S[B1 + k] = S[BX + k]
+
+
+@njit(cache=True, error_model="numpy")
+def reset_state(S):  # noqa: ANN001
+    """Power-on state: identity attitudes, zero bias, nothing initialised."""
+    for i in range(N_STATE):
+        S[i] = 0.0
+    for i in (Q, QG, QC):
+        S[i] = 1.0
+    S[CAL_FROM0] = 1.0
+    S[TAU_C] = -1.0
+
+
+@njit(cache=True, error_model="numpy")
+def _initialise(S, C, gx, gy, gz, ax, ay, az):  # noqa: ANN001
+    """First sample: the attitude from C's Q0 if given, else from gravity; low-passes at rest there."""
+    if C[HAS_Q0] != 0.0:
+        w, x, y, z = C[Q0], C[Q0 + 1], C[Q0 + 2], C[Q0 + 3]
+        n = math.sqrt(w * w + x * x + y * y + z * z)
+        w, x, y, z = w / n, x / n, y / n, z / n
+        fx, fy, fz = 0.0, 0.0, -C[GRAV]  # the prior: the filter believes its own attitude
+    else:
+        w, x, y, z = _tilt(ax, ay, az)
+        fx, fy, fz = _rotate(w, x, y, z, ax, ay, az)
+    _set_quat(S, QG, w, x, y, z)
+    _set_quat(S, QC, 1.0, 0.0, 0.0, 0.0)
+    _set_quat(S, Q, w, x, y, z)
+    S[AX], S[AX + 1], S[AX + 2] = fx, fy, fz
+    _restart_lowpasses(S)
+    S[ALP], S[ALP + 1], S[ALP + 2] = ax, ay, az
+    S[GLP], S[GLP + 1], S[GLP + 2] = gx, gy, gz
+    S[G_PREV], S[G_PREV + 1], S[G_PREV + 2] = gx, gy, gz
+    S[INIT] = 1.0
+    S[ERR] = 1.0
+
+
+@njit(cache=True, error_model="numpy")
+def _calibration_sample(S, C, gx, gy, gz, ax, ay, az):  # noqa: ANN001
+    """Start-up (Fig. 2, 14): collect the current still stretch; a sample that deviates from its mean by
+    more than the rest thresholds, or turns faster than any bias, ends it (the next one starts anew).
+    At the end of the window a still stretch of at least N_CAL_MIN samples gives the bias (mean gyro)
+    and the attitude (mean accelerometer, yaw 0); otherwise the running filter simply carries on.
+    While the body has been still since power-on the output is the still mean (the paper's output)."""
+    k = S[CAL_K]
+    lim = C[BIAS_LIMIT]
+    if max(abs(gx), abs(gy), abs(gz)) > lim:  # a rate beyond any bias: the body turns (about gravity, maybe)
+        k = -1.0
+    elif k > 0.0:
+        inv = 1.0 / k
+        dgx, dgy, dgz = gx - S[CAL_SG] * inv, gy - S[CAL_SG + 1] * inv, gz - S[CAL_SG + 2] * inv
+        dax, day, daz = ax - S[CAL_SA] * inv, ay - S[CAL_SA + 1] * inv, az - S[CAL_SA + 2] * inv
+        if (dgx * dgx + dgy * dgy + dgz * dgz >= C[TH_GYR] * C[TH_GYR]
+                or dax * dax + day * day + daz * daz >= C[TH_ACC] * C[TH_ACC]):
+            k = -1.0
+    if k < 0.0:  # this sample moved: a new stretch starts after it
+        S[CAL_FROM0] = 0.0
+        S[CAL_K] = 0.0
+        for i in range(3):
+            S[CAL_SG + i] = 0.0
+            S[CAL_SA + i] = 0.0
+        return
+    S[CAL_SG] += gx
+    S[CAL_SG + 1] += gy
+    S[CAL_SG + 2] += gz
+    S[CAL_SA] += ax
+    S[CAL_SA + 1] += ay
+    S[CAL_SA + 2] += az
+    k += 1.0
+    S[CAL_K] = k
+    inv = 1.0 / k
+    mx, my, mz = S[CAL_SA] * inv, S[CAL_SA + 1] * inv, S[CAL_SA + 2] * inv
+    if S[N] >= C[N_CAL]:  # the window is over: adopt the still stretch if it is long enough
+        if k >= C[N_CAL_MIN]:
+            for i in range(3):
+                S[B + i] = min(lim, max(-lim, S[CAL_SG + i] * inv))
+            w, x, y, z = _tilt(mx, my, mz)
+            _set_quat(S, QG, w, x, y, z)
+            _set_quat(S, QC, 1.0, 0.0, 0.0, 0.0)
+            _set_quat(S, Q, w, x, y, z)
+            S[AX], S[AX + 1], S[AX + 2] = _rotate(w, x, y, z, mx, my, mz)
+            _restart_lowpasses(S)
+            # the mean of k samples is worth a low-pass of time constant ~ k dt / 2: continue from there
+            S[T_SCHED] = C[BOOST_S] + max(0.0, 0.5 * k * C[DT] - 1.0 / max(C[KP_BOOST], EPS))
+            S[ERR] = 0.0
+            S[T_LEARN] = max(S[T_LEARN], CAL_WORTH_S)
+    elif S[CAL_FROM0] != 0.0:
+        w, x, y, z = _tilt(mx, my, mz)
+        _set_quat(S, Q, w, x, y, z)
+        S[RATE], S[RATE + 1], S[RATE + 2] = gx - S[CAL_SG] * inv, gy - S[CAL_SG + 1] * inv, gz - S[CAL_SG + 2] * inv
+
+
+@njit(cache=True, error_model="numpy")
+def _rest_detect(S, C, gx, gy, gz, ax, ay, az):  # noqa: ANN001
+    """Rest detection (VQF, Laidig & Seel 2023, Sec. 4.4): gyro and accelerometer within a threshold of
+    their own low-pass, and the low-passed gyro small enough to be a bias, for REST_MIN_S."""
+    a = C[REST_ALPHA]
+    S[GLP] += a * (gx - S[GLP])
+    S[GLP + 1] += a * (gy - S[GLP + 1])
+    S[GLP + 2] += a * (gz - S[GLP + 2])
+    S[ALP] += a * (ax - S[ALP])
+    S[ALP + 1] += a * (ay - S[ALP + 1])
+    S[ALP + 2] += a * (az - S[ALP + 2])
+    dg = (gx - S[GLP]) ** 2 + (gy - S[GLP + 1]) ** 2 + (gz - S[GLP + 2]) ** 2
+    da = (ax - S[ALP]) ** 2 + (ay - S[ALP + 1]) ** 2 + (az - S[ALP + 2]) ** 2
+    big = max(abs(S[GLP]), abs(S[GLP + 1]), abs(S[GLP + 2]))
+    if dg >= C[TH_GYR] * C[TH_GYR] or da >= C[TH_ACC] * C[TH_ACC] or big > C[BIAS_LIMIT]:
+        S[REST_T] = 0.0
+        S[REST] = 0.0
+    else:
+        S[REST_T] += C[DT]
+        if S[REST_T] >= C[REST_MIN_S]:
+            S[REST] = 1.0
+
+
+@njit(cache=True, error_model="numpy")
+def _gyro_step(S, gx, gy, gz):  # noqa: ANN001
+    """Track the smallest non-zero step between consecutive gyro samples: the sensor's resolution."""
+    for i in range(3):
+        g = (gx, gy, gz)[i]
+        d = abs(g - S[G_PREV + i])
+        if d > 1e-12 and (S[LSB] == 0.0 or d < S[LSB]):
+            S[LSB] = d
+    S[G_PREV], S[G_PREV + 1], S[G_PREV + 2] = gx, gy, gz
+
+
+@njit(cache=True, error_model="numpy")
+def effective_kp(S, C):  # noqa: ANN001
+    """kp, raised for a coarse gyro while the accelerometer is clean. Such a gyro's bias is known only to
+    half a step (at rest it reads a constant code; motion dithers the quantiser and the rest shows up),
+    and that bias integrates to a tilt of (LSB / 2) / kp, held at RES_TILT. The best crossover balances
+    that against the accelerometer's disturbance, so the floor fades out as the RMS non-gravitational
+    acceleration rises from DIST_LO to DIST_HI. At rest the gyro reads its constant code, which the bias
+    has learned, so there is no such error and no floor. For any modern MEMS gyro kp is left as it is."""
+    kp = C[KP]
+    if kp <= 0.0 or S[REST] != 0.0:
+        return kp if kp > 0.0 else 0.0
+    d = math.sqrt(S[DIST])
+    w = min(1.0, max(0.0, (DIST_HI - d) / (DIST_HI - DIST_LO)))
+    return max(kp, w * 0.5 * S[LSB] / C[RES_TILT])
+
+
+@njit(cache=True, error_model="numpy")
+def _schedule(S, C, kp):  # noqa: ANN001
+    """Lag of the accelerometer low-pass now: 1 / KP_BOOST during the boost, then growing by one second
+    per second (a growing-memory average) up to the nominal 1 / kp. 0 = no correction."""
+    kb = C[KP_BOOST]
+    if kb > kp and kb > 0.0:
+        t = S[T_SCHED]
+        tau = 1.0 / kb + max(0.0, t - C[BOOST_S])
+        if kp <= 0.0:
+            return tau if t < C[BOOST_S] else 0.0
+        return min(tau, 1.0 / kp)
+    return 1.0 / kp if kp > 0.0 else 0.0
+
+
+@njit(cache=True, error_model="numpy")
+def _coefficients(S, C, tau):  # noqa: ANN001
+    """Cascade coefficients for a total lag tau (cached in S): a first-order stage of lag
+    tau1 = min(tau, TAU1_MAX), Mahony's own first-order complementary filter, then a 2nd-order
+    Butterworth stage for the rest tau - tau1, the steep roll-off that rejects sustained translation
+    (VQF's filter) when the lag is long."""
+    if tau != S[TAU_C]:
+        dt = C[DT]
+        tau1 = min(tau, C[TAU1_MAX])
+        S[COEF] = 1.0 - math.exp(-dt / tau1)
+        tau2 = tau - tau1
+        if tau2 > 1e-6 * tau:
+            S[COEF + 1], S[COEF + 2], S[COEF + 3], S[COEF + 4] = _lowpass_coeffs(tau2, dt)
+        else:
+            S[COEF + 1], S[COEF + 2], S[COEF + 3], S[COEF + 4] = 0.0, 0.0, 0.0, 0.0  # passthrough
+        S[TAU_C] = tau
+
+
+@njit(cache=True, error_model="numpy")
+def _cascade(S, i1, ix, iv, u):  # noqa: ANN001
+    """One sample of the cascade on one channel: first-order state S[i1], then the Butterworth state
+    (S[ix], S[iv]) fed by it; the output is S[ix]."""
+    S[i1] += S[COEF] * (u - S[i1])
+    _lp_step(S, ix, iv, S[i1], S[COEF + 1], S[COEF + 2], S[COEF + 3], S[COEF + 4])
+
+
+@njit(cache=True, error_model="numpy")
+def _bias_update(S, C, qw, qx, qy, qz, crx, cry, filtered, motion_ok):  # noqa: ANN001
+    """Gyro-bias learning. At rest (VQF Sec. 4.4) the bias moves to the low-passed gyro. In motion it
+    is Mahony's integral term b' = -ki e on the innovation VQF uses (Sec. 4.3): the correction rate the
+    filtered accelerometer asked for, plus the low-pass of R b, equals LP(R) b_true in its horizontal
+    rows, whatever the filter's delay; the residual e = that - LP(R) b drives an LMS step along
+    LP(R)^T, clipped and weighted down when the filtered force is not 1 g, of gain 1 / (LEARN_T0 +
+    seconds learned so far), a growing memory as VQF's Kalman filter has, down to KI / KP."""
+    b0, b1, b2 = S[B], S[B + 1], S[B + 2]
+    if filtered:  # the low-passes of R and of R b run with the accelerometer's
+        r = (1.0 - 2.0 * (qy * qy + qz * qz), 2.0 * (qx * qy - qw * qz), 2.0 * (qx * qz + qw * qy),
+             2.0 * (qx * qy + qw * qz), 1.0 - 2.0 * (qx * qx + qz * qz), 2.0 * (qy * qz - qw * qx),
+             2.0 * (qx * qz - qw * qy), 2.0 * (qy * qz + qw * qx), 1.0 - 2.0 * (qx * qx + qy * qy))
+        for k in range(9):
+            _cascade(S, R1 + k, RX + k, RV + k, r[k])
+        _cascade(S, B1, BX, BV, r[0] * b0 + r[1] * b1 + r[2] * b2)
+        _cascade(S, B1 + 1, BX + 1, BV + 1, r[3] * b0 + r[4] * b1 + r[5] * b2)
+    if S[REST] != 0.0:
+        g = C[REST_GAIN]
+        b0 += g * (S[GLP] - b0)
+        b1 += g * (S[GLP + 1] - b1)
+        b2 += g * (S[GLP + 2] - b2)
+        S[T_LEARN] += C[DT]
+    elif motion_ok and filtered:
+        clip = C[INNOV_CLIP]
+        ex = -crx + S[BX] - (S[RX] * b0 + S[RX + 1] * b1 + S[RX + 2] * b2)
+        ey = -cry + S[BX + 1] - (S[RX + 3] * b0 + S[RX + 4] * b1 + S[RX + 5] * b2)
+        ex = min(clip, max(-clip, ex))
+        ey = min(clip, max(-clip, ey))
+        fn = math.sqrt(S[AX] * S[AX] + S[AX + 1] * S[AX + 1] + S[AX + 2] * S[AX + 2])
+        dev = (fn - C[GRAV]) / (TRUST_G * C[GRAV])
+        trust = 1.0 - dev * dev
+        if trust > 0.0:  # a growing memory (as a Kalman filter's falling covariance) down to KI / KP
+            k = trust * max(C[KI] / C[KP], 1.0 / (LEARN_T0 + S[T_LEARN])) * C[DT]
+            S[T_LEARN] += trust * C[DT]
+            b0 += k * (S[RX] * ex + S[RX + 3] * ey)
+            b1 += k * (S[RX + 1] * ex + S[RX + 4] * ey)
+            b2 += k * (S[RX + 2] * ex + S[RX + 5] * ey)
+    lim = C[BIAS_LIMIT]
+    S[B] = min(lim, max(-lim, b0))
+    S[B + 1] = min(lim, max(-lim, b1))
+    S[B + 2] = min(lim, max(-lim, b2))
+
+
+@njit(cache=True, error_model="numpy")
+def cf_step(S, C, gx, gy, gz, ax, ay, az):  # noqa: ANN001 - the whole filter, in order
+    """Fuse one gyro (rad/s) and accelerometer (m/s^2, specific force) sample, body axes, in place."""
+    if not (math.isfinite(gx) and math.isfinite(gy) and math.isfinite(gz)
+            and math.isfinite(ax) and math.isfinite(ay) and math.isfinite(az)):
+        return  # a corrupt sample is skipped: the state must never be poisoned
+    dt = C[DT]
+    if C[USE_GYRO] == 0.0:
+        gx, gy, gz = 0.0, 0.0, 0.0
+    first = S[INIT] == 0.0
+    if first:  # the first sample fixes the attitude at its instant; its gyro covers the period before
+        _initialise(S, C, gx, gy, gz, ax, ay, az)
+    S[N] += 1.0
+    calibrating = S[N] <= C[N_CAL]
+    _gyro_step(S, gx, gy, gz)
+    learn = C[KI] > 0.0 and C[KP] > 0.0 and C[USE_GYRO] != 0.0
+    if learn:
+        _rest_detect(S, C, gx, gy, gz, ax, ay, az)
+
+    # 1. predict: strapdown integration of the bias-corrected gyro (exact exponential map)
+    px, py, pz = gx - S[B], gy - S[B + 1], gz - S[B + 2]
+    S[RATE], S[RATE + 1], S[RATE + 2] = px, py, pz
+    w, x, y, z = S[QG], S[QG + 1], S[QG + 2], S[QG + 3]
+    if not first:
+        w, x, y, z = _quat_exp_step(w, x, y, z, px, py, pz, dt)
+        _set_quat(S, QG, w, x, y, z)
+
+    # 2. the specific force in the almost-inertial frame I, low-passed there
+    kp = effective_kp(S, C)
+    tau = _schedule(S, C, kp)
+    settled = kp > 0.0 and tau == 1.0 / kp
+    S[T_SCHED] += dt
+    na = math.sqrt(ax * ax + ay * ay + az * az)
+    filtered = tau > 0.0 and na > EPS
+    crx, cry = 0.0, 0.0
+    if filtered:
+        _coefficients(S, C, tau)
+        fx, fy, fz = _rotate(w, x, y, z, ax, ay, az)
+        _cascade(S, A1, AX, AV, fx)
+        _cascade(S, A1 + 1, AX + 1, AV + 1, fy)
+        _cascade(S, A1 + 2, AX + 2, AV + 2, fz)
+        dev = (fx - S[AX]) ** 2 + (fy - S[AX + 1]) ** 2 + (fz - S[AX + 2]) ** 2
+        S[DIST] += C[DIST_ALPHA] * (dev - S[DIST])
+
+        # 3. correct: rotate the I -> world tilt so that the filtered force points up
+        cw, cx, cy, cz = S[QC], S[QC + 1], S[QC + 2], S[QC + 3]
+        ux, uy, uz = _rotate(cw, cx, cy, cz, S[AX], S[AX + 1], S[AX + 2])
+        nu = math.sqrt(ux * ux + uy * uy + uz * uz)
+        if nu > EPS:
+            dw, dx, dy, dz = _correction_to_up(ux / nu, uy / nu, uz / nu)
+            cw, cx, cy, cz = _quat_mul(dw, dx, dy, dz, cw, cx, cy, cz)
+            n = 1.0 / math.sqrt(cw * cw + cx * cx + cy * cy + cz * cz)
+            _set_quat(S, QC, cw * n, cx * n, cy * n, cz * n)
+            crx, cry = 2.0 * dx / dt, 2.0 * dy / dt  # correction rate (world, horizontal)
+            S[CORR] = math.sqrt(crx * crx + cry * cry)
+    cw, cx, cy, cz = S[QC], S[QC + 1], S[QC + 2], S[QC + 3]
+    qw, qx, qy, qz = _quat_mul(cw, cx, cy, cz, S[QG], S[QG + 1], S[QG + 2], S[QG + 3])
+    _set_quat(S, Q, qw, qx, qy, qz)
+
+    # misalignment of the raw accelerometer with the estimate, for `converged` (near 1 g only)
+    if na > EPS and abs(na - C[GRAV]) < 0.1 * C[GRAV]:
+        vx, vy, vz = _rotate(qw, qx, qy, qz, ax / na, ay / na, az / na)
+        S[ERR] += ERR_ALPHA * (math.sqrt(vx * vx + vy * vy) - S[ERR])
+
+    # 4. learn the gyro bias: at rest from the gyro itself, in motion from the correction rate
+    if learn:
+        _bias_update(S, C, qw, qx, qy, qz, crx, cry, filtered, settled and not calibrating)
+    if calibrating:
+        _calibration_sample(S, C, gx, gy, gz, ax, ay, az)
+
+
+@njit(cache=True, error_model="numpy")
+def cf_run(S, C, gyr, acc, out):  # noqa: ANN001
+    """A whole record: out[k] = attitude after sample k (N, 4)."""
+    for k in range(gyr.shape[0]):
+        cf_step(S, C, gyr[k, 0], gyr[k, 1], gyr[k, 2], acc[k, 0], acc[k, 1], acc[k, 2])
+        for i in range(4):
+            out[k, i] = S[Q + i]
+
+
+def pack_config(fs: float, kp: float = DEFAULT_KP, ki: float = DEFAULT_KI, calibration_s: float = 1.0,
+                kp_boost: float = DEFAULT_KP_BOOST, boost_s: float = DEFAULT_BOOST_S,
+                bias_limit: float = DEFAULT_BIAS_LIMIT, rest_th_gyr: float = DEFAULT_REST_TH_GYR,
+                rest_th_acc: float = DEFAULT_REST_TH_ACC, rest_min_s: float = DEFAULT_REST_MIN_S,
+                rest_tau: float = DEFAULT_REST_TAU, rest_bias_tau: float = DEFAULT_REST_BIAS_TAU,
+                innov_clip: float = DEFAULT_INNOV_CLIP, res_tilt: float = DEFAULT_RES_TILT,
+                tau1_max: float = DEFAULT_TAU1_MAX, use_gyro: bool = True,
+                initial_quaternion: Sequence[float] | None = None, g: float = GRAVITY) -> npt.NDArray[np.float64]:
+    """The kernel's flat configuration vector (layout in `sim._fastestimator`)."""
+    if not fs > 0.0 or not math.isfinite(fs):
+        raise ValueError("fs must be positive")
+    if kp < 0.0 or ki < 0.0 or kp_boost < 0.0 or calibration_s < 0.0:
+        raise ValueError("gains and calibration_s must be >= 0")
+    dt = 1.0 / fs
+    c = np.zeros(N_CONFIG)
+    c[DT], c[GRAV], c[KP], c[KI] = dt, g, kp, ki
+    c[KP_BOOST], c[BOOST_S], c[BIAS_LIMIT] = kp_boost, boost_s, bias_limit
+    c[TH_GYR], c[TH_ACC], c[REST_MIN_S] = rest_th_gyr, rest_th_acc, rest_min_s
+    c[REST_ALPHA] = 1.0 - math.exp(-dt / rest_tau)
+    c[REST_GAIN] = 1.0 - math.exp(-dt / rest_bias_tau)
+    c[INNOV_CLIP] = innov_clip
+    n_cal = int(round(calibration_s * fs))
+    c[N_CAL], c[N_CAL_MIN] = n_cal, max(1, int(round(0.5 * n_cal)))
+    c[USE_GYRO] = 1.0 if use_gyro else 0.0
+    c[RES_TILT], c[TAU1_MAX] = res_tilt, tau1_max
+    c[DIST_ALPHA] = 1.0 - math.exp(-dt / 1.0)
+    if initial_quaternion is not None:
+        q = [float(v) for v in initial_quaternion]
+        if len(q) != 4 or not math.isfinite(sum(q)) or sum(v * v for v in q) < 1e-12:
+            raise ValueError("initial_quaternion must be a non-zero (w, x, y, z)")
+        c[HAS_Q0] = 1.0
+        c[Q0:Q0 + 4] = q
+    return c

@@ -1,0 +1,141 @@
+"""The layout rules of docs/design.md, checked on the source: import direction, no cycles, module size.
+
+Every import counts, also the ones inside functions (lazy imports): a cycle that only closes at run time
+is still a cycle. The graph is built from the source with `ast`, nothing is imported.
+"""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+from groundstation import protocol
+from sim import control, params
+from tests.support.ports import ROOT
+
+PACKAGES = ("sim", "groundstation")
+MAX_LINES = 600
+
+
+def _modules() -> dict[str, Path]:
+    out: dict[str, Path] = {}
+    for pkg in PACKAGES:
+        for path in sorted((ROOT / pkg).rglob("*.py")):
+            rel = path.relative_to(ROOT).with_suffix("")
+            parts = list(rel.parts)
+            if parts[-1] == "__init__":
+                parts = parts[:-1]
+            out[".".join(parts)] = path
+    return out
+
+
+MODULES = _modules()
+
+
+def _resolve(name: str) -> str | None:
+    """The project module an import names (the longest known prefix), or None for third-party code."""
+    parts = name.split(".")
+    while parts:
+        cand = ".".join(parts)
+        if cand in MODULES:
+            return cand
+        parts.pop()
+    return None
+
+
+def _imports(module: str, path: Path) -> set[str]:
+    tree = ast.parse(path.read_text(), filename=str(path))
+    is_pkg = path.name == "__init__.py"
+    base = module.split(".") if is_pkg else module.split(".")[:-1]
+    found: set[str] = set()
+    for node in ast.walk(tree):
+        names: list[str] = []
+        if isinstance(node, ast.Import):
+            names = [a.name for a in node.names]
+        elif isinstance(node, ast.ImportFrom):
+            if node.level:
+                anchor = base[: len(base) - node.level + 1]
+                prefix = ".".join(anchor + ([node.module] if node.module else []))
+            else:
+                prefix = node.module or ""
+            names = [prefix] + [f"{prefix}.{a.name}" for a in node.names]
+        for n in names:
+            target = _resolve(n)
+            if target is not None and target != module:
+                found.add(target)
+    return found
+
+
+GRAPH = {m: _imports(m, p) for m, p in MODULES.items()}
+
+
+def _cycles() -> list[list[str]]:
+    """Strongly connected components with more than one module (Tarjan)."""
+    index: dict[str, int] = {}
+    low: dict[str, int] = {}
+    stack: list[str] = []
+    on: set[str] = set()
+    out: list[list[str]] = []
+    counter = [0]
+
+    def visit(v: str) -> None:
+        index[v] = low[v] = counter[0]
+        counter[0] += 1
+        stack.append(v)
+        on.add(v)
+        for w in GRAPH[v]:
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                out.append(sorted(comp))
+
+    for v in GRAPH:
+        if v not in index:
+            visit(v)
+    return out
+
+
+def _is_package_of(parent: str, child: str) -> bool:
+    return child.startswith(parent + ".")
+
+
+def test_no_import_cycle_lazy_imports_included() -> None:
+    # A package's __init__ re-exporting its own submodules is not a cycle of the design.
+    cycles = [c for c in _cycles() if not all(_is_package_of(c[0], m) or m == c[0] for m in c)]
+    assert cycles == []
+
+
+def test_sim_imports_nothing_of_groundstation() -> None:
+    bad = {m: sorted(d for d in deps if d.startswith("groundstation")) for m, deps in GRAPH.items()
+           if m.startswith("sim")}
+    assert {m: d for m, d in bad.items() if d} == {}
+
+
+def test_the_wire_contract_imports_nothing_of_sim() -> None:
+    bad = {m: sorted(d for d in deps if d.startswith("sim")) for m, deps in GRAPH.items()
+           if m == "groundstation.protocol" or m.startswith("groundstation.protocol.")}
+    assert {m: d for m, d in bad.items() if d} == {}
+
+
+@pytest.mark.parametrize("module", sorted(MODULES))
+def test_no_module_over_600_lines(module: str) -> None:
+    n = len(MODULES[module].read_text().splitlines())
+    assert n <= MAX_LINES, f"{MODULES[module].relative_to(ROOT)} has {n} lines"
+
+
+def test_the_contract_vocabularies_agree_with_the_vehicle_software() -> None:
+    assert protocol.MODES == control.MODES
+    assert set(protocol.PRESET_NAMES) == set(params.PRESETS)
