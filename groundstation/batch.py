@@ -29,7 +29,7 @@ CLOSED_LOOP_COLUMNS: tuple[tuple[str, str], ...] = (
     ("roll_ref", "roll_ref"), ("yaw_ref", "yaw_ref"), ("mode", "mode"),
     ("u_applied", "u_applied"), ("u_exc", "u_exc"), ("amp_l", "amp_l"), ("amp_r", "amp_r"),
     ("failsafe", "failsafe"), ("calibrating", "calibrating"), ("in_contact", "in_contact"),
-    ("saturated", "saturated"),
+    ("saturated", "saturated"), ("collective", "collective"), ("depth_meas", "depth"),
 )
 AOA_UNITS = {"aoa_rad": "rad", "aoa_deg": "deg", "forward_speed_m_s": "m/s", "roll_authority": "N m per unit u"}
 

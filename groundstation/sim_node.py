@@ -14,6 +14,7 @@ from __future__ import annotations
 import collections
 import copy
 import logging
+import math
 import threading
 import time
 from collections.abc import Sequence
@@ -274,7 +275,8 @@ class SimNode:
             amp_r=snap.amp_r, speed=snap.speed, rejected=rejected, commands=commands, last_cmd_from=last_from,
             true_roll=snap.true_roll, true_pitch=snap.true_pitch, true_yaw=snap.true_yaw,
             true_p=snap.true_p, true_q=snap.true_q, true_r=snap.true_r, x=snap.x, y=snap.y, z=snap.z,
-            u_applied=snap.u_applied,
+            u_applied=snap.u_applied, collective=snap.collective,
+            depth=snap.depth if math.isfinite(snap.depth) else None,
         )
         try:
             self._state_pub.put(msg)

@@ -54,8 +54,8 @@ def _wall(pos: float, vel: float, radius: float, length: float, k: float, c: flo
 
 
 @njit(cache=True)
-def derivative(x, phase, u, P, ext, out):  # noqa: ANN001 - numba kernel, arrays documented above
-    """dx/dt at state x, fin phase `phase` and control u, written into out (13)."""
+def derivative(x, phase, u, col, P, ext, out):  # noqa: ANN001 - numba kernel, arrays documented above
+    """dx/dt at state x, fin phase `phase`, control u and collective amplitude factor col, into out (13)."""
     qw, qx, qy, qz = x[3], x[4], x[5], x[6]
     vu, vv, vw = x[7], x[8], x[9]
     p, q, r = x[10], x[11], x[12]
@@ -127,7 +127,7 @@ def derivative(x, phase, u, P, ext, out):  # noqa: ANN001 - numba kernel, arrays
         t4 -= xk * fz
 
     if P[FINS_ON] != 0.0:
-        k = P[FIN_K]
+        k = P[FIN_K] * col * col
         if P[AVERAGED] != 0.0:
             cc = 0.5
         else:
@@ -184,31 +184,32 @@ def holder(x, P):  # noqa: ANN001
 
 
 @njit(cache=True)
-def _rk4(x, phase, u, h, P, ext, k1, k2, k3, k4, xt):  # noqa: ANN001
-    """One classical RK4 step of length h in place (fin phase advancing with time, u held)."""
+def _rk4(x, phase, u, col, h, P, ext, k1, k2, k3, k4, xt):  # noqa: ANN001
+    """One classical RK4 step of length h in place (fin phase advancing with time, u and col held)."""
     w = P[FIN_OMEGA]
     h2 = 0.5 * h
-    derivative(x, phase, u, P, ext, k1)
+    derivative(x, phase, u, col, P, ext, k1)
     for i in range(N_STATE):
         xt[i] = x[i] + h2 * k1[i]
-    derivative(xt, phase + w * h2, u, P, ext, k2)
+    derivative(xt, phase + w * h2, u, col, P, ext, k2)
     for i in range(N_STATE):
         xt[i] = x[i] + h2 * k2[i]
-    derivative(xt, phase + w * h2, u, P, ext, k3)
+    derivative(xt, phase + w * h2, u, col, P, ext, k3)
     for i in range(N_STATE):
         xt[i] = x[i] + h * k3[i]
-    derivative(xt, phase + w * h, u, P, ext, k4)
+    derivative(xt, phase + w * h, u, col, P, ext, k4)
     for i in range(N_STATE):
         x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
 
 
 @njit(cache=True)
-def step_n(x, phase, u_cmd, u_lat, n, dt, P, ext, acc, k1, k2, k3, k4, xt):  # noqa: ANN001
-    """Advance x in place by n RK4 steps of dt with the command u_cmd; returns (phase, u_applied).
+def step_n(x, phase, u_cmd, u_lat, c_cmd, c_lat, n, dt, P, ext, acc, k1, k2, k3, k4, xt):  # noqa: ANN001
+    """Advance x in place by n RK4 steps of dt with the command u_cmd and the collective amplitude factor
+    c_cmd; returns (phase, u_applied, collective_applied).
 
     acc[0] accumulates the integral of the applied u over time (for interval means of the input).
 
-    Flapping mode: the fins execute u_lat, which takes the value u_cmd at each stroke reversal
+    Flapping mode: the fins execute u_lat (and c_lat), which take the values u_cmd (c_cmd) at each stroke reversal
     (sin(omega t) = 0, phase 0 or pi) in (t, t + dt]. A step that contains a reversal is split there
     into two RK4 sub-steps, so the latch happens exactly at beta = 0 (a phase sitting on a reversal at
     the start of a step was latched by the step that ended there). Averaged mode: u_applied = u_cmd.
@@ -218,8 +219,8 @@ def step_n(x, phase, u_cmd, u_lat, n, dt, P, ext, acc, k1, k2, k3, k4, xt):  # n
     averaged = P[AVERAGED] != 0.0
     for _ in range(n):
         if averaged or w <= 0.0:
-            u_lat = u_cmd
-            _rk4(x, phase, u_lat, dt, P, ext, k1, k2, k3, k4, xt)
+            u_lat, c_lat = u_cmd, c_cmd
+            _rk4(x, phase, u_lat, c_lat, dt, P, ext, k1, k2, k3, k4, xt)
             acc[0] += u_lat * dt
             phase += w * dt
         else:
@@ -227,17 +228,17 @@ def step_n(x, phase, u_cmd, u_lat, n, dt, P, ext, acc, k1, k2, k3, k4, xt):  # n
             h1 = (target - phase) / w
             if h1 <= dt * (1.0 + 1e-9):  # the reversal falls in this step (rounding: at its end)
                 h1 = min(h1, dt)
-                _rk4(x, phase, u_lat, h1, P, ext, k1, k2, k3, k4, xt)
+                _rk4(x, phase, u_lat, c_lat, h1, P, ext, k1, k2, k3, k4, xt)
                 acc[0] += u_lat * h1
                 phase = math.pi if target == math.pi else 0.0
-                u_lat = u_cmd
+                u_lat, c_lat = u_cmd, c_cmd
                 h2 = dt - h1
                 if h2 > 1e-12 * dt:
-                    _rk4(x, phase, u_lat, h2, P, ext, k1, k2, k3, k4, xt)
+                    _rk4(x, phase, u_lat, c_lat, h2, P, ext, k1, k2, k3, k4, xt)
                     acc[0] += u_lat * h2
                     phase += w * h2
             else:
-                _rk4(x, phase, u_lat, dt, P, ext, k1, k2, k3, k4, xt)
+                _rk4(x, phase, u_lat, c_lat, dt, P, ext, k1, k2, k3, k4, xt)
                 acc[0] += u_lat * dt
                 phase += w * dt
         if phase >= two_pi:
@@ -247,7 +248,7 @@ def step_n(x, phase, u_cmd, u_lat, n, dt, P, ext, acc, k1, k2, k3, k4, xt):  # n
             x[i] /= nq
         if P[HOLDER_ON] != 0.0:
             holder(x, P)
-    return phase, u_lat
+    return phase, u_lat, c_lat
 
 
 def warm_up() -> None:
@@ -258,4 +259,4 @@ def warm_up() -> None:
     for i in range(6):
         P[MINV + 7 * i] = 1.0
     buf = [np.zeros(N_STATE) for _ in range(5)]
-    step_n(x, 0.0, 0.0, 0.0, 1, 1e-3, P, np.zeros(6), np.zeros(1), *buf)
+    step_n(x, 0.0, 0.0, 0.0, 1.0, 1.0, 1, 1e-3, P, np.zeros(6), np.zeros(1), *buf)

@@ -22,10 +22,10 @@ Equation of motion (Eq. 3, Fossen form, CG at the body origin):
   even on the holder (Fig. 12), and a small nose-down pitch torque. The rigid-body terms keep the
   CG at the body origin: the ballast (~2 g) moves the true CG 0.2 mm forward and adds 0.5 % to
   Iyy, Izz, both neglected.
-- tau_fins: pectoral fins, flapping (Eq. 7-8) or finbeat-averaged (Eq. 9), see `sim.fins`. When
-  flapping, the fin driver latches the commanded u at each stroke reversal (sin(omega t) = 0): the
-  integrator splits the RK4 step that contains a reversal there, and `Plant.u_applied` is the
-  latched u the fins execute.
+- tau_fins: pectoral fins, flapping (Eq. 7-8) or finbeat-averaged (Eq. 9), see `sim.fins`, with the
+  collective amplitude factor c (forces x c^2). When flapping, the fin driver latches the commanded u
+  and c at each stroke reversal (sin(omega t) = 0): the integrator splits the RK4 step that contains a
+  reversal there, and `Plant.u_applied` / `collective_applied` are what the fins execute.
 - tau_caudal: passive caudal fin (yaw weathervane) and carapace trimming surface (pitch), part of
   the hydrodynamic damping (switched with it).
 - tau_contact: soft frictionless tank walls, floor and surface acting on a sphere of radius L/2
@@ -52,6 +52,7 @@ from sim.params import BoxfishParams
 FloatArray = npt.NDArray[np.float64]
 
 FIN_MODES = ("flapping", "averaged")
+COLLECTIVE_MAX = 1.6  # the largest collective amplitude factor: beat amplitude alpha c <= 72 deg (sim/depth.py)
 BACKENDS = ("numba", "reference")
 
 
@@ -179,9 +180,10 @@ def _wall_force(pos: FloatArray, vel: FloatArray, c: PlantConstants) -> FloatArr
     return f
 
 
-def fin_wrench(c: PlantConstants, phase: float, u: float) -> FloatArray:
-    """Pectoral fin wrench: Eq. 7-8 instantaneous (flapping) or the finbeat mean of Eq. 9."""
-    k = c.fin_k
+def fin_wrench(c: PlantConstants, phase: float, u: float, collective: float = 1.0) -> FloatArray:
+    """Pectoral fin wrench: Eq. 7-8 instantaneous (flapping) or the finbeat mean of Eq. 9; both amplitudes
+    scaled by the collective factor (sim.fins), so the forces by its square."""
+    k = c.fin_k * collective * collective
     cc = 0.5 if c.averaged else math.cos(phase) ** 2  # U^2 / (r_cp alpha omega (0.5 +- u))^2
     f_l, f_r = k * (0.5 + u) ** 2 * cc, k * (0.5 - u) ** 2 * cc
     ca, sa = math.cos(c.aoa), math.sin(c.aoa)
@@ -207,7 +209,7 @@ def tail_wrench(v: FloatArray, w: FloatArray, c: PlantConstants) -> FloatArray:
 
 
 def reference_derivative(x: FloatArray, phase: float, u: float, c: PlantConstants,
-                         ext: FloatArray) -> FloatArray:
+                         ext: FloatArray, collective: float = 1.0) -> FloatArray:
     """dx/dt of the 13-state model, written to read like Eq. 1-3 (the readable reference)."""
     q = x[3:7]
     v, w = x[7:10], x[10:13]
@@ -235,7 +237,7 @@ def reference_derivative(x: FloatArray, phase: float, u: float, c: PlantConstant
         tau = tau - c.d_lin * nu - c.d_quad * np.abs(nu) * nu  # D_L nu + D_Q |nu| nu (Eq. 3-4)
         tau = tau + tail_wrench(v, w, c)
     if c.fins:
-        tau = tau + fin_wrench(c, phase, u)
+        tau = tau + fin_wrench(c, phase, u, collective)
     pos_dot = rot @ v
     if c.contact:
         tau[:3] += rot.T @ _wall_force(x[:3], pos_dot, c)
@@ -267,50 +269,53 @@ def holder_constrain(x: FloatArray, anchor: tuple[float, float, float]) -> Float
     return x
 
 
-def _reference_rk4(x: FloatArray, phase: float, u: float, h: float, c: PlantConstants,
+FinCommand = tuple[float, float]  # (u, collective): what the fin driver latches at each stroke reversal
+
+
+def _reference_rk4(x: FloatArray, phase: float, fin: FinCommand, h: float, c: PlantConstants,
                    ext: FloatArray) -> FloatArray:
-    """One classical RK4 step of length h (fin phase advancing with time, u held)."""
+    """One classical RK4 step of length h (fin phase advancing with time, the fin command held)."""
     w = c.fin_omega
-    k1 = reference_derivative(x, phase, u, c, ext)
-    k2 = reference_derivative(x + 0.5 * h * k1, phase + 0.5 * w * h, u, c, ext)
-    k3 = reference_derivative(x + 0.5 * h * k2, phase + 0.5 * w * h, u, c, ext)
-    k4 = reference_derivative(x + h * k3, phase + w * h, u, c, ext)
+    u, col = fin
+    k1 = reference_derivative(x, phase, u, c, ext, col)
+    k2 = reference_derivative(x + 0.5 * h * k1, phase + 0.5 * w * h, u, c, ext, col)
+    k3 = reference_derivative(x + 0.5 * h * k2, phase + 0.5 * w * h, u, c, ext, col)
+    k4 = reference_derivative(x + h * k3, phase + w * h, u, c, ext, col)
     return x + h / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
 
 
-def reference_step(x: FloatArray, phase: float, u_cmd: float, u_applied: float, dt: float,
-                   c: PlantConstants, ext: FloatArray) -> tuple[FloatArray, float, float, float]:
-    """One time step dt; returns (state, phase, u_applied, integral of the applied u over the step).
-    Quaternion renormalised.
+def reference_step(x: FloatArray, phase: float, cmd: FinCommand, applied: FinCommand, dt: float,
+                   c: PlantConstants, ext: FloatArray) -> tuple[FloatArray, float, FinCommand, float]:
+    """One time step dt; returns (state, phase, the applied (u, collective), integral of the applied u over
+    the step). Quaternion renormalised.
 
-    Flapping: the fins take the command u_cmd at a stroke reversal (phase 0 or pi, where Eq. 8 has
-    beta = 0) in (t, t + dt], so a step containing one is split there into two RK4 sub-steps.
-    Averaged: no latch.
+    Flapping: the fins take the command at a stroke reversal (phase 0 or pi, where Eq. 8 has beta = 0)
+    in (t, t + dt], so a step containing one is split there into two RK4 sub-steps. Averaged: no latch.
     """
     w = c.fin_omega
     two_pi = 2.0 * math.pi
     if c.averaged or w <= 0.0:
-        u_applied = u_cmd
-        x = _reference_rk4(x, phase, u_applied, dt, c, ext)
-        u_int = u_applied * dt
+        applied = cmd
+        x = _reference_rk4(x, phase, applied, dt, c, ext)
+        u_int = applied[0] * dt
         phase += w * dt
     else:
         target = math.pi if phase < math.pi else two_pi
         h1 = (target - phase) / w
         if h1 <= dt * (1.0 + 1e-9):  # the reversal falls in this step (rounding: at its end)
             h1 = min(h1, dt)
-            x = _reference_rk4(x, phase, u_applied, h1, c, ext)
-            u_int = u_applied * h1
+            x = _reference_rk4(x, phase, applied, h1, c, ext)
+            u_int = applied[0] * h1
             phase = math.pi if target == math.pi else 0.0
-            u_applied = u_cmd
+            applied = cmd
             h2 = dt - h1
             if h2 > 1e-12 * dt:
-                x = _reference_rk4(x, phase, u_applied, h2, c, ext)
-                u_int += u_applied * h2
+                x = _reference_rk4(x, phase, applied, h2, c, ext)
+                u_int += applied[0] * h2
                 phase += w * h2
         else:
-            x = _reference_rk4(x, phase, u_applied, dt, c, ext)
-            u_int = u_applied * dt
+            x = _reference_rk4(x, phase, applied, dt, c, ext)
+            u_int = applied[0] * dt
             phase += w * dt
     if phase >= two_pi:
         phase -= two_pi
@@ -318,7 +323,7 @@ def reference_step(x: FloatArray, phase: float, u_cmd: float, u_applied: float, 
     x[3:7] /= np.linalg.norm(x[3:7])
     if c.holder is not None:
         x = holder_constrain(x, c.holder)
-    return x, phase, u_applied, u_int
+    return x, phase, applied, u_int
 
 
 class Plant:
@@ -352,6 +357,8 @@ class Plant:
         self.t = 0.0
         self.u = 0.0  # last command
         self.u_applied = 0.0  # what the fins execute: u latched at the last stroke reversal (Eq. 8)
+        self.collective = 1.0  # last collective amplitude command (1: Eq. 8)
+        self.collective_applied = 1.0  # latched with u
         self._phase = 0.0
         self._at_start = True  # phase 0 at t = 0 is a reversal: the first command is latched at once
         self._u_int = np.zeros(1)  # integral of u_applied over time since creation
@@ -411,25 +418,29 @@ class Plant:
             self._x[10:13] = np.asarray(omega_body, dtype=float)
 
     # --- integration --------------------------------------------------------------------------------
-    def step(self, u: float, n: int = 1) -> None:
-        """n steps of dt with the command u (clipped to [-0.5, 0.5]) held; the fins latch it at their
-        next stroke reversal when flapping, at once when averaged."""
+    def step(self, u: float, n: int = 1, collective: float = 1.0) -> None:
+        """n steps of dt with the command u (clipped to [-0.5, 0.5]) and the collective amplitude factor
+        (clipped to [0, COLLECTIVE_MAX]) held; the fins latch both at their next stroke reversal when
+        flapping, at once when averaged."""
         u = min(0.5, max(-0.5, float(u)))
-        self.u = u
+        col = min(COLLECTIVE_MAX, max(0.0, float(collective)))
+        self.u, self.collective = u, col
         if self._at_start or self.fin_mode == "averaged":
-            self.u_applied = u
+            self.u_applied, self.collective_applied = u, col
             self._at_start = self.fin_mode != "averaged" and int(n) == 0
         ext = np.asarray(self.external_wrench, dtype=float)
         if self.backend == "numba":
             b = self._buf
-            self._phase, self.u_applied = fc.step_n(self._x, self._phase, u, self.u_applied, int(n),
-                                                    self.dt, self._P, ext, self._u_int,
-                                                    b[0], b[1], b[2], b[3], b[4])
+            self._phase, self.u_applied, self.collective_applied = fc.step_n(
+                self._x, self._phase, u, self.u_applied, col, self.collective_applied, int(n), self.dt, self._P,
+                ext, self._u_int, b[0], b[1], b[2], b[3], b[4])
         else:
+            applied = (self.u_applied, self.collective_applied)
             for _ in range(int(n)):
-                self._x, self._phase, self.u_applied, du = reference_step(
-                    self._x, self._phase, u, self.u_applied, self.dt, self.constants, ext)
+                self._x, self._phase, applied, du = reference_step(
+                    self._x, self._phase, (u, col), applied, self.dt, self.constants, ext)
                 self._u_int[0] += du
+            self.u_applied, self.collective_applied = applied
         self.t += n * self.dt
 
     # --- readouts -----------------------------------------------------------------------------------
@@ -474,7 +485,8 @@ class Plant:
     @property
     def fin_angles(self) -> tuple[float, float]:
         """(beta_l, beta_r) in rad at the current time (Eq. 8) for the u the fins execute."""
-        return fin_model.fin_angles(self._phase, self.u_applied, self.params.fins.amplitude)
+        return fin_model.fin_angles(self._phase, self.u_applied, self.params.fins.amplitude,
+                                    self.collective_applied)
 
     @property
     def in_contact(self) -> bool:
@@ -489,9 +501,10 @@ class Plant:
         ext = np.asarray(self.external_wrench, dtype=float)
         if self.backend == "numba":
             out = np.empty(fc.N_STATE)
-            fc.derivative(self._x, self._phase, self.u_applied, self._P, ext, out)
+            fc.derivative(self._x, self._phase, self.u_applied, self.collective_applied, self._P, ext, out)
             return out
-        return reference_derivative(self._x, self._phase, self.u_applied, self.constants, ext)
+        return reference_derivative(self._x, self._phase, self.u_applied, self.constants, ext,
+                                    self.collective_applied)
 
     @property
     def specific_force_body(self) -> FloatArray:

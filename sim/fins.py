@@ -19,6 +19,11 @@ k_f u (Eq. 9 holds per half-beat); the plant sees the command through a half-bea
 "half a finbeat" input delay a controller design can allow for. The averaged mode replaces every fin
 force and torque by its finbeat mean and applies u at once (no latch).
 
+Collective amplitude (beyond Eq. 8, for depth keeping; sim/depth.py): both beat amplitudes are scaled
+by c >= 0, beta_l,r = alpha c (0.5 +- u) sin(omega t); c = 1 is Eq. 8. U and hence every fin force scale
+by c^2, so c changes lift, thrust and roll authority together (k_f c^2 for Eq. 9). The driver latches c
+with u at each stroke reversal.
+
 Wrenches are body-frame 6-vectors (f_x, f_y, f_z, tau_x, tau_y, tau_z) about the centre of mass.
 """
 
@@ -34,16 +39,18 @@ from sim.params import RHO_WATER, FinParams
 FloatArray = npt.NDArray[np.float64]
 
 
-def fin_angles(phase: float, u: float, amplitude: float) -> tuple[float, float]:
-    """(beta_l, beta_r) in rad, Eq. 8, with phase = omega t and u in [-0.5, 0.5] (the latched u)."""
-    s = math.sin(phase)
-    return amplitude * (0.5 + u) * s, amplitude * (0.5 - u) * s
+def fin_angles(phase: float, u: float, amplitude: float, collective: float = 1.0) -> tuple[float, float]:
+    """(beta_l, beta_r) in rad, Eq. 8, with phase = omega t and u in [-0.5, 0.5] (the latched u), both
+    amplitudes scaled by the latched collective factor."""
+    s = math.sin(phase) * amplitude * collective
+    return (0.5 + u) * s, (0.5 - u) * s
 
 
-def fin_rates(phase: float, u: float, amplitude: float, omega: float) -> tuple[float, float]:
-    """(dbeta_l/dt, dbeta_r/dt) in rad/s for u held constant (as it is over each half-beat)."""
-    c = omega * math.cos(phase)
-    return amplitude * (0.5 + u) * c, amplitude * (0.5 - u) * c
+def fin_rates(phase: float, u: float, amplitude: float, omega: float, collective: float = 1.0
+              ) -> tuple[float, float]:
+    """(dbeta_l/dt, dbeta_r/dt) in rad/s for u and the collective held (as they are over each half-beat)."""
+    c = omega * math.cos(phase) * amplitude * collective
+    return (0.5 + u) * c, (0.5 - u) * c
 
 
 def fin_omega(fins: FinParams) -> float:
@@ -75,20 +82,21 @@ def _wrench_from_fin_forces(f_l: float, f_r: float, fins: FinParams) -> FloatArr
     ])
 
 
-def flapping_wrench(phase: float, u: float, fins: FinParams, rho: float = RHO_WATER) -> FloatArray:
+def flapping_wrench(phase: float, u: float, fins: FinParams, rho: float = RHO_WATER, collective: float = 1.0
+                    ) -> FloatArray:
     """Instantaneous quasi-steady wrench of both fins at beat phase omega t (Eq. 7-8)."""
-    db_l, db_r = fin_rates(phase, u, fins.amplitude, fin_omega(fins))
+    db_l, db_r = fin_rates(phase, u, fins.amplitude, fin_omega(fins), collective)
     u_l, u_r = fins.r_cp * db_l, fins.r_cp * db_r  # centre-of-pressure speeds U_l, U_r
     q = 0.5 * rho * fins.area * fins.c_lift
     return _wrench_from_fin_forces(q * u_l * u_l, q * u_r * u_r, fins)
 
 
-def averaged_wrench(u: float, fins: FinParams, rho: float = RHO_WATER) -> FloatArray:
-    """Finbeat-averaged wrench (Eq. 9): mean of cos^2 is 1/2, so each fin gives K (0.5 +- u)^2 / 2.
+def averaged_wrench(u: float, fins: FinParams, rho: float = RHO_WATER, collective: float = 1.0) -> FloatArray:
+    """Finbeat-averaged wrench (Eq. 9): mean of cos^2 is 1/2, so each fin gives K c^2 (0.5 +- u)^2 / 2.
 
-    Its roll torque is exactly k_f u; thrust and lift are K (0.25 + u^2) (cos aoa, sin aoa).
+    Its roll torque is exactly k_f c^2 u; thrust and lift are K c^2 (0.25 + u^2) (cos aoa, sin aoa).
     """
-    k = fin_force_constant(fins, rho)
+    k = fin_force_constant(fins, rho) * collective * collective
     return _wrench_from_fin_forces(0.5 * k * (0.5 + u) ** 2, 0.5 * k * (0.5 - u) ** 2, fins)
 
 

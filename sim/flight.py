@@ -8,6 +8,9 @@ shore), so the ground placement cannot fly differently from the simulator.
 
 - Estimator: "cf" (the paper's complementary filter, made robust: sim.estimator.ComplementaryFilter; the
   default) or "vqf" (Laidig & Seel's VQF, beside it). CF_KP / CF_KI tune the complementary filter only.
+- Depth (beyond the paper, sim/depth.py): the collective fin amplitude from the banked-turn trim
+  (TRIM_BANK) and the depth hold on the pressure sensor (DEPTH_HOLD); the roll command is divided by
+  the collective squared so that the roll loop keeps its designed gain.
 - Start-up (Fig. 2 and 14): for the first `calibration_s` seconds of samples (and while the estimator
   still calibrates) u = 0: the fish is held still, whichever estimator runs.
 - Failsafe (link loss, decided by whoever watches the ground stations): hold roll 0 for `failsafe_hold_s`,
@@ -26,6 +29,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from sim.control import DEFAULT_KD, DEFAULT_KP, ControlGains, Controller, Setpoint
+from sim.depth import DepthKeeper
 from sim.estimator import ESTIMATORS, ComplementaryFilter, make_estimator
 from sim.params import PAPER_A, PAPER_K, FinParams
 
@@ -64,6 +68,11 @@ def param_specs(fins: FinParams | None = None) -> tuple[ParamSpec, ...]:
         ParamSpec("LOOP_RATE", "rad/s", -1.0, 1.0, 0.3, "yaw-reference ramp rate of the loops mode (Fig. 15)"),
         ParamSpec("SYSID_SIGMA", "-", 0.0, 0.5, 0.3, "white-noise excitation level of the sysid mode (Fig. 3)"),
         ParamSpec("FAILSAFE_S", "s", 0.2, 30.0, 1.0, "ground-station loss timeout before failsafe"),
+        ParamSpec("TRIM_BANK", "-", 0.0, 1.0, 1.0, "banked-turn trim: fins beat harder in yaw modes (0 off)"),
+        ParamSpec("DEPTH_HOLD", "-", 0.0, 1.0, 1.0, "depth hold on the pressure sensor in yaw modes (0 off)"),
+        ParamSpec("DEPTH_KP", "1/m", 0.0, 100.0, 6.0, "depth hold: lift per m of depth error"),
+        ParamSpec("DEPTH_KD", "s/m", 0.0, 200.0, 15.0, "depth hold: lift per m/s of sink rate"),
+        ParamSpec("DEPTH_KI", "1/(m s)", 0.0, 20.0, 0.4, "depth hold: integral gain (anti-windup)"),
     )
 
 
@@ -102,8 +111,13 @@ class FlightComputer:
             "LOOP_RATE": lambda v: setattr(self.gains, "loop_rate", v),
             "SYSID_SIGMA": lambda v: setattr(self.gains, "sysid_sigma", v),
             "FAILSAFE_S": lambda v: None,  # read by the ground-station watch
+            "TRIM_BANK": lambda v: setattr(self.depth, "trim_bank", v >= 0.5),
+            "DEPTH_HOLD": lambda v: setattr(self.depth, "hold", v >= 0.5),
+            "DEPTH_KP": lambda v: setattr(self.depth, "kp", v),
+            "DEPTH_KD": lambda v: setattr(self.depth, "kd", v),
+            "DEPTH_KI": lambda v: setattr(self.depth, "ki", v),
             "FIN_FREQ": lambda v: self._fins_changed("FIN_FREQ", v),
-            "FIN_AOA": lambda v: self._fins_changed("FIN_AOA", v),
+            "FIN_AOA": self._set_aoa,
         }
         self.reset()
 
@@ -121,8 +135,13 @@ class FlightComputer:
                                   yaw_kp=v["YAW_KP"], roll_sat=v["ROLL_SAT"], loop_rate=v["LOOP_RATE"],
                                   sysid_sigma=v["SYSID_SIGMA"], plant_k=PAPER_K, plant_a=PAPER_A)
         self.controller = Controller(self.gains, dt=1.0 / self.control_hz, seed=self._seed)
+        self.depth = DepthKeeper(1.0 / self.control_hz)
+        self.depth.trim_bank, self.depth.hold = v["TRIM_BANK"] >= 0.5, v["DEPTH_HOLD"] >= 0.5
+        self.depth.kp, self.depth.kd, self.depth.ki = v["DEPTH_KP"], v["DEPTH_KD"], v["DEPTH_KI"]
+        self._depth_aoa(v["FIN_AOA"])
         self.setpoint = Setpoint()
         self.u = 0.0
+        self.collective = 1.0
         self.failsafe = False
         self.failsafe_reason = ""
         self._failsafe_until = 0.0
@@ -151,11 +170,18 @@ class FlightComputer:
             self.setpoint = Setpoint(mode="idle")
             self.controller.set_setpoint(self.setpoint, t)
         if self.calibrating:
-            self.u = 0.0  # Fig. 2/14: the fish is kept still while the sensors calibrate
+            self.u, self.collective = 0.0, 1.0  # Fig. 2/14: the fish is kept still while the sensors calibrate
             return
         roll, pitch, yaw = self.estimator.euler
         p, _q, r = self.estimator.rate
-        self.u = self.controller.update(t, roll, pitch, yaw, p, r)
+        c = self.depth.update(self.setpoint.mode, roll, pitch)
+        u = self.controller.update(t, roll, pitch, yaw, p, r)
+        self.collective = c
+        self.u = max(-0.5, min(0.5, u / (c * c)))  # roll authority k_f c^2: keep the designed loop gain
+
+    def depth_sample(self, depth_m: float) -> None:
+        """A reading of the depth sensor (at its own rate, between IMU samples)."""
+        self.depth.measure(depth_m)
 
     @property
     def calibrating(self) -> bool:
@@ -213,6 +239,13 @@ class FlightComputer:
         self._appliers[name](value)
         self._values[name] = value
         return value
+
+    def _set_aoa(self, aoa: float) -> None:
+        self._fins_changed("FIN_AOA", aoa)
+        self._depth_aoa(aoa)
+
+    def _depth_aoa(self, aoa: float) -> None:
+        self.depth.thrust_per_lift = math.cos(aoa) / max(math.sin(aoa), 1e-3)
 
     def _set_filter_gain(self, name: str, value: float) -> None:
         if self.estimator_name == "cf":  # VQF keeps its own time constants

@@ -108,6 +108,22 @@ class ImuParams:
 
 
 @dataclass(frozen=True)
+class PressureParams:
+    """A depth (pressure) sensor, beyond the paper's IMU-only robot: a TE MS5837-02BA (the 2-bar sensor of
+    Blue Robotics' Bar02), the usual choice for a small robot in a lab tank. Datasheet figures at the
+    finest oversampling (OSR 8192): resolution 0.016 mbar RMS (1.6 Pa, 0.16 mm of water), output in
+    0.01 mbar steps (1 Pa, 0.1 mm), conversion 16.4 ms for pressure plus 16.4 ms for temperature, so
+    ~25 Hz; absolute accuracy +-1.5 mbar at 25 C (an offset of up to ~15 mm of depth, constant over a
+    run: depth *hold* does not care). The sensor sits at the CG (its lever arm is neglected)."""
+
+    rate_hz: float = 25.0  # samples per second (both conversions at OSR 8192)
+    resolution_pa: float = 1.0  # output step (0.01 mbar)
+    noise_pa: float = 1.6  # RMS noise at OSR 8192 (0.016 mbar)
+    offset_sigma_pa: float = 50.0  # spread of the constant offset (0.5 mbar; the datasheet's +-1.5 mbar is a bound)
+    atmosphere_pa: float = 101325.0  # surface pressure the firmware subtracts (it cannot know the day's)
+
+
+@dataclass(frozen=True)
 class TankParams:
     """The lab tank (Fig. 15): 2 m x 1 m footprint (issue: configurable)."""
 
@@ -186,6 +202,7 @@ class BoxfishParams:
     fins: FinParams = field(default_factory=FinParams)
     tank: TankParams = field(default_factory=TankParams)
     imu: ImuParams = field(default_factory=ImuParams)
+    pressure: PressureParams = field(default_factory=PressureParams)
 
     @property
     def volume(self) -> float:

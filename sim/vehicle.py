@@ -14,6 +14,7 @@ import math
 from dataclasses import dataclass, replace
 
 from sim.control import Setpoint
+from sim.depth import PressureSensor
 from sim.dynamics import Plant
 from sim.flight import FlightComputer, ParamSpec
 from sim.frames import quat_to_euler
@@ -77,6 +78,8 @@ class VehicleSnapshot:
     calibrating: bool
     in_contact: bool
     saturated: bool
+    collective: float  # the collective fin amplitude factor the fins execute (sim/depth.py; 1 = Eq. 8)
+    depth: float  # m, the depth sensor's last reading (NaN before the first)
     est_quat: tuple[float, float, float, float]
     true_quat: tuple[float, float, float, float]
 
@@ -107,10 +110,17 @@ class Vehicle:
                             position=start, attitude_wxyz=c.start_attitude, seed=c.seed,
                             holder=start if c.tethered else None)
         self._imu = Imu(self._params.imu, seed=c.seed)
+        self._pressure = PressureSensor(self._params.pressure, seed=c.seed, rho=self._params.rho, g=self._params.g)
+        ticks = c.imu_hz / self._params.pressure.rate_hz
+        self._ticks_per_depth = max(1, int(round(ticks)))
+        self._ticks = 0
+        self.depth_reading = math.nan  # the depth sensor's last reading (m)
         self.flight.reset()
+        self.flight.depth.set_sensor_rate(c.imu_hz / self._ticks_per_depth)
         self._imu_log: list[tuple[float, tuple[float, float, float], tuple[float, float, float]]] = []
         self._kick_until = -1.0
         self._external_u: float | None = None
+        self._external_collective = 1.0
 
     def reset(self) -> None:
         """Back to the start position at rest, re-running the start-up calibration; keeps parameters
@@ -132,7 +142,8 @@ class Vehicle:
 
     def _tick(self) -> None:
         plant = self._plant
-        plant.step(self._fin_command(), self._steps_per_imu)
+        u, collective = self._fin_command()
+        plant.step(u, self._steps_per_imu, collective)
         if self._kick_until >= 0.0 and plant.t >= self._kick_until:
             plant.external_wrench[:] = 0.0
             self._kick_until = -1.0
@@ -140,20 +151,26 @@ class Vehicle:
         self._imu_log.append((plant.t, gyr, acc))
         if len(self._imu_log) > 4096:  # nobody drains (batch runs): keep memory bounded
             del self._imu_log[:2048]
+        self._ticks += 1
+        if self._ticks % self._ticks_per_depth == 0:  # the pressure sensor, at its own rate
+            self.depth_reading = self._pressure.sample(float(plant.position[2]))
+            self.flight.depth_sample(self.depth_reading)
         self.flight.imu_sample(plant.t, gyr, acc)
 
-    def _fin_command(self) -> float:
-        """The onboard controller's u, unless ground-side control commands the fins (not in failsafe)."""
+    def _fin_command(self) -> tuple[float, float]:
+        """(u, collective): the onboard flight computer's, unless ground-side control commands the fins (not
+        in failsafe)."""
         if self._external_u is not None and not self.flight.failsafe:
-            return self._external_u
-        return self.flight.u
+            return self._external_u, self._external_collective
+        return self.flight.u, self.flight.collective
 
-    def set_external_u(self, u: float | None) -> None:
+    def set_external_u(self, u: float | None, collective: float = 1.0) -> None:
         """Fin command from outside (ground-side control, the paper's tethered set-up): while set and
-        not in failsafe it replaces the onboard controller's u; None hands control back."""
-        if u is not None and not math.isfinite(u):
-            raise ValueError("external u must be finite")
+        not in failsafe it replaces the onboard controller's u (and collective); None hands control back."""
+        if u is not None and not (math.isfinite(u) and math.isfinite(collective)):
+            raise ValueError("external u and collective must be finite")
         self._external_u = None if u is None else max(-0.5, min(0.5, float(u)))
+        self._external_collective = max(0.0, min(1.6, float(collective)))
 
     # -- commands ---------------------------------------------------------------------------------
     @property
@@ -254,8 +271,9 @@ class Vehicle:
         pos = plant.position
         beta_l, beta_r = plant.fin_angles
         amp = self._params.fins.amplitude
-        u = self._fin_command()
+        u = self._fin_command()[0]
         u_fins = float(getattr(plant, "u_applied", u))
+        col = float(plant.collective_applied)
         calibrating = self.flight.calibrating
         return VehicleSnapshot(
             t=plant.t, mode=self.flight.setpoint.mode,
@@ -269,10 +287,11 @@ class Vehicle:
             u=u, u_applied=u_fins,
             u_exc=0.0 if calibrating else float(getattr(ctl, "u_exc", 0.0)),
             beta_l=float(beta_l), beta_r=float(beta_r),
-            amp_l=amp * (0.5 + u_fins), amp_r=amp * (0.5 - u_fins),
+            amp_l=amp * col * (0.5 + u_fins), amp_r=amp * col * (0.5 - u_fins),
             gyro_bias=tuple(float(b) for b in est.gyro_bias),  # type: ignore[arg-type]
             failsafe=self.flight.failsafe, calibrating=calibrating,
             in_contact=bool(plant.in_contact), saturated=bool(getattr(ctl, "saturated", False)),
+            collective=col, depth=float(self.depth_reading),
             est_quat=tuple(float(x) for x in est.quaternion),  # type: ignore[arg-type]
             true_quat=q_true,  # type: ignore[arg-type]
         )

@@ -109,6 +109,7 @@ class Bridge:
         self._sim: Any = None
         self._sim_t = -math.inf
         self._firmware = ""
+        self._depth: float | None = None  # the vehicle's depth sensor (NAMED_VALUE_FLOAT BF_DEPTH)
         self._imu: list[tuple[float, tuple[float, float, float], tuple[float, float, float]]] = []
         self._imu_dt = 0.02
         self._param_list_due = -math.inf
@@ -247,6 +248,14 @@ class Bridge:
         if m.name == v.FLAGS_NAME:
             self._flags = v.unpack_flags(m.value)
 
+    def _h_named_float(self, m: Any, now: float) -> None:
+        if m.name == v.DEPTH_NAME:
+            value = float(m.value)
+            self._depth = value if math.isfinite(value) else None
+            if self._depth is not None and self.flight is not None:
+                with self._lock:
+                    self.flight.depth_sample(self._depth)
+
     def _h_position(self, m: Any, now: float) -> None:
         self._pos = m
 
@@ -270,13 +279,13 @@ class Bridge:
             return
         with self._lock:
             stepped = fc.imu_sample(*sample)
-            u = fc.u
+            u, collective = fc.u, fc.collective
             est = fc.estimator
             state = (*est.euler, *est.rate)
             bias = tuple(float(b) for b in est.gyro_bias)
         if stepped:
             self.link.send(self.mav.set_actuator_control_target_encode(
-                m.time_usec, 0, self.target_system, self.target_component, [u] + [0.0] * 7))
+                m.time_usec, 0, self.target_system, self.target_component, [u, collective] + [0.0] * 6))
             self._publish_state(t, state)
             self._publish_imu(bias)
 
@@ -307,6 +316,7 @@ class Bridge:
         act = self._act
         u, u_exc = act[v.ACT_U], act[v.ACT_U_EXC]
         u_applied = act[v.ACT_U_APPLIED] if self._act_active >> v.ACT_U_APPLIED & 1 else None
+        collective = act[v.ACT_COLLECTIVE] if self._act_active >> v.ACT_COLLECTIVE & 1 else None
         fc = self.flight
         if fc is not None and not failsafe:  # the software on the ground decides mode, references and u
             with self._lock:
@@ -340,7 +350,7 @@ class Bridge:
             flags=int(flags), roll=roll, pitch=pitch, yaw=yaw, p=p, q=q, r=r, roll_ref=roll_ref, yaw_ref=yaw_ref,
             u=u, u_exc=u_exc, beta_l=act[v.ACT_BETA_L], beta_r=act[v.ACT_BETA_R], amp_l=act[v.ACT_AMP_L],
             amp_r=act[v.ACT_AMP_R], speed=speed, rejected=rejected, commands=commands, last_cmd_from=last_from,
-            u_applied=u_applied, **kw)
+            u_applied=u_applied, collective=collective, depth=self._depth, **kw)
         try:
             self._state_pub.put(msg)
         except ProtocolError as e:  # e.g. a NaN from the vehicle: never published
@@ -453,6 +463,7 @@ _HANDLERS = {
     "ATTITUDE_TARGET": Bridge._h_target,
     "ACTUATOR_OUTPUT_STATUS": Bridge._h_actuators,
     "NAMED_VALUE_INT": Bridge._h_named_int,
+    "NAMED_VALUE_FLOAT": Bridge._h_named_float,
     "LOCAL_POSITION_NED": Bridge._h_position,
     "SIM_STATE": Bridge._h_sim_state,
     "HIGHRES_IMU": Bridge._h_imu,

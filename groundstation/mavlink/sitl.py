@@ -102,6 +102,7 @@ class Sitl:
             d.MAVLINK_MSG_ID_ATTITUDE_TARGET: _Stream(att),
             d.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS: _Stream(att),
             d.MAVLINK_MSG_ID_NAMED_VALUE_INT: _Stream(att),
+            d.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT: _Stream(1.0 / self.veh.params.pressure.rate_hz),
             d.MAVLINK_MSG_ID_LOCAL_POSITION_NED: _Stream(0.1),
             d.MAVLINK_MSG_ID_HIGHRES_IMU: _Stream(self.dt if self.ground else att),
         }
@@ -118,6 +119,7 @@ class Sitl:
             d.MAVLINK_MSG_ID_ATTITUDE_TARGET: self._attitude_target,
             d.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS: self._actuators,
             d.MAVLINK_MSG_ID_NAMED_VALUE_INT: self._flags,
+            d.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT: self._depth,
             d.MAVLINK_MSG_ID_LOCAL_POSITION_NED: self._local_position,
             d.MAVLINK_MSG_ID_SIM_STATE: self._sim_state,
             d.MAVLINK_MSG_ID_AUTOPILOT_VERSION: self._autopilot_version,
@@ -268,6 +270,7 @@ class Sitl:
         act[v.ACT_BETA_L], act[v.ACT_BETA_R] = s.beta_l, s.beta_r
         act[v.ACT_AMP_L], act[v.ACT_AMP_R] = s.amp_l, s.amp_r
         act[v.ACT_U_APPLIED] = s.u_applied
+        act[v.ACT_COLLECTIVE] = s.collective
         return self.mav.actuator_output_status_encode(int(s.t * 1e6), (1 << v.ACT_COUNT) - 1, act)
 
     def _flags(self) -> d.MAVLink_message:
@@ -280,6 +283,11 @@ class Sitl:
         w, x, y, z = s.true_quat  # forward body axis in the tank frame
         fx, fy, fz = 1 - 2 * (y * y + z * z), 2 * (x * y + w * z), 2 * (x * z - w * y)
         return self.mav.local_position_ned_encode(self._ms(), s.x, s.y, s.z, s.speed * fx, s.speed * fy, s.speed * fz)
+
+    def _depth(self) -> d.MAVLink_message:
+        depth = self._snap.depth
+        return self.mav.named_value_float_encode(self._ms(), v.DEPTH_NAME.encode(),
+                                                 depth if math.isfinite(depth) else float("nan"))
 
     def _sim_state(self) -> d.MAVLink_message:
         s = self._snap
@@ -494,14 +502,14 @@ class Sitl:
         m = r.msg
         if not self.ground or not self._for_me(m) or m.group_mlx != 0:
             return
-        u = float(m.controls[0])
-        if not math.isfinite(u):
+        u, collective = float(m.controls[0]), float(m.controls[1]) or 1.0  # 0: a sender without a collective
+        if not (math.isfinite(u) and math.isfinite(collective)):
             self.counts["ignored"] += 1
             return
         self.counts["fin_commands"] += 1
         self._last_fin = r.t
         self._ground_u_active = True
-        self.veh.set_external_u(u)
+        self.veh.set_external_u(u, collective)
 
     def _on_ftp(self, r: Received) -> None:
         """No MAVFTP server: NAK every request at once, so clients fall back to the parameter protocol."""

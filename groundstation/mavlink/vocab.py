@@ -9,7 +9,9 @@ Vehicle -> ground (default rates; each can be changed with MAV_CMD_SET_MESSAGE_I
 - ATTITUDE, ATTITUDE_QUATERNION 50 Hz: the *estimated* attitude (world frame = tank frame, z down,
   which is MAVLink's NED with "north" along the tank); time_boot_ms = vehicle time.
 - ATTITUDE_TARGET 50 Hz: q = the effective (roll_ref, 0, yaw_ref) reference, rates ignored.
-- ACTUATOR_OUTPUT_STATUS 50 Hz: actuator[ACT_*] = u, u_exc, beta_l, beta_r, amp_l, amp_r (rad), u_applied.
+- ACTUATOR_OUTPUT_STATUS 50 Hz: actuator[ACT_*] = u, u_exc, beta_l, beta_r, amp_l, amp_r (rad), u_applied,
+  collective (the factor on both beat amplitudes).
+- NAMED_VALUE_FLOAT "BF_DEPTH" 25 Hz: the depth sensor's reading (m, positive down), when the vehicle has one.
 - NAMED_VALUE_INT "BF_FLAGS" 50 Hz: FLAG_* bits | MODE_IDS[mode] << 8 (the mode at 50 Hz).
 - SIM_STATE 50 Hz, simulator only: the true attitude and body rates (the holder's angle sensors of
   Fig. 6 play this role on the tethered robot).
@@ -28,7 +30,8 @@ Ground -> vehicle:
   (hold roll 0, then idle), sent by the bridge when no ground station is left.
 - COMMAND_LONG CMD_SIM (MAV_CMD_USER_2): a simulator command of the bus (cmd/sim): param1 the action
   (SIM_ACTION_IDS), param2 its value, param3 the preset (PRESET_IDS); a real vehicle answers UNSUPPORTED.
-- SET_ACTUATOR_CONTROL_TARGET (--control ground): controls[0] = u, the fin command, at 50 Hz.
+- SET_ACTUATOR_CONTROL_TARGET (--control ground): controls[0] = u, the fin command, controls[1] = the
+  collective amplitude factor (0: none given, taken as 1), at 50 Hz.
 - Parameters: PARAM_REQUEST_LIST / PARAM_REQUEST_READ / PARAM_SET, REAL32 values; the vehicle echoes
   a PARAM_VALUE after every set (to every ground station), with the old value when it refused the new
   one; unknown names get no answer.
@@ -59,8 +62,9 @@ FLAGS_NAME = "BF_FLAGS"
 
 # ACTUATOR_OUTPUT_STATUS.actuator slots; `active` has a bit per slot the vehicle fills (u_applied: the u
 # the fins execute, latched at stroke reversals; a vehicle that does not report it leaves its bit clear).
-ACT_U, ACT_U_EXC, ACT_BETA_L, ACT_BETA_R, ACT_AMP_L, ACT_AMP_R, ACT_U_APPLIED = range(7)
-ACT_COUNT = 7
+ACT_U, ACT_U_EXC, ACT_BETA_L, ACT_BETA_R, ACT_AMP_L, ACT_AMP_R, ACT_U_APPLIED, ACT_COLLECTIVE = range(8)
+ACT_COUNT = 8
+DEPTH_NAME = "BF_DEPTH"  # NAMED_VALUE_FLOAT: the depth sensor's reading (m, positive down)
 
 CMD_SET_SHAPE = d.MAV_CMD_USER_1
 CMD_FAILSAFE = d.MAV_CMD_DO_FLIGHTTERMINATION

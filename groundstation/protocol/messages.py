@@ -50,7 +50,8 @@ class State(msgspec.Struct, array_like=True, forbid_unknown_fields=True, kw_only
     are simulation truth (None from a real vehicle). ``beta_*`` are the fin angles (Eq. 8), ``amp_*``
     the differential amplitudes, ``u`` the roll command in [-0.5, 0.5], ``u_exc`` its identification
     excitation part (Fig. 3) and ``u_applied`` the u the fins execute (they take up a new u at each
-    stroke reversal, Eq. 8), None where the vehicle does not report it.
+    stroke reversal, Eq. 8), ``collective`` the factor on both beat amplitudes (depth keeping, sim/depth.py)
+    and ``depth`` the depth sensor's reading; None where the vehicle does not report them.
     """
 
     v: int = SCHEMA_VERSION
@@ -89,6 +90,8 @@ class State(msgspec.Struct, array_like=True, forbid_unknown_fields=True, kw_only
     y: float | None = None
     z: float | None = None
     u_applied: float | None = None  # the u the fins execute (latched at stroke reversals), |u| <= 0.5
+    collective: float | None = None  # the collective fin amplitude factor the fins execute (1: Eq. 8)
+    depth: float | None = None  # m, positive down: the vehicle's depth sensor (None: it has none)
 
 
 class Imu(msgspec.Struct, array_like=True, forbid_unknown_fields=True, kw_only=True):

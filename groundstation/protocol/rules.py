@@ -22,7 +22,7 @@ MAX_TANK_M = 100.0
 _RANGES: dict[type, dict[str, tuple[float, float]]] = {
     msgs.State: {"seq": (0, INT64_MAX), "stamp_ns": (0, INT64_MAX), "flags": (0, 2**16 - 1),
             "rejected": (0, INT64_MAX), "commands": (0, INT64_MAX), "u": (-1.0, 1.0),
-            "u_exc": (-1.0, 1.0), "u_applied": (-1.0, 1.0)},
+            "u_exc": (-1.0, 1.0), "u_applied": (-1.0, 1.0), "collective": (0.0, 2.0), "depth": (-10.0, 1.1e4)},
     msgs.Imu: {"seq": (0, INT64_MAX), "dt": (1e-5, 1.0)},
     msgs.Setpoint: {"seq": (0, INT64_MAX), "roll_ref": (-math.pi / 2, math.pi / 2),
                "yaw_ref": (-2 * math.pi, 2 * math.pi), "sine_amp": (0.0, math.pi / 2),

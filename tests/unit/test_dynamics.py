@@ -37,9 +37,10 @@ def test_compiled_derivative_matches_reference_at_random_states(mode):
             pos = (0.03, 0.97, 0.98) if i % 4 == 0 else (1.0, 0.5, 0.3)
             x = _random_state(rng, pos)
             phase, u = rng.uniform(0, 2 * math.pi), rng.uniform(-0.5, 0.5)
+            col = rng.uniform(0.5, 1.6)  # the collective amplitude factor of sim.fins
             ext = rng.normal(0, 1e-3, 6)
-            ref = reference_derivative(x, phase, u, c, ext)
-            fc.derivative(x, phase, u, P, ext, out)
+            ref = reference_derivative(x, phase, u, c, ext, col)
+            fc.derivative(x, phase, u, col, P, ext, out)
             np.testing.assert_allclose(out, ref, rtol=1e-11, atol=1e-13)
 
 
@@ -52,15 +53,17 @@ def test_compiled_and_reference_trajectories_agree(mode):
         pl.set_state(velocity_body=(0.08, 0.01, -0.01), omega_body=(0.5, -0.2, 0.3))
     for k in range(200):
         u = 0.4 * math.sin(0.07 * k)
+        col = 1.0 + 0.3 * math.sin(0.05 * k)  # the collective amplitude, latched with u
         for pl in plants:
             pl.external_wrench[:] = (0.0, 0.0, 0.0, 2e-4, 0.0, 0.0) if 50 <= k < 60 else 0.0
-            pl.step(u, 5)
+            pl.step(u, 5, col)
     ref, fast = plants
     assert ref.t == pytest.approx(1.0) and fast.t == pytest.approx(1.0)
     assert fast.in_contact or ref.in_contact or ref.position[0] < 1.94  # it did move towards the wall
     np.testing.assert_allclose(fast.state, ref.state, rtol=0, atol=1e-9)
     assert fast.fin_phase == pytest.approx(ref.fin_phase, abs=1e-12)
     assert fast.u_applied == ref.u_applied and fast.u_applied_integral == pytest.approx(ref.u_applied_integral)
+    assert fast.collective_applied == ref.collective_applied != 1.0
 
 
 def test_compiled_and_reference_agree_on_the_holder():

@@ -113,3 +113,15 @@ def test_roll_converges_faster_at_higher_angle_of_attack():
         times.append(pl.t)
     assert times[-1] < 10.0
     assert np.all(np.diff(times) < 0)
+
+
+def test_the_collective_amplitude_scales_every_fin_force_by_its_square():
+    """Beyond Eq. 8: both amplitudes times c, so U and the quasi-steady forces (Eq. 7) times c and c^2."""
+    fins = neutral().fins
+    for c in (0.5, 1.0, 1.3):
+        bl, br = F.fin_angles(0.7, 0.2, fins.amplitude, c)
+        assert (bl, br) == pytest.approx(tuple(c * b for b in F.fin_angles(0.7, 0.2, fins.amplitude)))
+        np.testing.assert_allclose(F.averaged_wrench(0.2, fins, collective=c), c * c * F.averaged_wrench(0.2, fins),
+                                   rtol=1e-12)
+        np.testing.assert_allclose(F.flapping_wrench(0.4, -0.1, fins, collective=c),
+                                   c * c * F.flapping_wrench(0.4, -0.1, fins), rtol=1e-12)
