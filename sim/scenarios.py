@@ -20,7 +20,6 @@ from typing import Any
 import numpy as np
 
 from sim.control import Setpoint
-from sim.experiments import sysid_experiment, sysid_validation_experiment  # noqa: F401 (re-exported)
 from sim.frames import wrap_angle
 from sim.metrics import step_metrics_deg
 from sim.params import PRESETS, BoxfishParams
@@ -193,13 +192,14 @@ def yaw_steps(duration: float = 80.0, opts: dict[str, Any] | None = None, params
         rate = np.degrees(np.gradient(np.unwrap(yaw[sel]), t[sel]))
         sat = np.abs(roll[sel]) > 0.9 * veh.get_param("ROLL_SAT")
         segments.append({"target_deg": target_deg,
+                         # against the true heading (truth first): includes the gyro's yaw drift (docstring)
+                         "true_final_error_deg": float(np.mean(err_true[-25:])),
                          # the controller's own view (IMU yaw, no magnetometer), as on the robot
                          "final_error_deg": float(np.mean(err[-25:])),
-                         # against the true heading: includes the gyro's yaw drift (see yaw_steps doc)
-                         "true_final_error_deg": float(np.mean(err_true[-25:])),
                          "saturated_s": float(np.sum(sat)) / veh.config.control_hz,
                          "yaw_rate_while_saturated_deg_s": float(np.median(np.abs(rate[sat]))) if sat.any() else 0.0})
     res.metrics = {"segments": segments,
+                   "max_true_final_error_deg": max(s["true_final_error_deg"] for s in segments),
                    "max_final_error_deg": max(s["final_error_deg"] for s in segments),
                    "est_yaw_drift_deg": float(np.degrees(abs(wrap_angle(float(est_yaw[-1] - yaw[-1]))))),
                    "max_abs_roll_deg": math.degrees(float(np.max(np.abs(roll))))}
@@ -213,6 +213,13 @@ def loops(duration: float = 240.0, opts: dict[str, Any] | None = None, params: d
     The fish knows only its IMU, so the loop is a heading ramp: it circles with radius ~ speed /
     LOOP_RATE. It starts that radius off the tank's centre line, heading along the tank, so that the
     circle is centred in the tank (a start on the centre line would put the circle against a wall).
+    Depth is kept by the collective fin amplitude (sim/depth.py; DEPTH_HOLD and TRIM_BANK, both on by
+    default; both 0 is the paper's vehicle, which sinks in its turns).
+
+    Metrics are judged on the truth (the simulator's position), in all three axes: loops are counted
+    only while the fish is free (no wall, floor or surface contact), `contact_fraction` is the share of
+    the control-rate samples in contact, `depth_band_m` the spread of the depth, and `stayed_inside`
+    means the hull never touched any face of the tank.
     """
     opts = dict(opts or {})
     rate = abs(float((params or {}).get("LOOP_RATE", 0.3))) or 0.3
@@ -226,13 +233,23 @@ def loops(duration: float = 240.0, opts: dict[str, Any] | None = None, params: d
     x, y, z = res.array("x"), res.array("y"), res.array("z")
     half = 0.5 * veh.params.length
     yaw = np.unwrap(res.array("true_yaw"))
-    inside = bool(np.all((x > half) & (x < tank.length - half) & (y > half) & (y < tank.width - half)))
-    res.metrics = {"loops_completed": float(abs(yaw[-1] - yaw[0]) / (2 * math.pi)),
-                   "stayed_inside": inside,
-                   "min_wall_clearance_m": float(min(np.min(x) - half, np.min(tank.length - x) - half,
-                                                     np.min(y) - half, np.min(tank.width - y) - half)),
+    contact = res.array("in_contact") > 0.5
+    t = res.array("t")
+    flying = t >= CALIBRATION_S
+    free = flying & ~contact
+    turned_free = float(np.sum(np.abs(np.diff(yaw))[free[1:] & free[:-1]]))
+    clearance = min(np.min(x) - half, np.min(tank.length - x) - half, np.min(y) - half, np.min(tank.width - y) - half,
+                    np.min(z) - half, np.min(tank.depth - z) - half)
+    res.metrics = {"loops_completed_free": turned_free / (2 * math.pi),
+                   "loops_completed": float(abs(yaw[-1] - yaw[0]) / (2 * math.pi)),
+                   "contact_fraction": float(np.mean(contact[flying])) if flying.any() else 0.0,
+                   "depth_band_m": float(np.max(z) - np.min(z)),
                    "depth_range_m": [float(np.min(z)), float(np.max(z))],
+                   "stayed_inside": bool(not contact.any()),
+                   "min_clearance_m": float(clearance),
                    "mean_speed_m_s": float(np.mean(res.array("speed"))),
+                   "depth_hold": bool(veh.get_param("DEPTH_HOLD") >= 0.5),
+                   "trim_bank": bool(veh.get_param("TRIM_BANK") >= 0.5),
                    "tank_m": [tank.length, tank.width, tank.depth]}
     return res
 

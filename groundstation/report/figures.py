@@ -376,7 +376,7 @@ def fig15(r: LoopsRun, path: Path) -> Path:
     ax.set_ylabel("y (m, across the tank)")
     ax.legend(loc="upper right", fontsize=8)
     inside = "stayed clear of the walls" if m.stayed_inside else (
-        f"touched a wall (min clearance {m.min_wall_clearance_m * 100:.1f} cm)")
+        f"touched a wall (min clearance {m.min_clearance_m * 100:.1f} cm)")
     ax.set_title(f"{m.loops_completed:.1f} loops in {c['t'][-1]:.0f} s, mean speed "
                  f"{m.mean_speed_m_s * 100:.1f} cm/s, {inside}")
     _title(fig, 15, f"banked-turn loops around the {length:g} m x {width:g} m tank (top view)")

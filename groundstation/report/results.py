@@ -234,13 +234,18 @@ SineRun = Run[SineMetrics]  # Fig. 14: tracking Eq. 12 while swimming freely
 
 @dataclass(frozen=True)
 class LoopsMetrics:
-    """sim.scenarios.loops' metrics."""
+    """sim.scenarios.loops' metrics (judged on the truth, all three axes)."""
 
+    loops_completed_free: float
     loops_completed: float
-    stayed_inside: bool
-    min_wall_clearance_m: float
+    contact_fraction: float
+    depth_band_m: float
     depth_range_m: list[float]
+    stayed_inside: bool
+    min_clearance_m: float
     mean_speed_m_s: float
+    depth_hold: bool
+    trim_bank: bool
     tank_m: list[float]
 
 

@@ -79,7 +79,7 @@ def summarise(results: ExperimentResults, quick: bool) -> Summary:
         yaw_steps={t: run.metrics for t, run in results.yaw.items()},
         loops_completed=loops_m.loops_completed,
         loops_stayed_inside=bool(loops_m.stayed_inside),
-        loops_min_wall_clearance_m=loops_m.min_wall_clearance_m,
+        loops_min_wall_clearance_m=loops_m.min_clearance_m,
         loops_mean_speed_m_s=loops_m.mean_speed_m_s,
         loops_duration_s=float(results.loops.cols["t"][-1]),
         quick=quick,
