@@ -34,7 +34,7 @@ def run_record(args: argparse.Namespace) -> int:
         from groundstation.recording import Recorder
 
         with open_session(bus_config(args)) as bus:
-            rec = Recorder(bus, out, args.selector)
+            rec = Recorder(bus, out, args.selector, foxglove=not args.no_foxglove)
             print(f"recording {args.selector} to {out} (Ctrl-C to stop)", flush=True)
             t_end = None if args.duration is None else time.monotonic() + args.duration
             try:
@@ -47,6 +47,9 @@ def run_record(args: argparse.Namespace) -> int:
                 stats = rec.close()
     print(f"recorded {stats.written} messages on {stats.channels} channels "
           f"({stats.dropped} dropped, {stats.errors} errors) to {out}", flush=True)
+    if not args.no_foxglove:
+        print(f"  plus {stats.derived} Foxglove messages (frames, poses, tank and fish) for its 3D panel"
+              + (f", {stats.derive_errors} States it could not derive" if stats.derive_errors else ""), flush=True)
     if stats.dropped or stats.errors:
         raise CliError(f"{stats.dropped} messages dropped and {stats.errors} errors while recording to {out}")
     return 0
@@ -97,6 +100,9 @@ def register(sub: Any) -> None:
                    help="stop after this many seconds")
     p.add_argument("--max-messages", type=number_in(0, 1e15, integer=True, what="--max-messages"), default=0,
                    help="stop after this many messages (0: no limit)")
+    p.add_argument("--no-foxglove", action="store_true",
+                   help="record the bus only, without the derived foxglove.FrameTransform / PoseInFrame / "
+                        "SceneUpdate channels (docs/foxglove-layout.json shows them)")
     add_bus_arguments(p)
     p.set_defaults(handler=run_record)
 

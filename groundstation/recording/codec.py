@@ -13,6 +13,11 @@ Timestamps (`stamp_and_seq`): log_time = receive time (wall clock, ns); publish_
 stamp_ns when it has one, else the receive time. MCAP's sequence field carries the message's seq when it
 has one, else a per-topic counter.
 
+Derived channels: the recorder also writes channels it computes itself (Foxglove's well-known schemas,
+groundstation/recording/foxglove.py) under DERIVED_PREFIX, "/foxglove/". A zenoh key never starts with
+"/", so no bus key can be taken for one; readers of the bus traffic (export, replay, analysis) leave
+them out (`is_derived`).
+
 This module is pure (bytes in, bytes out): the writer, the reader and the export share these rules, and
 tests can check them without a bus or a file.
 """
@@ -31,6 +36,7 @@ JSON = "json"
 MSGPACK = "msgpack"
 OCTETS = "application/octet-stream"
 SCHEMA_ENCODING = "jsonschema"
+DERIVED_PREFIX = "/foxglove/"
 
 _TAIL_TYPES: dict[str, type] = {
     "tel/state": protocol.State, "tel/imu": protocol.Imu, "cmd/setpoint": protocol.Setpoint,
@@ -39,6 +45,11 @@ _TAIL_TYPES: dict[str, type] = {
 _BAD_MSGPACK = (msgspec.DecodeError, ValueError, TypeError, RecursionError)
 _NOT_EXACT = (msgspec.DecodeError, msgspec.EncodeError, msgspec.ValidationError, TypeError, ValueError,
               OverflowError)
+
+
+def is_derived(topic: str) -> bool:
+    """True for a channel the recorder derived (not bus traffic): it is never exported or replayed."""
+    return topic.startswith(DERIVED_PREFIX)
 
 
 # -- message types per key and their JSON form --------------------------------------------------------
@@ -160,6 +171,11 @@ def encode_for_storage(topic: str, payload: bytes) -> Stored:
         obj = msgspec.msgpack.decode(payload)
     except _BAD_MSGPACK:
         return Stored(OCTETS, payload, None, None)
+    if message_type(topic) is not None:
+        # A contract key whose payload is no canonical contract message (say integers where floats belong):
+        # kept verbatim, on a channel of its own encoding, so the key's JSON channel stays all contract JSON
+        # and every sample reads back.
+        return Stored(MSGPACK, payload, obj, None)
     try:
         js = msgspec.json.encode(obj)
         if msgspec.msgpack.encode(msgspec.json.decode(js)) == payload:

@@ -5,6 +5,10 @@ ValueError) naming the file, never a traceback of the mcap library. "Finished" m
 the MCAP magic: the recorder wrote its footer and summary. A recorder that was killed leaves an
 unfinished file, whose messages `read_messages(..., partial=True)` still returns as far as the file goes
 (read linearly, up to the last complete record), with a warning.
+
+What is read is the bus traffic: the channels the recorder derived for Foxglove (codec.is_derived) are
+left out of `read_messages` (unless asked for) and of `recording_span`'s counts, so export, replay and
+every analysis see exactly what the bus carried, as before those channels existed.
 """
 
 from __future__ import annotations
@@ -23,7 +27,14 @@ from mcap.reader import NonSeekingReader, SeekingReader
 from mcap.records import Channel, Message
 from mcap.summary import Summary
 
-from groundstation.recording.codec import JSON, message_type, stored_to_message, stored_to_obj, stored_to_payload
+from groundstation.recording.codec import (
+    JSON,
+    is_derived,
+    message_type,
+    stored_to_message,
+    stored_to_obj,
+    stored_to_payload,
+)
 
 log = logging.getLogger(__name__)
 
@@ -162,15 +173,26 @@ def _linear(path: str | Path, size: int, start_ns: int | None,
     yield from got
 
 
+def _selected(topics: Callable[[str], bool] | None, derived: bool) -> Callable[[str], bool] | None:
+    """The topic filter: the caller's, less the derived channels unless they are wanted."""
+    if derived:
+        return topics
+    if topics is None:
+        return lambda t: not is_derived(t)
+    return lambda t: not is_derived(t) and topics(t)
+
+
 def read_messages(path: str | Path, start_ns: int | None = None, topics: Callable[[str], bool] | None = None,
-                  *, partial: bool = False) -> Iterator[RecordedMessage]:
+                  *, partial: bool = False, derived: bool = False) -> Iterator[RecordedMessage]:
     """Messages of a recording in log-time order, from start_ns (inclusive) and for some topics.
 
+    The bus traffic only, unless `derived`: then the Foxglove channels the recorder derived too.
     ValueError (naming the file) for a file that is not MCAP, is empty or damaged, and for an unfinished
     one unless `partial`: then its messages up to where it stops. The kind of file is checked here, at
     the call; damage inside a finished file shows when the iteration reaches it.
     """
     layout = _layout(path)
+    topics = _selected(topics, derived)
     if layout.finished:
         return _indexed(path, layout.size, start_ns, topics)
     if not partial:
@@ -191,9 +213,10 @@ def _summary(path: str | Path, layout: _Layout) -> Summary | None:
 
 
 def recording_span(path: str | Path) -> tuple[int, int, dict[str, int]]:
-    """(first log_time, last log_time, message count per topic) from the file's summary.
+    """(first log_time, last log_time, message count per bus topic) from the file's summary.
 
-    A file without summary (an unfinished one too) is scanned, as far as it goes."""
+    Derived channels are not counted (nor by the scan). A file without summary (an unfinished one too) is
+    scanned, as far as it goes."""
     summary = _summary(path, _layout(path))
     counts: dict[str, int] = {}
     if summary is None or summary.statistics is None:
@@ -208,5 +231,6 @@ def recording_span(path: str | Path) -> tuple[int, int, dict[str, int]]:
         channel = summary.channels.get(cid)
         if channel is None:
             raise _damaged(path, McapError(f"the statistics count messages of an unknown channel {cid}"))
-        counts[channel.topic] = counts.get(channel.topic, 0) + n
+        if not is_derived(channel.topic):
+            counts[channel.topic] = counts.get(channel.topic, 0) + n
     return st.message_start_time, st.message_end_time, counts

@@ -27,6 +27,7 @@ import zenoh
 from groundstation import protocol
 from groundstation.protocol import MAX_REPLAY_SPEED as MAX_SPEED
 from groundstation.protocol import ProtocolError, ReplayCommand, ReplayStatus, replay_cmd_key, replay_status_key
+from groundstation.recording.codec import is_derived
 from groundstation.recording.reader import RecordedMessage, RecordingError, read_messages, recording_span
 from groundstation.recording.session import as_bus
 
@@ -35,7 +36,9 @@ log = logging.getLogger(__name__)
 
 def _replayable(topic: str) -> bool:
     """Vehicle telemetry only: commands in a recording are never re-sent (they could drive a real
-    vehicle), nor is an earlier replay's own status."""
+    vehicle), nor is an earlier replay's own status, nor a channel the recorder derived."""
+    if is_derived(topic):  # the recorder's Foxglove channels are not bus traffic
+        return False
     parts = topic.split("/")
     return (len(parts) >= 4 and protocol.parse_vid(topic) is not None and parts[2] == "tel"
             and topic != replay_status_key(parts[1]))

@@ -23,6 +23,7 @@ from groundstation.recording import (
     Recorder,
     encode_for_storage,
     export_csv,
+    is_derived,
     read_messages,
     recording_span,
     stored_to_payload,
@@ -103,7 +104,9 @@ def test_in_process_recorder_writes_foxglove_readable_channels(tmp_path: Path) -
         summary = reader.get_summary()
         assert summary is not None
         channels = {c.topic: c for c in summary.channels.values()}
-        assert set(channels) == {"boxfish/v1/tel/state", "boxfish/v1/tel/imu", "boxfish/v1/tel/odd"}
+        bus_channels = {t for t in channels if not is_derived(t)}  # the rest: Foxglove frames of the States
+        assert bus_channels == {"boxfish/v1/tel/state", "boxfish/v1/tel/imu", "boxfish/v1/tel/odd"}
+        assert summary.schemas[channels["/foxglove/boxfish/v1/tf/body"].schema_id].name == "foxglove.FrameTransform"
         state_ch = channels["boxfish/v1/tel/state"]
         assert state_ch.message_encoding == "json"
         schema = summary.schemas[state_ch.schema_id]
@@ -204,7 +207,9 @@ def test_sigint_finishes_a_valid_file_with_everything_received(tmp_path: Path) -
     with open(out, "rb") as f:
         summary = make_reader(f).get_summary()
     assert summary is not None and summary.statistics is not None  # finished, not truncated
-    assert summary.statistics.message_count == written > 0
+    bus = sum(n for cid, n in summary.statistics.channel_message_counts.items()
+              if not is_derived(summary.channels[cid].topic))  # the rest: Foxglove messages derived from States
+    assert bus == written > 0
     seqs = sorted(m.message().seq for m in read_messages(out) if m.topic.endswith("/state"))
     assert seqs == list(range(seqs[0], seqs[0] + len(seqs)))
 

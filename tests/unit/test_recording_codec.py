@@ -51,9 +51,11 @@ def _samples() -> list[tuple[int, str, bytes]]:
 
 @pytest.fixture
 def recording(tmp_path: Path) -> Path:
-    """A finished recording in small chunks (so that a cut copy keeps whole chunks before the cut)."""
+    """A finished recording in small chunks (so that a cut copy keeps whole chunks before the cut). Bus
+    traffic only: the derived Foxglove channels (the fish mesh alone is a large first chunk) have their own
+    tests, tests/unit/test_recording_foxglove.py."""
     path = tmp_path / "rec.mcap"
-    with RecordingFile(path, chunk_size=1024) as out:
+    with RecordingFile(path, chunk_size=1024, foxglove=False) as out:
         for t, topic, payload in _samples():
             out.write(t, topic, payload)
     return path
@@ -170,3 +172,16 @@ def test_a_damaged_finished_recording_is_one_value_error(recording: Path, tmp_pa
     with pytest.raises(ValueError, match="damaged") as err:
         list(read_messages(bad))
     assert str(bad) in str(err.value) and err.value.__cause__ is None
+
+
+def test_a_non_canonical_payload_on_a_contract_key_is_kept_and_reads_back(tmp_path: Path) -> None:
+    """Integers where the contract has floats: no exact contract JSON, so the payload is stored verbatim on
+    its own msgpack channel, and every sample of the key still reads back (the JSON channel stays clean)."""
+    good = P.encode(P.Imu(vid="b1", seq=1, t0=0.0, dt=0.005, gyro=[(0.1, 0.2, 0.3)], accel=[(0.0, 0.0, -9.8)]))
+    odd = msgspec.msgpack.encode([1, "b1", 2, 0.0, 0.005, [[0, 0, 0]], [[0, 0, -10]], None])
+    assert encode_for_storage(P.imu_key("b1"), odd).encoding == "msgpack"
+    path = tmp_path / "odd.mcap"
+    with RecordingFile(path, foxglove=False) as f:
+        for i, payload in enumerate((good, odd, good)):
+            f.write(i + 1, P.imu_key("b1"), payload)
+    assert [m.payload() for m in read_messages(path)] == [good, odd, good]
