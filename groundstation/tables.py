@@ -25,6 +25,8 @@ def jsonable(value: Any) -> Any:
     if isinstance(value, dict):
         return {str(k): jsonable(v) for k, v in value.items()}
     if isinstance(value, list | tuple):
+        if all(type(v) is float for v in value):  # a column of numbers: the common case, done in one pass
+            return [v if math.isfinite(v) else None for v in value]
         return [jsonable(v) for v in value]
     if isinstance(value, np.ndarray):
         return jsonable(value.tolist())
@@ -57,7 +59,8 @@ def to_columns(table: Table) -> dict[str, list[float | str]]:
     if isinstance(table, list):
         names = list(table[0].keys()) if table else []
         return {n: [_cell(r[n]) for r in table] for n in names}
-    return {n: [_cell(v) for v in col] for n, col in table.items()}
+    return {n: list(col) if isinstance(col, list) and all(type(v) is float for v in col) else [_cell(v) for v in col]
+            for n, col in table.items()}
 
 
 def write_table(table: Table, out: str | Path | None, meta: Mapping[str, Any] | None = None,
@@ -75,8 +78,7 @@ def write_table(table: Table, out: str | Path | None, meta: Mapping[str, Any] | 
     try:
         w = csv.writer(fh)
         w.writerow(names)
-        for i in range(n):
-            w.writerow([c if isinstance(c, str) else repr(c) for c in (cols[name][i] for name in names)])
+        w.writerows(zip(*(cols[name][:n] for name in names), strict=True))  # a float's str() is its repr()
     finally:
         if fh is not sys.stdout:
             fh.close()

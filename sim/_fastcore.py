@@ -160,6 +160,22 @@ def derivative(x, phase, u, col, P, ext, out):  # noqa: ANN001 - numba kernel, a
 
 
 @njit(cache=True)
+def specific_force(x, phase, u, col, P, ext, dx, out):  # noqa: ANN001
+    """Ideal accelerometer at the CG, (dv/dt + omega x v) - R^T g, into out (3); dx (13) is scratch.
+
+    The same operations, in the same order, as `sim.dynamics.Plant.specific_force_body`'s numpy reference.
+    """
+    derivative(x, phase, u, col, P, ext, dx)
+    qw, qx, qy, qz = x[3], x[4], x[5], x[6]
+    vu, vv, vw = x[7], x[8], x[9]
+    p, q, r = x[10], x[11], x[12]
+    g = P[GRAV]
+    out[0] = dx[7] + (q * vw - r * vv) - 2.0 * (qx * qz - qw * qy) * g
+    out[1] = dx[8] + (r * vu - p * vw) - 2.0 * (qy * qz + qw * qx) * g
+    out[2] = dx[9] + (p * vv - q * vu) - (1.0 - 2.0 * (qx * qx + qy * qy)) * g
+
+
+@njit(cache=True)
 def holder(x, P):  # noqa: ANN001
     """The 2-DoF holder of Fig. 6: position pinned at the anchor, no translation, pitch held at 0;
     roll (about the body x axis) and yaw (about the world vertical) stay free.

@@ -103,6 +103,8 @@ class Setpoint:
             raise ValueError("sysid_sigma must be finite and >= 0")
 
 
+# --- scalar helpers: plain Python used by Controller, and compiled as they are by sim._fastcontrol for the
+# compiled vehicle loop (one definition for both; a helper here calls no other helper) -------------------
 def sine_reference(t: float, amp: float, freq: float, t0: float = 0.0) -> tuple[float, float, float]:
     """Eq. 12: phi_ref = amp sin(2 pi f (t - t0)) and its exact first and second derivatives."""
     w = 2.0 * math.pi * freq
@@ -113,8 +115,54 @@ def sine_reference(t: float, amp: float, freq: float, t0: float = 0.0) -> tuple[
 def yaw_to_roll(psi_ref: float, psi: float, yaw_kp: float, roll_sat: float, yaw_rate: float = 0.0,
                 yaw_kd: float = 0.0) -> float:
     """Fig. 13 outer loop: phi_ref = sat(K_psi wrap(psi_ref - psi) - K_r psi_dot, +-phi_sat)."""
-    cmd = yaw_kp * wrap_angle(psi_ref - psi) - yaw_kd * yaw_rate
+    cmd = yaw_kp * ((psi_ref - psi + math.pi) % (2.0 * math.pi) - math.pi) - yaw_kd * yaw_rate
     return max(-roll_sat, min(roll_sat, cmd))
+
+
+def yaw_rate_estimate(r: float, roll: float, pitch: float) -> float:
+    """psi_dot from the body yaw rate r: exact in a steady banked turn (r = psi_dot cos phi cos theta)."""
+    c = max(0.5, abs(math.cos(roll) * math.cos(pitch)))
+    return r / c
+
+
+def loop_governor(loop_psi: float, yaw: float, yaw_kp: float, roll_sat: float) -> float:
+    """Loops' reference governor: never lead the heading by more than the error that saturates the bank,
+    so a ramp the fish cannot follow does not wind up (and wrap to the opposite turn)."""
+    lead_max = roll_sat / yaw_kp if yaw_kp > 0 else math.pi / 2
+    lead_max = min(lead_max, math.pi / 2)
+    lead = (loop_psi - yaw + math.pi) % (2.0 * math.pi) - math.pi
+    if abs(lead) > lead_max:
+        return yaw + math.copysign(lead_max, lead)
+    return loop_psi
+
+
+def u_limit(u_max: float) -> float:
+    """|u| bound: the gains' u_max, never above U_LIMIT (and U_LIMIT for a non-finite one)."""
+    return min(abs(u_max), U_LIMIT) if math.isfinite(u_max) else U_LIMIT
+
+
+def derivative_alpha(d_filter_hz: float, dt: float) -> float:
+    """Gain of the first-order low-pass on the measured rate over dt (exact for a held input)."""
+    return 1.0 - math.exp(-2.0 * math.pi * d_filter_hz * dt) if d_filter_hz > 0 else 1.0
+
+
+def feedforward(ff: float, kd: float, plant_k: float, plant_a: float, plant_wn2: float, ref: float,
+                ref_d: float, ref_dd: float) -> float:
+    """u_ff = ff [(phi_ref'' + a phi_ref' + w_n^2 sin phi_ref) / k + Kd phi_ref'] (module docstring); 0 off."""
+    if ff != 0.0 and plant_k > 0.0:
+        model = (ref_dd + plant_a * ref_d + plant_wn2 * math.sin(ref)) / plant_k
+        return ff * (model + kd * ref_d)
+    return 0.0
+
+
+def integral_step(integ: float, ki: float, err: float, v: float, saturated: bool, dt: float, u_max: float
+                  ) -> float:
+    """Clamping anti-windup: integrate unless saturated and the error pushes further into saturation."""
+    if ki == 0.0:
+        return 0.0
+    if not (saturated and err * v > 0.0):
+        integ += ki * err * dt
+    return max(-u_max, min(u_max, integ))
 
 
 @dataclass
@@ -222,23 +270,14 @@ class Controller:
             if s.loop_psi is None:
                 s.loop_psi = x["yaw"]
             s.loop_psi += g.loop_rate * dt
-            # Reference governor: never lead the heading by more than the error that saturates the bank,
-            # so a ramp the fish cannot follow does not wind up (and wrap to the opposite turn).
-            lead_max = g.roll_sat / g.yaw_kp if g.yaw_kp > 0 else math.pi / 2
-            lead_max = min(lead_max, math.pi / 2)
-            lead = wrap_angle(s.loop_psi - x["yaw"])
-            if abs(lead) > lead_max:
-                lead = math.copysign(lead_max, lead)
-                s.loop_psi = x["yaw"] + lead
+            s.loop_psi = loop_governor(s.loop_psi, x["yaw"], g.yaw_kp, g.roll_sat)
             self.yaw_ref_eff = wrap_angle(s.loop_psi)
             return yaw_to_roll(s.loop_psi, x["yaw"], g.yaw_kp, g.roll_sat, self._yaw_rate(x), g.yaw_kd), 0.0, 0.0
         return 0.0, 0.0, 0.0
 
     @staticmethod
     def _yaw_rate(x: dict[str, float]) -> float:
-        """psi_dot from the body yaw rate r: exact in a steady banked turn (r = psi_dot cos phi cos theta)."""
-        c = max(0.5, abs(math.cos(x["roll"]) * math.cos(x["pitch"])))
-        return x["r"] / c
+        return yaw_rate_estimate(x["r"], x["roll"], x["pitch"])
 
     # --- the 50 Hz step ----------------------------------------------------------------------------
 
@@ -252,7 +291,7 @@ class Controller:
         if s.t_last is not None and 0.0 < t - s.t_last < 5.0 * self.dt:
             dt = t - s.t_last
         s.t_last = t
-        u_max = min(abs(g.u_max), U_LIMIT) if math.isfinite(g.u_max) else U_LIMIT
+        u_max = u_limit(g.u_max)
         self.u_pd = self.u_i = self.u_ff = self.u_exc = 0.0
         self.saturated = False
 
@@ -268,17 +307,13 @@ class Controller:
             self.u = 0.0
             return self.u
 
-        # Derivative low-pass on the measured rate (first order, exact for a held input).
-        alpha = 1.0 - math.exp(-2.0 * math.pi * g.d_filter_hz * dt) if g.d_filter_hz > 0 else 1.0
-        s.p_filt += alpha * (x["p"] - s.p_filt)
+        s.p_filt += derivative_alpha(g.d_filter_hz, dt) * (x["p"] - s.p_filt)  # derivative on a low-passed rate
 
         ref, ref_d, ref_dd = self._references(t, x, dt)
         self.roll_ref_eff, self.roll_rate_ref = ref, ref_d
         err = wrap_angle(ref - x["roll"])
         self.u_pd = g.kp * err - g.kd * s.p_filt
-        if g.ff != 0.0 and g.plant_k > 0.0:
-            model = (ref_dd + g.plant_a * ref_d + g.plant_wn2 * math.sin(ref)) / g.plant_k
-            self.u_ff = g.ff * (model + g.kd * ref_d)
+        self.u_ff = feedforward(g.ff, g.kd, g.plant_k, g.plant_a, g.plant_wn2, ref, ref_d, ref_dd)
         if sp.mode == "roll_hold" and sp.excitation_on_hold:
             sigma = g.sysid_sigma if sp.sysid_sigma is None else sp.sysid_sigma
             self.u_exc = self._excitation(t, sigma, u_max)
@@ -290,12 +325,6 @@ class Controller:
             return self.u
         u = max(-u_max, min(u_max, v))
         self.saturated = u != v
-        # Clamping anti-windup: integrate unless saturated and the error pushes further into saturation.
-        if g.ki != 0.0:
-            if not (self.saturated and err * v > 0.0):
-                s.integ += g.ki * err * dt
-            s.integ = max(-u_max, min(u_max, s.integ))
-        else:
-            s.integ = 0.0
+        s.integ = integral_step(s.integ, g.ki, err, v, self.saturated, dt, u_max)
         self.u = u
         return u

@@ -47,6 +47,40 @@ COLLECTIVE_MIN, COLLECTIVE_MAX = 0.5, 1.6  # = sim.dynamics.COLLECTIVE_MAX (beat
 LIFT_MIN, LIFT_MAX = 0.3, 2.0  # the depth hold's range of vertical lift, in ballast weights
 DEPTH_RATE_FILTER_HZ = 1.0  # low-pass of the depth derivative (the sensor's 1.6 Pa noise at 25 Hz)
 INTEGRAL_LIMIT = 0.5  # |Ki int(e)| <= 0.5 ballast weights
+SHARE_MIN = math.cos(TRIM_MAX_BANK_RAD)  # the floor of the vertical share
+
+
+# --- scalar helpers: plain Python used by the classes below, and compiled as they are by sim._fastcontrol for
+# the compiled vehicle loop (one definition for both; a helper here calls no other helper) ----------------
+def pressure_depth(depth_m: float, z: float, atmosphere: float, rho_g: float, offset: float, noise: float,
+                   resolution: float) -> float:
+    """The depth a pressure sensor reports: Q(p_atm + rho g z + offset + noise N(0, 1)) back to metres."""
+    pressure = atmosphere + rho_g * depth_m + offset + noise * z
+    reading = math.floor(pressure / resolution + 0.5) * resolution
+    return (reading - atmosphere) / rho_g
+
+
+def vertical_share(roll: float, pitch: float, thrust_per_lift: float) -> float:
+    """The upward part of the fin force per unit of its level lift (module docstring), floored."""
+    share = math.cos(roll) * math.cos(pitch) + thrust_per_lift * math.sin(pitch)
+    return max(share, SHARE_MIN)
+
+
+def hold_lift(err: float, integral: float, rate: float, kp: float, kd: float) -> float:
+    """The depth hold's vertical lift in ballast weights, l = 1 + Kp e + Kd de/dt + Ki int(e), bounded."""
+    lift = 1.0 + kp * err + kd * rate + integral
+    return max(LIFT_MIN, min(LIFT_MAX, lift))
+
+
+def collective_of(share: float, lift: float, holding: bool, bank: bool) -> float:
+    """c = sqrt(l / share) holding depth, 1 / sqrt(share) trimming a bank, else 1; within the fins' range."""
+    if holding:
+        c = math.sqrt(lift / share)
+    elif bank:
+        c = 1.0 / math.sqrt(share)
+    else:
+        c = 1.0
+    return max(COLLECTIVE_MIN, min(COLLECTIVE_MAX, c))
 
 
 class PressureSensor:
@@ -70,9 +104,8 @@ class PressureSensor:
     def sample(self, depth_m: float) -> float:
         """The depth (m, positive down) the sensor reports for the true depth of its port."""
         p = self.params
-        pressure = p.atmosphere_pa + self._rho_g * depth_m + self.offset_pa + p.noise_pa * self._rng.standard_normal()
-        reading = math.floor(pressure / p.resolution_pa + 0.5) * p.resolution_pa
-        return (reading - p.atmosphere_pa) / self._rho_g
+        return pressure_depth(depth_m, self._rng.standard_normal(), p.atmosphere_pa, self._rho_g, self.offset_pa,
+                              p.noise_pa, p.resolution_pa)
 
 
 class DepthKeeper:
@@ -112,8 +145,7 @@ class DepthKeeper:
 
     def vertical_share(self, roll: float, pitch: float) -> float:
         """The upward part of the fin force per unit of its level lift (module docstring), floored."""
-        share = math.cos(roll) * math.cos(pitch) + self.thrust_per_lift * math.sin(pitch)
-        return max(share, math.cos(TRIM_MAX_BANK_RAD))
+        return vertical_share(roll, pitch, self.thrust_per_lift)
 
     def update(self, mode: str, roll: float, pitch: float) -> float:
         """One control step (the controller's rate): the collective for `mode` and the estimated attitude."""
@@ -121,20 +153,15 @@ class DepthKeeper:
             self._mode = mode
             self.depth_ref = self.depth
             self.integral = 0.0
-        tilt = self.vertical_share(roll, pitch)
+        tilt = vertical_share(roll, pitch, self.thrust_per_lift)
         bank = self.trim_bank and mode in TRIM_MODES
         holding = self.hold and mode in TRIM_MODES and self.depth is not None and self.depth_ref is not None
+        lift = 1.0
         if holding:
             assert self.depth is not None and self.depth_ref is not None
             err = self.depth - self.depth_ref
             if self.ki > 0.0:
                 self.integral = max(-INTEGRAL_LIMIT, min(INTEGRAL_LIMIT, self.integral + self.ki * err * self.dt))
-            lift = 1.0 + self.kp * err + self.kd * self.rate + self.integral
-            lift = max(LIFT_MIN, min(LIFT_MAX, lift))
-            c = math.sqrt(lift / tilt)
-        elif bank:
-            c = 1.0 / math.sqrt(tilt)
-        else:
-            c = 1.0
-        self.collective = max(COLLECTIVE_MIN, min(COLLECTIVE_MAX, c))
+            lift = hold_lift(err, self.integral, self.rate, self.kp, self.kd)
+        self.collective = collective_of(tilt, lift, holding, bank)
         return self.collective

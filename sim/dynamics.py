@@ -509,6 +509,11 @@ class Plant:
     @property
     def specific_force_body(self) -> FloatArray:
         """Ideal accelerometer at the CG: (dv/dt + omega x v) - R^T g, m/s^2 (level at rest: (0, 0, -g))."""
+        if self.backend == "numba":
+            out = np.empty(3)
+            fc.specific_force(self._x, self._phase, self.u_applied, self.collective_applied, self._P,
+                              np.asarray(self.external_wrench, dtype=float), self._buf[0], out)
+            return out
         dx = self.derivative()
         v, w = self._x[7:10], self._x[10:13]
         rot = rotation_matrix(self._x[3:7])

@@ -7,16 +7,20 @@ Attitude: unit quaternion q = (w, x, y, z) taking body vectors to world vectors,
 Euler angles are Z-Y-X (yaw psi, pitch theta, roll phi); positive roll puts the starboard fin down.
 
 Hot-path helpers take and return plain floats/tuples and allocate nothing beyond the result; batch
-conversions use scipy's Rotation (which stores quaternions scalar-last: convert at the boundary).
+conversions use scipy's Rotation (which stores quaternions scalar-last: convert at the boundary), imported
+when first needed (it costs a quarter of a second of start-up that a simulation run does not need).
 """
 
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
-from scipy.spatial.transform import Rotation
+
+if TYPE_CHECKING:
+    from scipy.spatial.transform import Rotation
 
 GRAVITY = 9.80665  # m/s^2, standard gravity
 
@@ -45,6 +49,8 @@ def euler_to_quat(roll: float, pitch: float, yaw: float) -> tuple[float, float, 
 
 def quats_to_euler(q_wxyz: npt.ArrayLike) -> npt.NDArray[np.float64]:
     """Batch (N, 4) w-first quaternions -> (N, 3) roll, pitch, yaw in rad."""
+    from scipy.spatial.transform import Rotation
+
     q = np.atleast_2d(np.asarray(q_wxyz, dtype=float))
     zyx = Rotation.from_quat(q[:, [1, 2, 3, 0]]).as_euler("ZYX")
     return zyx[:, ::-1].copy()
@@ -52,6 +58,8 @@ def quats_to_euler(q_wxyz: npt.ArrayLike) -> npt.NDArray[np.float64]:
 
 def rotation_from_wxyz(q_wxyz: npt.ArrayLike) -> Rotation:
     """scipy Rotation from w-first quaternion(s)."""
+    from scipy.spatial.transform import Rotation
+
     q = np.asarray(q_wxyz, dtype=float)
     return Rotation.from_quat(q[..., [1, 2, 3, 0]])
 

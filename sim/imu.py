@@ -51,6 +51,13 @@ def max_code(full_scale: float, resolution: float) -> int:
     return int(math.floor(full_scale / resolution + 1e-9))
 
 
+def quantise(x: float, inv: float, res: float, top: float) -> float:
+    """Q(sat(x)): mid-tread code of x (inv = 1 / res), saturated at +-top codes, back in units. Plain Python
+    for Imu.sample and compiled as it is by the compiled vehicle loop (sim._fastloop)."""
+    c = math.floor(x * inv + 0.5)
+    return (top if c > top else -top if c < -top else c) * res
+
+
 class Imu:
     """Gyro + accelerometer model. Call :meth:`sample` once per sample period (1 / params.rate_hz)."""
 
@@ -152,23 +159,14 @@ class Imu:
             aw[2] += aws * z[i + 11]
         gb, ab, aw = self._gb0, self._ab0, self._aw
         gsig, asig = self._g_sig, self._a_sig
-        inv, res, top = self._g_inv, self._g_res, self._g_max
-        floor = math.floor
-
-        c = floor((omega_body[0] + gb[0] + s * gw[0] + gsig * z[i]) * inv + 0.5)
-        gx = (top if c > top else -top if c < -top else c) * res
-        c = floor((omega_body[1] + gb[1] + s * gw[1] + gsig * z[i + 1]) * inv + 0.5)
-        gy = (top if c > top else -top if c < -top else c) * res
-        c = floor((omega_body[2] + gb[2] + s * gw[2] + gsig * z[i + 2]) * inv + 0.5)
-        gz = (top if c > top else -top if c < -top else c) * res
-
+        q, inv, res, top = quantise, self._g_inv, self._g_res, self._g_max
+        gx = q(omega_body[0] + gb[0] + s * gw[0] + gsig * z[i], inv, res, top)
+        gy = q(omega_body[1] + gb[1] + s * gw[1] + gsig * z[i + 1], inv, res, top)
+        gz = q(omega_body[2] + gb[2] + s * gw[2] + gsig * z[i + 2], inv, res, top)
         inv, res, top = self._a_inv, self._a_res, self._a_max
-        c = floor((specific_force_body[0] + ab[0] + s * aw[0] + asig * z[i + 3]) * inv + 0.5)
-        ax = (top if c > top else -top if c < -top else c) * res
-        c = floor((specific_force_body[1] + ab[1] + s * aw[1] + asig * z[i + 4]) * inv + 0.5)
-        ay = (top if c > top else -top if c < -top else c) * res
-        c = floor((specific_force_body[2] + ab[2] + s * aw[2] + asig * z[i + 5]) * inv + 0.5)
-        az = (top if c > top else -top if c < -top else c) * res
+        ax = q(specific_force_body[0] + ab[0] + s * aw[0] + asig * z[i + 3], inv, res, top)
+        ay = q(specific_force_body[1] + ab[1] + s * aw[1] + asig * z[i + 4], inv, res, top)
+        az = q(specific_force_body[2] + ab[2] + s * aw[2] + asig * z[i + 5], inv, res, top)
         return (gx, gy, gz), (ax, ay, az)
 
     def sample_many(

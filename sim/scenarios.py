@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from sim.control import Setpoint
-from sim.frames import wrap_angle
+from sim.frames import euler_to_quat, wrap_angle
 from sim.metrics import step_metrics_deg
 from sim.params import PRESETS, BoxfishParams
 from sim.vehicle import Vehicle, VehicleConfig, VehicleSnapshot
@@ -28,8 +28,11 @@ from sim.vehicle import Vehicle, VehicleConfig, VehicleSnapshot
 Progress = Callable[[float], None]  # called with the fraction done, 0..1
 
 CALIBRATION_S = 1.0
+# The physical fish changed under the flight software (robustness, sim.scenarios.perturb): factors on the
+# nominal values, except zb (m)
+PLANT_OPTIONS = ("kf_scale", "inertia_scale", "kp_scale", "zb", "xcp_scale", "delay_scale")
 SCENARIO_OPTIONS = ("preset", "fin_mode", "seed", "target", "amp", "freq", "tethered", "noise", "aoa",
-                    "tank_length", "tank_width", "sigma", "start", "estimator")
+                    "tank_length", "tank_width", "sigma", "start", "start_yaw", "estimator", *PLANT_OPTIONS)
 
 
 @dataclass
@@ -53,6 +56,46 @@ class ScenarioResult:
         return np.asarray(self.columns[name], dtype=float)
 
 
+def perturb(p: BoxfishParams, opts: dict[str, Any]) -> BoxfishParams:
+    """The fish with its physical parameters off their nominal values by the PLANT_OPTIONS (robustness of the
+    paper's design, groundstation.report.robustness; `boxfish sweep --grid kf_scale=0.7,1.3`). The flight
+    software keeps the gains designed for the nominal fish. Factors on the nominal value, except zb:
+    - kf_scale: the roll authority k_f of Eq. 9, through the fins' lift coefficient C_L;
+    - inertia_scale: the roll inertia J = Ixx + m44 of Eq. 4-6 (both terms);
+    - kp_scale: the roll damping of Eq. 4, k_p and k_|p| together;
+    - zb: the CG's distance below the CB (m, Eq. 4-5), in place of the preset's;
+    - xcp_scale: the fins' centre of pressure ahead of the CG (the banked-turn yaw torque of Fig. 12), the
+      trim ballast under it moved with it;
+    - delay_scale: the fins' input delay. It is the latch (u taken up at each stroke reversal, a half-beat
+      sample-and-hold, mean delay 1 / (4 f)), so the knob is the beat frequency f / s with C_L s^2: the peak
+      fin force 0.5 rho A C_L (r_cp alpha omega)^2, hence k_f, thrust and lift (Eq. 9), stay as they were and
+      only the hold (and the flapping ripple's frequency) changes. A pure extra delay after the latch could
+      only lengthen it (-30 % would be out of reach); FIN_FREQ alone would change k_f with omega^2.
+    After a fin change the trim ballast is re-sized (a real fish is trimmed neutral in its tank); values
+    must be positive (zb any finite number), ValueError otherwise.
+    """
+    from sim.params import trim_ballast
+
+    scale = {}
+    for name in ("kf_scale", "inertia_scale", "kp_scale", "xcp_scale", "delay_scale"):
+        v = float(opts.get(name, 1.0))
+        if not (math.isfinite(v) and v > 0.0):
+            raise ValueError(f"{name} must be a positive factor, got {v}")
+        scale[name] = v
+    if all(v == 1.0 for v in scale.values()) and "zb" not in opts:
+        return p
+    zb = float(opts.get("zb", p.z_b))
+    if not math.isfinite(zb):
+        raise ValueError(f"zb must be finite (m), got {zb}")
+    s_d = scale["delay_scale"]
+    fins = replace(p.fins, c_lift=p.fins.c_lift * scale["kf_scale"] * s_d**2, freq_hz=p.fins.freq_hz / s_d,
+                   x_cp=p.fins.x_cp * scale["xcp_scale"])
+    s_j, s_p = scale["inertia_scale"], scale["kp_scale"]
+    out = replace(p, fins=fins, ixx=p.ixx * s_j, m44=p.m44 * s_j, k_p=p.k_p * s_p, k_p_abs=p.k_p_abs * s_p,
+                  z_b=zb, ballast_x=p.ballast_x * scale["xcp_scale"])
+    return trim_ballast(out)
+
+
 def make_vehicle(opts: dict[str, Any], params: dict[str, float] | None = None, *,
                  tethered: bool = False) -> Vehicle:
     """A vehicle from scenario options (preset, fin_mode, seed, tank size, noise, estimator) and onboard
@@ -65,11 +108,13 @@ def make_vehicle(opts: dict[str, Any], params: dict[str, float] | None = None, *
         tank = replace(base.tank, length=float(opts.get("tank_length", base.tank.length)),
                        width=float(opts.get("tank_width", base.tank.width)))
         base = replace(base, tank=tank)
+    base = perturb(base, opts)
     start = opts.get("start")
     start_position = None if start is None else (float(start[0]), float(start[1]), float(start[2]))
     cfg = VehicleConfig(fin_mode=str(opts.get("fin_mode", "flapping")), seed=int(opts.get("seed", 0)),
                         tethered=bool(opts.get("tethered", tethered)), calibration_s=CALIBRATION_S,
-                        start_position=start_position, estimator=str(opts.get("estimator", "cf")))
+                        start_position=start_position, estimator=str(opts.get("estimator", "cf")),
+                        start_attitude=euler_to_quat(0.0, 0.0, float(opts.get("start_yaw", 0.0))))
     veh = Vehicle(base, cfg)
     if "noise" in opts:
         veh.set_noise_scale(float(opts["noise"]))
@@ -114,50 +159,78 @@ def after_calibration(sp: Setpoint) -> Callable[[float], Setpoint | None]:
     return sp_at
 
 
-# -- the scenarios --------------------------------------------------------------------------------------
-def roll_step(duration: float = 8.0, opts: dict[str, Any] | None = None, params: dict[str, float] | None = None,
-              progress: Progress | None = None) -> ScenarioResult:
-    """Fig. 10-11: hold phi_ref (option `target`, rad, default pi/2) from rest, on the holder."""
-    opts = dict(opts or {})
-    target = float(opts.get("target", math.pi / 2))
-    veh = make_vehicle(opts, params, tethered=True)
-    res = ScenarioResult("roll-step")
-    _run(veh, res, duration, after_calibration(Setpoint(mode="roll_hold", roll_ref=target)), progress)
-    t, roll = res.array("t"), res.array("true_roll")
-    m = step_metrics_deg(t, roll, target, CALIBRATION_S)
-    m["target_rad"] = target
-    m["est_rms_error_deg"] = math.degrees(float(np.sqrt(np.mean(
-        (res.array("est_roll") - roll)[t > CALIBRATION_S] ** 2))))
-    res.metrics = m
+@dataclass
+class Plan:
+    """One scenario run, set up: its vehicle, how long, the setpoints over time (`sp_at(t)`, at every control
+    step) and the metrics of the recorded columns. `run_plan` flies it alone; sim.batch.run_plans flies many
+    in one compiled call, with the same results."""
+
+    name: str
+    vehicle: Vehicle
+    duration: float
+    sp_at: Callable[[float], Setpoint | None]
+    metrics: Callable[[ScenarioResult, Vehicle], dict[str, Any]]
+    keep_imu: bool = False
+
+    @property
+    def steps(self) -> int:
+        return int(round(self.duration * self.vehicle.config.control_hz))
+
+
+def run_plan(plan: Plan, progress: Progress | None = None) -> ScenarioResult:
+    res = ScenarioResult(plan.name)
+    _run(plan.vehicle, res, plan.duration, plan.sp_at, progress, plan.keep_imu)
+    res.metrics = plan.metrics(res, plan.vehicle)
     return res
 
 
-def roll_sine(duration: float = 20.0, opts: dict[str, Any] | None = None, params: dict[str, float] | None = None,
-              progress: Progress | None = None) -> ScenarioResult:
+# -- the scenarios: each a plan (vehicle, setpoints, metrics) and the function that runs it ---------------------
+def plan_roll_step(duration: float = 8.0, opts: dict[str, Any] | None = None,
+                   params: dict[str, float] | None = None) -> Plan:
+    """Fig. 10-11: hold phi_ref (option `target`, rad, default pi/2) from rest, on the holder."""
+    opts = dict(opts or {})
+    target = float(opts.get("target", math.pi / 2))
+
+    def metrics(res: ScenarioResult, veh: Vehicle) -> dict[str, Any]:
+        t, roll = res.array("t"), res.array("true_roll")
+        m = step_metrics_deg(t, roll, target, CALIBRATION_S)
+        m["target_rad"] = target
+        m["est_rms_error_deg"] = math.degrees(float(np.sqrt(np.mean(
+            (res.array("est_roll") - roll)[t > CALIBRATION_S] ** 2))))
+        return m
+
+    return Plan("roll-step", make_vehicle(opts, params, tethered=True), duration,
+                after_calibration(Setpoint(mode="roll_hold", roll_ref=target)), metrics)
+
+
+def plan_roll_sine(duration: float = 20.0, opts: dict[str, Any] | None = None,
+                   params: dict[str, float] | None = None) -> Plan:
     """Eq. 12 / Fig. 14: track phi_ref = amp sin(2 pi f t), free swimming; RMS error after one period."""
     opts = dict(opts or {})
     amp = float(opts.get("amp", math.pi / 2))
     freq = float(opts.get("freq", 0.2))
-    veh = make_vehicle(opts, params)
-    res = ScenarioResult("roll-sine")
-    sine = Setpoint(mode="roll_sine", sine_amp=amp, sine_freq=freq)
-    _run(veh, res, duration, after_calibration(sine), progress)
-    t = res.array("t")
-    sel = t >= CALIBRATION_S + 1.0 / freq
-    err = res.array("true_roll")[sel] - res.array("roll_ref")[sel]
-    res.metrics = {"rms_error_deg": math.degrees(float(np.sqrt(np.mean(err**2)))),
-                   "max_error_deg": math.degrees(float(np.max(np.abs(err)))),
-                   "amp_rad": amp, "freq_hz": freq,
-                   "ff": float(veh.get_param("ROLL_FF"))}
-    return res
+
+    def metrics(res: ScenarioResult, veh: Vehicle) -> dict[str, Any]:
+        t = res.array("t")
+        sel = t >= CALIBRATION_S + 1.0 / freq
+        err = res.array("true_roll")[sel] - res.array("roll_ref")[sel]
+        return {"rms_error_deg": math.degrees(float(np.sqrt(np.mean(err**2)))),
+                "max_error_deg": math.degrees(float(np.max(np.abs(err)))),
+                "amp_rad": amp, "freq_hz": freq,
+                "ff": float(veh.get_param("ROLL_FF")),
+                # truth: the share of samples touching a wall, the floor or the surface (free swimming)
+                "contact_fraction": float(np.mean(res.array("in_contact") > 0.5))}
+
+    return Plan("roll-sine", make_vehicle(opts, params), duration,
+                after_calibration(Setpoint(mode="roll_sine", sine_amp=amp, sine_freq=freq)), metrics)
 
 
 YAW_STEP_TARGETS_DEG = (45.0, -45.0, 90.0, -90.0)
 LOOPS_SPEED_GUESS_M_S = 0.08  # cruise speed in a 30 deg banked turn (sim/params.py turn figures)
 
 
-def yaw_steps(duration: float = 80.0, opts: dict[str, Any] | None = None, params: dict[str, float] | None = None,
-              progress: Progress | None = None) -> ScenarioResult:
+def plan_yaw_steps(duration: float = 80.0, opts: dict[str, Any] | None = None,
+                   params: dict[str, float] | None = None) -> Plan:
     """Fig. 13: four yaw setpoints in turn, roll saturated at ROLL_SAT (pi/3), on the 2-DoF holder
     (roll and yaw free) as in the paper's tethered experiment.
 
@@ -167,8 +240,6 @@ def yaw_steps(duration: float = 80.0, opts: dict[str, Any] | None = None, params
     drifts from the estimate (reported as true_final_error_deg and est_yaw_drift_deg).
     """
     opts = dict(opts or {})
-    veh = make_vehicle(opts, params, tethered=True)
-    res = ScenarioResult("yaw-steps")
     seg = (duration - CALIBRATION_S) / len(YAW_STEP_TARGETS_DEG)
     starts = [CALIBRATION_S + i * seg for i in range(len(YAW_STEP_TARGETS_DEG))]
     sent = [-1]
@@ -180,34 +251,36 @@ def yaw_steps(duration: float = 80.0, opts: dict[str, Any] | None = None, params
             return Setpoint(mode="yaw_hold", yaw_ref=math.radians(YAW_STEP_TARGETS_DEG[i]))
         return None
 
-    _run(veh, res, duration, sp_at, progress)
-    t, roll = res.array("t"), res.array("true_roll")
-    yaw, est_yaw = res.array("true_yaw"), res.array("est_yaw")
-    segments = []
-    for i, target_deg in enumerate(YAW_STEP_TARGETS_DEG):
-        sel = (t >= starts[i]) & (t < starts[i] + seg)
-        target = math.radians(target_deg)
-        err = np.degrees(np.abs([wrap_angle(target - y) for y in est_yaw[sel]]))
-        err_true = np.degrees(np.abs([wrap_angle(target - y) for y in yaw[sel]]))
-        rate = np.degrees(np.gradient(np.unwrap(yaw[sel]), t[sel]))
-        sat = np.abs(roll[sel]) > 0.9 * veh.get_param("ROLL_SAT")
-        segments.append({"target_deg": target_deg,
-                         # against the true heading (truth first): includes the gyro's yaw drift (docstring)
-                         "true_final_error_deg": float(np.mean(err_true[-25:])),
-                         # the controller's own view (IMU yaw, no magnetometer), as on the robot
-                         "final_error_deg": float(np.mean(err[-25:])),
-                         "saturated_s": float(np.sum(sat)) / veh.config.control_hz,
-                         "yaw_rate_while_saturated_deg_s": float(np.median(np.abs(rate[sat]))) if sat.any() else 0.0})
-    res.metrics = {"segments": segments,
-                   "max_true_final_error_deg": max(s["true_final_error_deg"] for s in segments),
-                   "max_final_error_deg": max(s["final_error_deg"] for s in segments),
-                   "est_yaw_drift_deg": float(np.degrees(abs(wrap_angle(float(est_yaw[-1] - yaw[-1]))))),
-                   "max_abs_roll_deg": math.degrees(float(np.max(np.abs(roll))))}
-    return res
+    def metrics(res: ScenarioResult, veh: Vehicle) -> dict[str, Any]:
+        t, roll = res.array("t"), res.array("true_roll")
+        yaw, est_yaw = res.array("true_yaw"), res.array("est_yaw")
+        segments = []
+        for i, target_deg in enumerate(YAW_STEP_TARGETS_DEG):
+            sel = (t >= starts[i]) & (t < starts[i] + seg)
+            target = math.radians(target_deg)
+            err = np.degrees(np.abs([wrap_angle(target - y) for y in est_yaw[sel]]))
+            err_true = np.degrees(np.abs([wrap_angle(target - y) for y in yaw[sel]]))
+            rate = np.degrees(np.gradient(np.unwrap(yaw[sel]), t[sel]))
+            sat = np.abs(roll[sel]) > 0.9 * veh.get_param("ROLL_SAT")
+            segments.append({"target_deg": target_deg,
+                             # against the true heading (truth first): includes the gyro's yaw drift (docstring)
+                             "true_final_error_deg": float(np.mean(err_true[-25:])),
+                             # the controller's own view (IMU yaw, no magnetometer), as on the robot
+                             "final_error_deg": float(np.mean(err[-25:])),
+                             "saturated_s": float(np.sum(sat)) / veh.config.control_hz,
+                             "yaw_rate_while_saturated_deg_s":
+                                 float(np.median(np.abs(rate[sat]))) if sat.any() else 0.0})
+        return {"segments": segments,
+                "max_true_final_error_deg": max(s["true_final_error_deg"] for s in segments),
+                "max_final_error_deg": max(s["final_error_deg"] for s in segments),
+                "est_yaw_drift_deg": float(np.degrees(abs(wrap_angle(float(est_yaw[-1] - yaw[-1]))))),
+                "max_abs_roll_deg": math.degrees(float(np.max(np.abs(roll))))}
+
+    return Plan("yaw-steps", make_vehicle(opts, params, tethered=True), duration, sp_at, metrics)
 
 
-def loops(duration: float = 240.0, opts: dict[str, Any] | None = None, params: dict[str, float] | None = None,
-          progress: Progress | None = None) -> ScenarioResult:
+def plan_loops(duration: float = 240.0, opts: dict[str, Any] | None = None,
+               params: dict[str, float] | None = None) -> Plan:
     """Fig. 15: circle the tank with banked turns (yaw reference ramping at LOOP_RATE), fins only.
 
     The fish knows only its IMU, so the loop is a heading ramp: it circles with radius ~ speed /
@@ -226,9 +299,11 @@ def loops(duration: float = 240.0, opts: dict[str, Any] | None = None, params: d
     radius = LOOPS_SPEED_GUESS_M_S / rate
     base = PRESETS[str(opts.get("preset", "neutral"))]().tank
     opts.setdefault("start", (0.5 * base.length - 0.1, 0.5 * base.width - math.copysign(radius, rate), 0.3))
-    veh = make_vehicle(opts, params)
-    res = ScenarioResult("loops")
-    _run(veh, res, duration, after_calibration(Setpoint(mode="loops")), progress)
+    return Plan("loops", make_vehicle(opts, params), duration, after_calibration(Setpoint(mode="loops")),
+                _loops_metrics)
+
+
+def _loops_metrics(res: ScenarioResult, veh: Vehicle) -> dict[str, Any]:
     tank = veh.params.tank
     x, y, z = res.array("x"), res.array("y"), res.array("z")
     half = 0.5 * veh.params.length
@@ -240,47 +315,48 @@ def loops(duration: float = 240.0, opts: dict[str, Any] | None = None, params: d
     turned_free = float(np.sum(np.abs(np.diff(yaw))[free[1:] & free[:-1]]))
     clearance = min(np.min(x) - half, np.min(tank.length - x) - half, np.min(y) - half, np.min(tank.width - y) - half,
                     np.min(z) - half, np.min(tank.depth - z) - half)
-    res.metrics = {"loops_completed_free": turned_free / (2 * math.pi),
-                   "loops_completed": float(abs(yaw[-1] - yaw[0]) / (2 * math.pi)),
-                   "contact_fraction": float(np.mean(contact[flying])) if flying.any() else 0.0,
-                   "depth_band_m": float(np.max(z) - np.min(z)),
-                   "depth_range_m": [float(np.min(z)), float(np.max(z))],
-                   "stayed_inside": bool(not contact.any()),
-                   "min_clearance_m": float(clearance),
-                   "mean_speed_m_s": float(np.mean(res.array("speed"))),
-                   "depth_hold": bool(veh.get_param("DEPTH_HOLD") >= 0.5),
-                   "trim_bank": bool(veh.get_param("TRIM_BANK") >= 0.5),
-                   "tank_m": [tank.length, tank.width, tank.depth]}
-    return res
+    return {"loops_completed_free": turned_free / (2 * math.pi),
+            "loops_completed": float(abs(yaw[-1] - yaw[0]) / (2 * math.pi)),
+            "contact_fraction": float(np.mean(contact[flying])) if flying.any() else 0.0,
+            "depth_band_m": float(np.max(z) - np.min(z)),
+            "depth_range_m": [float(np.min(z)), float(np.max(z))],
+            "stayed_inside": bool(not contact.any()),
+            "min_clearance_m": float(clearance),
+            "mean_speed_m_s": float(np.mean(res.array("speed"))),
+            "depth_hold": bool(veh.get_param("DEPTH_HOLD") >= 0.5),
+            "trim_bank": bool(veh.get_param("TRIM_BANK") >= 0.5),
+            "tank_m": [tank.length, tank.width, tank.depth]}
 
 
-def sysid_noise(duration: float = 60.0, opts: dict[str, Any] | None = None, params: dict[str, float] | None = None,
-                progress: Progress | None = None) -> ScenarioResult:
+def plan_sysid_noise(duration: float = 60.0, opts: dict[str, Any] | None = None,
+                     params: dict[str, float] | None = None) -> Plan:
     """Fig. 3: open-loop white-noise input u ~ N(0, SYSID_SIGMA) on the holder; u and roll rate logged."""
     opts = dict(opts or {})
     veh = make_vehicle(opts, params, tethered=True)
     if "sigma" in opts:
         veh.set_param("SYSID_SIGMA", float(opts["sigma"]))
-    res = ScenarioResult("sysid-noise")
-    _run(veh, res, duration + CALIBRATION_S, after_calibration(Setpoint(mode="sysid")), progress)
-    res.metrics = {"sigma": veh.get_param("SYSID_SIGMA"), "duration_s": duration}
-    return res
+
+    def metrics(res: ScenarioResult, veh: Vehicle) -> dict[str, Any]:
+        return {"sigma": veh.get_param("SYSID_SIGMA"), "duration_s": duration}
+
+    return Plan("sysid-noise", veh, duration + CALIBRATION_S, after_calibration(Setpoint(mode="sysid")), metrics)
 
 
-def estimator_compare(duration: float = 12.0, opts: dict[str, Any] | None = None,
-                      params: dict[str, float] | None = None,
-                      progress: Progress | None = None) -> ScenarioResult:
+def plan_estimator_compare(duration: float = 12.0, opts: dict[str, Any] | None = None,
+                           params: dict[str, float] | None = None) -> Plan:
     """Fig. 7: the same IMU record through the complementary filter, gyro-only and accel-only."""
-    from sim.estimator import accel_only, estimate, gyro_only
-    from sim.frames import quats_to_euler
-
     opts = dict(opts or {})
     opts.setdefault("amp", math.pi / 4)
     opts.setdefault("freq", 0.2)
-    veh = make_vehicle(opts, params, tethered=True)
-    res = ScenarioResult("estimator-compare")
     sine = Setpoint(mode="roll_sine", sine_amp=float(opts["amp"]), sine_freq=float(opts["freq"]))
-    _run(veh, res, duration, after_calibration(sine), progress, keep_imu=True)
+    return Plan("estimator-compare", make_vehicle(opts, params, tethered=True), duration, after_calibration(sine),
+                _estimator_metrics, keep_imu=True)
+
+
+def _estimator_metrics(res: ScenarioResult, veh: Vehicle) -> dict[str, Any]:
+    from sim.estimator import accel_only, estimate, gyro_only
+    from sim.frames import quats_to_euler
+
     fs = float(veh.config.imu_hz)
     gyr = np.array([s[1] for s in res.imu])
     acc = np.array([s[2] for s in res.imu])
@@ -301,9 +377,36 @@ def estimator_compare(duration: float = 12.0, opts: dict[str, Any] | None = None
         metrics[f"{name}_roll_rms_deg"] = float(np.sqrt(np.mean(err_r**2)))
         metrics[f"{name}_pitch_rms_deg"] = float(np.sqrt(np.mean(err_p**2)))
         metrics[f"{name}_final_roll_error_deg"] = float(np.mean(np.abs(err_r[-50:])))
-    res.metrics = metrics
-    return res
+    return metrics
 
+
+PLANS: dict[str, Callable[..., Plan]] = {
+    "roll-step": plan_roll_step,
+    "roll-sine": plan_roll_sine,
+    "yaw-steps": plan_yaw_steps,
+    "loops": plan_loops,
+    "sysid-noise": plan_sysid_noise,
+    "estimator-compare": plan_estimator_compare,
+}
+
+
+def _runner(name: str) -> Callable[..., ScenarioResult]:
+    def run(duration: float | None = None, opts: dict[str, Any] | None = None,
+            params: dict[str, float] | None = None, progress: Progress | None = None) -> ScenarioResult:
+        return run_plan(PLANS[name](DEFAULT_DURATION[name] if duration is None else duration, opts, params),
+                        progress)
+
+    run.__name__ = run.__qualname__ = name.replace("-", "_")
+    run.__doc__ = PLANS[name].__doc__
+    return run
+
+
+roll_step = _runner("roll-step")
+roll_sine = _runner("roll-sine")
+yaw_steps = _runner("yaw-steps")
+loops = _runner("loops")
+sysid_noise = _runner("sysid-noise")
+estimator_compare = _runner("estimator-compare")
 
 SCENARIOS: dict[str, Callable[..., ScenarioResult]] = {
     "roll-step": roll_step,

@@ -21,6 +21,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "groundstation.cli.router",  # router
     "groundstation.cli.recording",  # record, replay, export
     "groundstation.cli.run",  # run
+    "groundstation.cli.sweep",  # sweep
     "groundstation.cli.design",  # sysid, design
     "groundstation.cli.estimate",  # estimate
     "groundstation.cli.tune",  # tune

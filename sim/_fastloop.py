@@ -1,0 +1,259 @@
+"""Compiled vehicle loop (numba): a whole `Vehicle.advance` in one call, plant + IMU + pressure sensor +
+flight computer, and the same for N vehicles (`run_batch`).
+
+Per IMU tick (200 Hz), as `sim.vehicle.Vehicle._tick`: the fins take the flight computer's (u, c) (or the
+ground's, sim.vehicle.Vehicle.set_external_u); five 1 kHz RK4 steps of the 6-DOF plant with the stroke-
+reversal latch (Eq. 1-3, 7-9; sim._fastcore.step_n); the end of a kick pulse; the IMU sample (quantisation,
+noise, bias walk, saturation of sim.imu; the specific force of sim._fastcore.specific_force); the IMU log
+(the same bounded list as the readable loop keeps); the pressure sensor at its own rate (sim.depth); then the
+flight computer (sim.flight.FlightComputer): the complementary filter (sim._fastestimator.cf_step), every
+fourth sample the failsafe hold's end, the start-up hold (Fig. 2, 14), the depth keeper and the 50 Hz
+controller (sim._fastcontrol) and u / c^2.
+
+State: one flat float64 vector W per vehicle (layout below, filled by sim.loopstate) holding every number
+the readable objects hold: the plant's state x and constants P (sim._fastcore layouts), the IMU's constants
+and bias walk, the estimator's S and C (sim._fastestimator layouts), the controller's CG/CS and the depth
+keeper's DG/DS (sim._fastcontrol layouts), the loop's own scalars, and an output block that `snapshot()`
+reads in one go. Random normals (IMU, pressure, controller excitation) come from the readable objects' own
+seeded numpy Generators in blocks ZI, ZP, ZC: a tick that would need a normal from an exhausted block stops
+the call (W[NEED] says which) and sim.loopstate draws the next block from the same Generator, so the streams
+are exactly those of the readable loop. No allocation per tick: views of W are made once per call.
+
+The first call compiles (tens of seconds); `cache=True` keeps the machine code in __pycache__, and
+`sim._jitcache` drops it when any source the kernels are built from changes (numba itself only watches the
+file of the top-level function).
+"""
+
+from __future__ import annotations
+
+import math
+
+from numba import njit
+
+from sim import _fastcontrol as fcl
+from sim import _fastcore as fc
+from sim import _fastestimator as fe
+from sim._jitcache import drop_stale_caches
+from sim.depth import pressure_depth
+from sim.dynamics import COLLECTIVE_MAX
+from sim.fins import fin_angles
+from sim.frames import quat_to_euler
+from sim.imu import quantise
+
+drop_stale_caches(__file__, ("_fastcore.py", "_fastestimator.py", "_fastcontrol.py", "_fastloop.py",
+                             "control.py", "depth.py", "imu.py", "fins.py", "frames.py", "dynamics.py"))
+
+_jit = njit(cache=True, error_model="numpy")
+_inline = njit(error_model="numpy", inline="always")  # the shared scalar helpers, inlined where called
+_quantise = _inline(quantise)
+_pressure_depth = _inline(pressure_depth)
+_fin_angles = _inline(fin_angles)
+_quat_to_euler = _inline(quat_to_euler)
+
+
+class _Layout:
+    """Consecutive offsets into W."""
+
+    def __init__(self) -> None:
+        self.n = 0
+
+    def take(self, size: int = 1) -> int:
+        at = self.n
+        self.n += size
+        return at
+
+
+_L = _Layout()
+# loop scalars
+(T, PHASE, U_APP, C_APP, U_CMD, C_CMD, AT_START, N_PHYS, DT_PHYS, KICK_UNTIL, EXT_ON, EXT_U, EXT_C, TICKS,
+ TICKS_PER_DEPTH, DEPTH_READING, F_T, F_COUNT, F_PER_CONTROL, F_U, F_COL, F_FAILSAFE, F_UNTIL, F_CAL_N,
+ IMU_IDX, PRESS_IDX, LOG_ON, LOG_HEAD, LOG_COUNT, NEED) = (_L.take() for _ in range(30))
+# plant (sim._fastcore layouts)
+X = _L.take(fc.N_STATE)
+P = _L.take(fc.N_PARAMS)
+EXT = _L.take(6)
+UINT = _L.take(1)
+SCRATCH = _L.take(6 * fc.N_STATE)  # k1..k4, xt of RK4 and dx of the specific force
+SF = _L.take(3)
+# IMU (sim.imu.Imu's derived constants and bias walk)
+(I_S, I_GRES, I_GINV, I_GMAX, I_ARES, I_AINV, I_AMAX, I_GSIG, I_ASIG, I_WALK, I_AWALK) = (_L.take() for _ in range(11))
+I_GB0, I_AB0, I_GW, I_AW = _L.take(3), _L.take(3), _L.take(3), _L.take(3)
+# pressure sensor (sim.depth.PressureSensor)
+PR_ATM, PR_RHOG, PR_OFFSET, PR_NOISE, PR_RES = (_L.take() for _ in range(5))
+# flight software
+ES = _L.take(fe.N_STATE)
+EC = _L.take(fe.N_CONFIG)
+CG = _L.take(fcl.N_CG)
+CS = _L.take(fcl.N_CS)
+DG = _L.take(fcl.N_DG)
+DS = _L.take(fcl.N_DS)
+# outputs of the last call, for Vehicle.snapshot (one slice, one tolist)
+OUT_NAMES = ("t", "mode", "est_roll", "est_pitch", "est_yaw", "est_p", "est_q", "est_r", "true_roll",
+             "true_pitch", "true_yaw", "true_p", "true_q", "true_r", "x", "y", "z", "speed", "roll_ref", "yaw_ref",
+             "u", "u_applied", "u_exc", "beta_l", "beta_r", "amp_l", "amp_r", "failsafe", "calibrating",
+             "in_contact", "saturated", "collective", "depth",  # = VehicleSnapshot's numbers, in its order
+             "bias_x", "bias_y", "bias_z", "est_qw", "est_qx", "est_qy", "est_qz", "true_qw", "true_qx",
+             "true_qy", "true_qz")
+OUT = _L.take(len(OUT_NAMES))
+N_W = _L.n
+
+NEED_IMU, NEED_PRESSURE, NEED_CONTROL = 1, 2, 4
+LOG_COLUMNS = 7  # t, gyro (3), accel (3)
+
+
+@_jit
+def outputs(W):  # noqa: ANN001
+    """Fill W's output block (OUT_NAMES: mode as its index in MODES, flags 0/1) from the state: what
+    Vehicle.snapshot reports, computed once per call."""
+    S, C, x, Pc = W[ES:ES + fe.N_STATE], W[EC:EC + fe.N_CONFIG], W[X:X + fc.N_STATE], W[P:P + fc.N_PARAMS]
+    cs = W[CS:CS + fcl.N_CS]
+    o = W[OUT:OUT + len(OUT_NAMES)]
+    o[0], o[1] = W[T], W[CG + fcl.MODE]
+    o[2], o[3], o[4] = _quat_to_euler(S[fe.Q], S[fe.Q + 1], S[fe.Q + 2], S[fe.Q + 3])
+    o[5], o[6], o[7] = S[fe.RATE], S[fe.RATE + 1], S[fe.RATE + 2]
+    o[8], o[9], o[10] = _quat_to_euler(x[3], x[4], x[5], x[6])
+    o[11], o[12], o[13] = x[10], x[11], x[12]
+    o[14], o[15], o[16], o[17] = x[0], x[1], x[2], x[7]
+    o[18], o[19] = cs[fcl.ROLL_REF_EFF], cs[fcl.YAW_REF_EFF]
+    o[20] = W[EXT_U] if W[EXT_ON] != 0.0 and W[F_FAILSAFE] == 0.0 else W[F_U]
+    calibrating = S[fe.N] < C[fe.N_CAL] or W[F_COUNT] < W[F_CAL_N]
+    o[21], o[22] = W[U_APP], 0.0 if calibrating else cs[fcl.U_EXC]
+    amp, col = Pc[fc.FIN_AMP], W[C_APP]
+    o[23], o[24] = _fin_angles(W[PHASE], W[U_APP], amp, col)
+    o[25], o[26] = amp * col * (0.5 + W[U_APP]), amp * col * (0.5 - W[U_APP])
+    rad = Pc[fc.HULL_R]
+    contact = False
+    for i in range(3):
+        contact = contact or x[i] < rad or x[i] > Pc[fc.TANK_L + i] - rad
+    o[27], o[28], o[29], o[30] = W[F_FAILSAFE], 1.0 if calibrating else 0.0, 1.0 if contact else 0.0, cs[fcl.SATURATED]
+    o[31], o[32] = col, W[DEPTH_READING]
+    o[33], o[34], o[35] = S[fe.B], S[fe.B + 1], S[fe.B + 2]
+    o[36], o[37], o[38], o[39] = S[fe.Q], S[fe.Q + 1], S[fe.Q + 2], S[fe.Q + 3]
+    o[40], o[41], o[42], o[43] = x[3], x[4], x[5], x[6]
+
+
+@_jit
+def _imu_sample(W, ZI, x, sf):  # noqa: ANN001
+    """sim.imu.Imu.sample on W's IMU block and 12 normals of ZI: (gx, gy, gz, ax, ay, az)."""
+    i = int(W[IMU_IDX])
+    W[IMU_IDX] = i + 12
+    s, ws = W[I_S], W[I_WALK]
+    W[I_GW] += ws * ZI[i + 6]
+    W[I_GW + 1] += ws * ZI[i + 7]
+    W[I_GW + 2] += ws * ZI[i + 8]
+    aws = W[I_AWALK]
+    if aws != 0.0:
+        W[I_AW] += aws * ZI[i + 9]
+        W[I_AW + 1] += aws * ZI[i + 10]
+        W[I_AW + 2] += aws * ZI[i + 11]
+    gsig, inv, res, top = W[I_GSIG], W[I_GINV], W[I_GRES], W[I_GMAX]
+    gx = _quantise(x[10] + W[I_GB0] + s * W[I_GW] + gsig * ZI[i], inv, res, top)
+    gy = _quantise(x[11] + W[I_GB0 + 1] + s * W[I_GW + 1] + gsig * ZI[i + 1], inv, res, top)
+    gz = _quantise(x[12] + W[I_GB0 + 2] + s * W[I_GW + 2] + gsig * ZI[i + 2], inv, res, top)
+    asig, inv, res, top = W[I_ASIG], W[I_AINV], W[I_ARES], W[I_AMAX]
+    ax = _quantise(sf[0] + W[I_AB0] + s * W[I_AW] + asig * ZI[i + 3], inv, res, top)
+    ay = _quantise(sf[1] + W[I_AB0 + 1] + s * W[I_AW + 1] + asig * ZI[i + 4], inv, res, top)
+    az = _quantise(sf[2] + W[I_AB0 + 2] + s * W[I_AW + 2] + asig * ZI[i + 5], inv, res, top)
+    return gx, gy, gz, ax, ay, az
+
+
+@_jit
+def _control_step(W, S, C, CGv, CSv, DGv, DSv, ZC, t):  # noqa: ANN001
+    """FlightComputer._control_step: failsafe hold's end, start-up hold, depth keeper, controller, u / c^2."""
+    if W[F_FAILSAFE] != 0.0 and CGv[fcl.MODE] != fcl.IDLE and t >= W[F_UNTIL]:
+        fcl.ctl_setpoint(CSv, CGv, float(fcl.IDLE), 0.0, 0.0, 0.5 * math.pi, 0.2, math.nan, 0.0, t)
+    if S[fe.N] < C[fe.N_CAL] or W[F_COUNT] < W[F_CAL_N]:
+        W[F_U], W[F_COL] = 0.0, 1.0  # Fig. 2/14: the fish is kept still while the sensors calibrate
+        return
+    roll, pitch, yaw = _quat_to_euler(S[fe.Q], S[fe.Q + 1], S[fe.Q + 2], S[fe.Q + 3])
+    c = fcl.depth_update(DSv, DGv, CGv[fcl.MODE], roll, pitch)
+    u = fcl.ctl_update(CSv, CGv, ZC, t, roll, pitch, yaw, S[fe.RATE], S[fe.RATE + 2])
+    W[F_COL] = c
+    W[F_U] = max(-0.5, min(0.5, u / (c * c)))  # roll authority k_f c^2: keep the designed loop gain
+
+
+@_jit
+def run_ticks(W, ZI, ZP, ZC, LOG, n):  # noqa: ANN001 - the whole loop, n IMU ticks
+    """Advance one vehicle by up to n IMU ticks; returns the ticks done (fewer when a block of normals ran out:
+    W[NEED] then says which)."""
+    x, Pc, ext, acc = W[X:X + fc.N_STATE], W[P:P + fc.N_PARAMS], W[EXT:EXT + 6], W[UINT:UINT + 1]
+    ns = fc.N_STATE
+    k1, k2, k3 = W[SCRATCH:SCRATCH + ns], W[SCRATCH + ns:SCRATCH + 2 * ns], W[SCRATCH + 2 * ns:SCRATCH + 3 * ns]
+    k4, xt = W[SCRATCH + 3 * ns:SCRATCH + 4 * ns], W[SCRATCH + 4 * ns:SCRATCH + 5 * ns]
+    dx = W[SCRATCH + 5 * ns:SCRATCH + 6 * ns]
+    sf = W[SF:SF + 3]
+    S, C = W[ES:ES + fe.N_STATE], W[EC:EC + fe.N_CONFIG]
+    CGv, CSv, DGv, DSv = W[CG:CG + fcl.N_CG], W[CS:CS + fcl.N_CS], W[DG:DG + fcl.N_DG], W[DS:DS + fcl.N_DS]
+    n_phys, dt = int(W[N_PHYS]), W[DT_PHYS]
+    per_control, per_depth = int(W[F_PER_CONTROL]), int(W[TICKS_PER_DEPTH])
+    averaged = Pc[fc.AVERAGED] != 0.0
+    cap = LOG.shape[0]
+    W[NEED] = 0.0
+    done = 0
+    while done < n:
+        need = 0
+        if W[IMU_IDX] + 12 > ZI.shape[0]:
+            need |= NEED_IMU
+        if W[PRESS_IDX] >= ZP.shape[0]:
+            need |= NEED_PRESSURE
+        if CSv[fcl.ZIDX] >= ZC.shape[0]:
+            need |= NEED_CONTROL
+        if need:
+            W[NEED] = need
+            break
+        # the fins: the onboard (u, c), or the ground's while it commands and there is no failsafe
+        if W[EXT_ON] != 0.0 and W[F_FAILSAFE] == 0.0:
+            u, c = W[EXT_U], W[EXT_C]
+        else:
+            u, c = W[F_U], W[F_COL]
+        u = min(0.5, max(-0.5, u))
+        c = min(COLLECTIVE_MAX, max(0.0, c))
+        W[U_CMD], W[C_CMD] = u, c
+        if W[AT_START] != 0.0 or averaged:
+            W[U_APP], W[C_APP] = u, c
+            W[AT_START] = 1.0 if (not averaged and n_phys == 0) else 0.0
+        W[PHASE], W[U_APP], W[C_APP] = fc.step_n(x, W[PHASE], u, W[U_APP], c, W[C_APP], n_phys, dt, Pc, ext, acc,
+                                                 k1, k2, k3, k4, xt)
+        W[T] += n_phys * dt
+        t = W[T]
+        if W[KICK_UNTIL] >= 0.0 and t >= W[KICK_UNTIL]:
+            for i in range(6):
+                ext[i] = 0.0
+            W[KICK_UNTIL] = -1.0
+        fc.specific_force(x, W[PHASE], W[U_APP], W[C_APP], Pc, ext, dx, sf)
+        gx, gy, gz, ax, ay, az = _imu_sample(W, ZI, x, sf)
+        if W[LOG_ON] != 0.0:  # the readable loop's list: append; past 4096 drop the oldest 2048
+            head, count = int(W[LOG_HEAD]), int(W[LOG_COUNT])
+            j = (head + count) % cap
+            LOG[j, 0], LOG[j, 1], LOG[j, 2], LOG[j, 3] = t, gx, gy, gz
+            LOG[j, 4], LOG[j, 5], LOG[j, 6] = ax, ay, az
+            count += 1
+            if count > cap - 1:
+                head, count = (head + (cap - 1) // 2) % cap, count - (cap - 1) // 2
+            W[LOG_HEAD], W[LOG_COUNT] = head, count
+        W[TICKS] += 1.0
+        if int(W[TICKS]) % per_depth == 0:  # the pressure sensor, at its own rate
+            j = int(W[PRESS_IDX])
+            W[PRESS_IDX] = j + 1
+            W[DEPTH_READING] = _pressure_depth(x[2], ZP[j], W[PR_ATM], W[PR_RHOG], W[PR_OFFSET], W[PR_NOISE],
+                                              W[PR_RES])
+            fcl.depth_measure(DSv, DGv, W[DEPTH_READING])
+        # the flight computer (FlightComputer.imu_sample)
+        if not (W[F_T] == W[F_T] and t <= W[F_T]):
+            W[F_T] = t
+            fe.cf_step(S, C, gx, gy, gz, ax, ay, az)
+            W[F_COUNT] += 1.0
+            if int(W[F_COUNT]) % per_control == 0:
+                _control_step(W, S, C, CGv, CSv, DGv, DSv, ZC, t)
+        done += 1
+    outputs(W)
+    return done
+
+
+@_jit
+def run_batch(W, ZI, ZP, ZC, LOG, todo):  # noqa: ANN001
+    """run_ticks on every row (vehicle) of the stacked arrays; todo[i] is lowered by the ticks done."""
+    for i in range(W.shape[0]):
+        if todo[i] > 0:
+            todo[i] -= run_ticks(W[i], ZI[i], ZP[i], ZC[i], LOG[i], todo[i])
+

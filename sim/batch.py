@@ -1,0 +1,143 @@
+"""Many vehicles per call: Monte Carlo over sensor noise, grids over gains, robustness to parameter errors, on
+one core.
+
+`VehicleBatch` stacks the compiled states (sim.loopstate) of N vehicles, each with its own seed, parameters
+and setpoints, into one array per kind and advances them all with one compiled call (sim._fastloop.run_batch:
+the full loop of Eq. 1-12 for every vehicle, no Python per vehicle per tick). Each vehicle stays a whole
+`sim.vehicle.Vehicle` on its row: set_setpoint, set_param, kick, snapshot ... work on it between advances.
+
+`run_plans` flies scenario plans (sim.scenarios.Plan: a vehicle, its setpoints over time, its metrics) side by
+side: every control period it gives each vehicle the setpoint its plan asks for, advances the batch and keeps
+the output block (sim._fastloop.OUT_NAMES, VehicleSnapshot's numbers) in one array; at the end each plan's
+columns and metrics are made from its rows. A vehicle is advanced only while its plan runs.
+
+Results: the same, to the bit, as the same plans run one by one (tests/unit/test_batch.py): every vehicle
+draws from its own Generators and nothing is shared between rows.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from sim import _fastloop as fl
+from sim.control import MODES
+from sim.loopstate import LoopState, new_arrays
+from sim.scenarios import Plan, ScenarioResult, run_plan
+from sim.vehicle import Vehicle, VehicleSnapshot
+
+FLAGS = ("failsafe", "calibrating", "in_contact", "saturated")
+# the columns ScenarioResult.add makes of a snapshot: its fields but the tuples, in order
+SNAPSHOT_COLUMNS = tuple(n for n in VehicleSnapshot.__dataclass_fields__ if n in fl.OUT_NAMES)
+assert fl.OUT_NAMES[:len(SNAPSHOT_COLUMNS)] == SNAPSHOT_COLUMNS
+
+
+class VehicleBatch:
+    """N compiled vehicles advanced together (module docstring). The vehicles must use the compiled loop
+    (VehicleConfig.backend "numba", estimator "cf") and one IMU rate."""
+
+    def __init__(self, vehicles: Sequence[Vehicle], *, imu_log: bool = False) -> None:
+        self.vehicles = list(vehicles)
+        if not self.vehicles:
+            raise ValueError("a batch needs at least one vehicle")
+        if any(not v.compiled for v in self.vehicles):
+            raise ValueError("every vehicle of a batch must fly the compiled loop (backend 'numba', estimator 'cf')")
+        rates = {v.config.imu_hz for v in self.vehicles}
+        if len(rates) != 1:
+            raise ValueError(f"the vehicles of a batch share one IMU rate, got {sorted(rates)}")
+        self.imu_hz = rates.pop()
+        self.W, self.ZI, self.ZP, self.ZC, self.LOG = new_arrays(len(self.vehicles), log=imu_log)
+        self._states: list[LoopState] = [v._fast for v in self.vehicles]  # type: ignore[misc]
+        for i, st in enumerate(self._states):
+            st.rebind(self.W[i], self.ZI[i], self.ZP[i], self.ZC[i], self.LOG[i])
+        self._todo = np.zeros(len(self.vehicles), dtype=np.int64)
+
+    def __len__(self) -> int:
+        return len(self.vehicles)
+
+    def advance(self, seconds: float, active: npt.NDArray[np.bool_] | None = None) -> None:
+        """Advance every vehicle (or those where `active`) by `seconds` of simulated time (whole IMU ticks)."""
+        ticks = int(round(seconds * self.imu_hz))
+        todo = self._todo
+        todo[:] = ticks if active is None else np.where(active, ticks, 0)
+        while True:
+            fl.run_batch(self.W, self.ZI, self.ZP, self.ZC, self.LOG, todo)
+            left = np.flatnonzero(todo).tolist()
+            if not left:
+                return
+            for i in left:  # a stream ran out: its next block, from that vehicle's own Generator
+                self._states[i].refill()
+
+    @property
+    def t(self) -> npt.NDArray[np.float64]:
+        return self.W[:, fl.T].copy()
+
+    def outputs(self) -> npt.NDArray[np.float64]:
+        """(N, len(OUT_NAMES)) copy of every vehicle's output block (sim._fastloop.OUT_NAMES)."""
+        return self.W[:, fl.OUT:fl.OUT + len(fl.OUT_NAMES)].copy()
+
+
+def columns_of(rows: npt.NDArray[np.float64]) -> dict[str, list[Any]]:
+    """ScenarioResult columns from recorded output blocks (steps, OUT_NAMES): as a snapshot per step would
+    give them (flags as bools, the mode by name)."""
+    cols: dict[str, list[Any]] = {}
+    for k, name in enumerate(SNAPSHOT_COLUMNS):
+        col = rows[:, k]
+        if name == "mode":
+            cols[name] = [MODES[int(m)] for m in col]
+        elif name in FLAGS:
+            cols[name] = (col != 0.0).tolist()
+        else:
+            cols[name] = col.tolist()
+    return cols
+
+
+def run_plans(plans: Sequence[Plan], progress: Callable[[float], None] | None = None) -> list[ScenarioResult]:
+    """Every plan's ScenarioResult, the compiled ones flown side by side in one batch (module docstring)."""
+    results: list[ScenarioResult | None] = [None] * len(plans)
+    batched = [i for i, p in enumerate(plans) if p.vehicle.compiled]
+    for i, p in enumerate(plans):
+        if not p.vehicle.compiled:  # VQF: the readable loop, on its own
+            results[i] = run_plan(p)
+    if batched:
+        group = [plans[i] for i in batched]
+        for i, res in zip(batched, _fly_together(group, progress), strict=True):
+            results[i] = res
+    return [r for r in results if r is not None]
+
+
+def _fly_together(plans: Sequence[Plan], progress: Callable[[float], None] | None) -> list[ScenarioResult]:
+    rates = {p.vehicle.config.control_hz for p in plans}
+    if len(rates) != 1:
+        raise ValueError(f"plans flown together share one control rate, got {sorted(rates)}")
+    dt = 1.0 / rates.pop()
+    batch = VehicleBatch([p.vehicle for p in plans], imu_log=any(p.keep_imu for p in plans))
+    steps = np.array([p.steps for p in plans])
+    n = int(steps.max(initial=0))
+    rec = np.empty((len(plans), n, len(fl.OUT_NAMES)))
+    results = [ScenarioResult(p.name) for p in plans]
+    report_every = max(1, n // 100)
+    for k in range(n):
+        active = k < steps
+        running = np.flatnonzero(active).tolist()
+        for i in running:
+            veh = plans[i].vehicle
+            sp = plans[i].sp_at(veh.t)
+            if sp is not None:
+                veh.set_setpoint(sp)
+        batch.advance(dt, active)
+        rec[:, k] = batch.outputs()
+        for i in running:
+            if plans[i].keep_imu:
+                results[i].imu.extend(plans[i].vehicle.drain_imu())
+        if progress is not None and k % report_every == 0:
+            progress(k / n)
+    for row, p, res in zip(rec, plans, results, strict=True):
+        res.columns = columns_of(row[:p.steps])
+        res.metrics = p.metrics(res, p.vehicle)
+    if progress is not None:
+        progress(1.0)
+    return results
