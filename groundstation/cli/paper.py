@@ -22,13 +22,15 @@ def run(args: argparse.Namespace) -> int:
         bar.refresh()
 
     try:
-        summary = build_report(out, quick=args.quick, progress=progress, jobs=args.jobs)
+        summary = build_report(out, quick=args.quick, progress=progress, jobs=args.jobs, seeds=args.seeds)
     finally:
         bar.close()
     for row in summary["table"]:
-        print(f"  {row[0]}: paper {row[1]}, ours {row[2]}")
-    print(f"wrote {len(summary['figures'])} figures, summary.json and summary.md to {out} "
-          f"in {summary['wall_s']:.1f} s", flush=True)
+        print(f"  {row[0]}: paper {row[1]}, ours {row[2]} -> {row[3]}")
+    cpu = sum(summary["experiment_cpu_s"].values()) + sum(summary["figures_cpu_s"].values())
+    print(f"wrote {len(summary['figures'])} figures, summary.json and summary.md to {out} in "
+          f"{summary['wall_s']:.1f} s (every run in after {summary['runs_wall_s']:.1f} s; {cpu:.0f} CPU-s in the "
+          f"jobs; {summary['monte_carlo']['seeds']} seeds)", flush=True)
     return 0
 
 
@@ -37,5 +39,7 @@ def register(sub: Any) -> None:
     p.add_argument("--out", required=True, help="output folder (created if its parent exists)")
     p.add_argument("--quick", action="store_true", help="shorter runs (tests, previews)")
     p.add_argument("--jobs", type=number_in(1, 64, integer=True, what="--jobs"), default=None,
-                   help="worker processes (default 2; 1 = in-process)")
+                   help="worker processes on the sweep's Dask LocalCluster (default 2; 1 = in-process)")
+    p.add_argument("--seeds", type=number_in(1, 1000, integer=True, what="--seeds"), default=None,
+                   help="Monte Carlo seeds of every closed-loop experiment (default 20, 5 with --quick)")
     p.set_defaults(handler=run)

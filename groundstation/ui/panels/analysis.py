@@ -43,14 +43,15 @@ def load_png(path: str | Path, width: int = IMAGE_WIDTH) -> npt.NDArray[np.uint8
 
 
 def table_html(rows: list[list[str]]) -> str:
-    """The summary rows (quantity, paper, ours, note) as a compact table; the note under the name."""
+    """The summary rows (quantity, paper, ours, verdict, how) as a compact table; verdict and how under the
+    name."""
     cell = "padding:3px 4px;border-bottom:1px solid rgba(128,128,128,0.25);vertical-align:top"
     out = ['<table style="width:100%;border-collapse:collapse;font-size:0.78em;line-height:1.35">',
            f'<tr style="text-align:left;opacity:0.75"><th style="{cell}">quantity</th>'
            f'<th style="{cell}">paper</th><th style="{cell}">ours</th></tr>']
     for row in rows:
         name, paper, ours = (html.escape(str(c)) for c in row[:3])
-        note = html.escape(str(row[3])) if len(row) > 3 and row[3] else ""
+        note = html.escape(" · ".join(str(c) for c in row[3:] if c))
         sub = f'<div style="opacity:0.6;font-size:0.9em">{note}</div>' if note else ""
         out.append(f'<tr><td style="{cell}">{name}{sub}</td><td style="{cell}">{paper}</td>'
                    f'<td style="{cell};font-weight:600">{ours}</td></tr>')
@@ -164,13 +165,15 @@ class AnalysisPanel:
         for h in self._results:
             h.remove()
         self._results = []
-        figures = sorted(result.get("figures", {}).values(), key=lambda f: f.get("paper_figure", 0))
+        figures = sorted(result.get("figures", {}).values(),  # the paper's figures in order, then ours
+                         key=lambda f: (f.get("paper_figure") is None, f.get("paper_figure") or 0))
         images: list[tuple[str, npt.NDArray[np.uint8]]] = []
         for f in figures:
             path = f.get("path")
             if not path or not Path(path).exists():
                 continue
-            images.append((f"Fig. {f.get('paper_figure', '?')}: {f.get('caption', '')}", load_png(path)))
+            name = f"Fig. {f['paper_figure']}" if f.get("paper_figure") else "Not in the paper"
+            images.append((f"{name}: {f.get('caption', '')}", load_png(path)))
         with self.results:
             self._results.append(gui.add_html(table_html(result.get("table", []))))
             figs = gui.add_folder(f"Figures ({len(images)}; PNGs in the output folder)", expand_by_default=True)
