@@ -274,7 +274,7 @@ def summary_table(s: Summary) -> list[Row]:
 def summary_markdown(s: Summary, table: Sequence[Sequence[str]], choices: Sequence[str]) -> str:
     """summary.md: the table, the robustness section, then how the experiments were run (`choices`)."""
     figs = ", ".join(f"[Fig. {f.paper_figure}]({f.file})" if f.paper_figure else f"[robustness]({f.file})"
-                     for f in s.figures.values())
+                     for f in sorted(s.figures.values(), key=lambda f: (not f.paper_figure, f.paper_figure or 0)))
     lines = ["# Paper report: Barbera, Pi, Deng, attitude control of a pectoral-fin robotic fish", "",
              f"Simulated ({'quick run' if s.quick else 'full run'}), every closed-loop experiment over "
              f"{s.monte_carlo.seeds} seeds. Ours: mean ± half-width of the {s.monte_carlo.interval}. "

@@ -41,6 +41,7 @@ CONTACT_LIMIT = 0.02
 DEPTH_BAND_M = 0.15
 FIT_GOOD_PERCENT = 80.0
 PROPORTIONAL_PERCENT = 15.0
+FLAT_OVERSHOOT_PERCENT = 0.5  # a parameter that moves the overshoot less than this "does not matter"
 UNSTABLE_ERROR_DEG = 30.0
 
 
@@ -164,5 +165,10 @@ def robust(nominal: RobustRow, points: Sequence[RobustRow]) -> str:
         flown = f"stable, holds within {HOLD_TOL_DEG:g} deg; {runs - never} of {runs} runs settle (2 %)"
     else:
         flown = "stable and settles"
+    flat = all(abs(p.predicted_overshoot_percent - nominal.predicted_overshoot_percent) < FLAT_OVERSHOOT_PERCENT
+               and abs(p.step_overshoot_percent.mean - nominal.step_overshoot_percent.mean) < FLAT_OVERSHOOT_PERCENT
+               for p in points)
+    if flat:  # e.g. x_cp: it turns the banked fish but is not in the roll loop
+        return f"{flown}; PM {min(pm):.0f}-{max(pm):.0f} deg; the roll loop does not depend on it (flown and linear)"
     return (f"{flown}; PM {min(pm):.0f}-{max(pm):.0f} deg; the linear model {'predicts' if same_way else 'misses'} "
             "the overshoot trend")

@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 
 from groundstation.report import verdicts as v
-from groundstation.report.results import LoopsSummary, YawStepSummary
+from groundstation.report.results import LoopsSummary, RobustRow, YawStepSummary
 from groundstation.report.stats import fraction, t_interval
 
 
@@ -49,3 +49,22 @@ def test_proportional_coupling_is_checked_against_the_line() -> None:
     slope = t_interval([0.61, 0.61])
     assert "proportional" in v.coupling(slope, {10: t_interval([6.0, 6.2]), 40: t_interval([24.3, 24.5])})
     assert "not in proportion" in v.coupling(slope, {10: t_interval([8.0, 8.0]), 40: t_interval([24.4, 24.4])})
+
+
+def _robust(relative: float, overshoot: list[float], predicted_overshoot: float, pm: float) -> RobustRow:
+    return RobustRow(option="opt", value=relative, relative=relative, step_overshoot_percent=t_interval(overshoot),
+                     step_settling_s=t_interval([2.0, 2.1, 2.2]), step_final_error_deg=t_interval([0.5, 0.4, 0.6]),
+                     sine_rms_error_deg=t_interval([25.0] * 3), sine_contact_fraction=t_interval([0.0] * 3),
+                     predicted_phase_margin_deg=pm, predicted_overshoot_percent=predicted_overshoot,
+                     predicted_settling_s=2.0, predicted_final_error_deg=0.0, predicted_sine_rms_error_deg=25.0)
+
+
+def test_robustness_says_whether_the_linear_model_saw_the_trend_or_there_is_none() -> None:
+    nominal = _robust(1.0, [19.0, 20.0, 21.0], 15.0, 45.0)
+    follows = [_robust(0.7, [11.0, 12.0, 13.0], 7.0, 50.0), _robust(1.3, [24.0, 25.0, 26.0], 22.0, 41.0)]
+    assert v.robust(nominal, follows) == ("stable and settles; PM 41-50 deg; the linear model predicts the "
+                                          "overshoot trend")
+    opposite = [_robust(0.7, [11.0, 12.0, 13.0], 22.0, 50.0), _robust(1.3, [24.0, 25.0, 26.0], 7.0, 41.0)]
+    assert v.robust(nominal, opposite).endswith("the linear model misses the overshoot trend")
+    flat = [_robust(0.7, [19.0, 20.0, 21.0], 15.0, 45.0), _robust(1.3, [19.1, 20.1, 21.1], 15.0, 45.0)]
+    assert v.robust(nominal, flat).endswith("the roll loop does not depend on it (flown and linear)")
