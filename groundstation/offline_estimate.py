@@ -166,7 +166,7 @@ def sample_rate(t: npt.NDArray[np.float64], fs: float | None) -> float:
     bad = np.nonzero(dt <= 0.0)[0]
     if bad.size:
         k = int(bad[0])
-        raise EstimateError(f"t does not increase at row {k + 3} ({t[k]!r} then {t[k + 1]!r}): "
+        raise EstimateError(f"t does not increase at row {k + 3} ({float(t[k]):.9g} then {float(t[k + 1]):.9g}): "
                             "samples out of order or repeated")
     period = 1.0 / fs if fs is not None else float(np.median(dt))
     gaps = np.nonzero(dt > GAP_FACTOR * period)[0]

@@ -86,6 +86,9 @@ def run_sitl(args: argparse.Namespace) -> int:
 def run_bridge(args: argparse.Namespace) -> int:
     from groundstation.mavlink.bridge import BridgeConfig, run_bridge
 
+    if args.estimator != "cf" and args.control != "ground":
+        raise UsageError(f"--estimator {args.estimator} runs only with --control ground (onboard, the vehicle "
+                         "runs its own estimator)")
     cfg = BridgeConfig(mavlink=args.mavlink, vehicle_id=args.vehicle_id, control=args.control,
                        key=_key(args.signing_key), target_system=args.target_system,
                        link_timeout=args.link_timeout, bus=bus_config(args), estimator=args.estimator)

@@ -27,7 +27,21 @@ def _recording(path: str) -> str:
     return str(p)
 
 
+def _selector(text: str) -> str:
+    """A zenoh key expression, checked by zenoh itself before any session opens (one clear line)."""
+    import zenoh
+
+    try:
+        zenoh.KeyExpr(text)
+    except Exception as e:  # zenoh.ZError; its text ends with the Rust source location
+        reason = str(e).split(" at /", 1)[0]
+        raise UsageError(f"--selector {text!r} is not a zenoh key expression ({reason}); e.g. boxfish/** or "
+                         "boxfish/fishA/**") from None
+    return text
+
+
 def run_record(args: argparse.Namespace) -> int:
+    _selector(args.selector)
     out = output_file(args.out, "--out", suffixes=(".mcap",))
     with StopOnSignals() as stop:
         from groundstation.bus import open_session
