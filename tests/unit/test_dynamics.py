@@ -199,8 +199,9 @@ def test_full_model_small_step_follows_eq11():
 
 
 def test_white_noise_identification_on_full_model_returns_eq11():
-    """Fig. 3 experiment on fresh seeds (the calibration used 0..255): mean identified (a, k) ~ Eq. 11."""
-    est = identify_roll_plant(neutral(), np.arange(5000, 5032))
+    """Fig. 3 experiment on fresh seeds (the calibration used 0..255): mean identified (a, k) ~ Eq. 11.
+    Eight seeds: one seed's k scatters by ~0.4 % (a by ~0.6 %), so their mean is ~20 sigma inside 3 %."""
+    est = identify_roll_plant(neutral(), np.arange(5000, 5008))
     a, k = est.mean(axis=0)
     assert a == pytest.approx(PAPER_A, rel=0.03)
     assert k == pytest.approx(PAPER_K, rel=0.03)
