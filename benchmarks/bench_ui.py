@@ -1,12 +1,28 @@
-"""Dashboard server CPU with one browser connected, and slider-to-vehicle latency.
+"""Dashboard server CPU with one browser connected, and keydown-to-vehicle latency, split by stage.
 
 Set-up as in the lab: a headless `boxfish sim` (own process, so the simulator's CPU is not counted),
-a `boxfish ui --connect` dashboard at its defaults (pose 50 Hz, 3 uPlot charts at 20 Hz), one
-headless Chromium page. CPU: utime+stime of the dashboard process from /proc/<pid>/stat, median of five
-2 s windows (MEASURE_S in all), as % of one core. Latency: the page records the wall-clock time of each keydown on the
-roll slider; the benchmark's own zenoh peer records when the resulting Setpoint arrives on
-``cmd/setpoint`` (the vehicle's input) and when the vehicle's State first reports the new roll
-reference (the vehicle applied it). Same machine, same clock.
+a `boxfish ui --connect` dashboard at its defaults, one headless Chromium page (software WebGL, as on
+any machine without a GPU). RUNS independent runs (fresh sim, dashboard and browser each); the figures
+are the medians over the runs, and every run is printed too.
+
+CPU: utime+stime of the dashboard process from /proc/<pid>/stat, median of five equal windows, as % of
+one core, without and with the browser.
+
+Latency of a key press on the roll slider, per stage (all stamps on the same wall clock):
+  input     the browser received the key (the KeyboardEvent's timeStamp, before the page handled it)
+  handler   the page's keydown listener ran (the page's main thread got to it)
+  post      the page handed the GuiUpdateMessage to viser's websocket worker
+  ws        the worker wrote it on the websocket
+  bus       the resulting Setpoint arrived on ``cmd/setpoint`` (the benchmark's own zenoh peer)
+  vehicle   the vehicle's State first reported the new roll reference
+`slider_to_bus_*` is input -> bus (what the operator feels); `handler_to_bus_*` is the earlier
+benchmark's definition (from the listener), kept for comparison; ws -> bus is network + server.
+
+The page's rendering is reported too (3D frames per second and the main thread's long tasks), since
+that is where the time went before (docs/design.md "Rendering budget": a page rendering software WebGL
+frames of ~1 s handled key presses seconds late). The dashboard throttles its 3D scene for that: it
+re-sends nothing that did not visibly change (a still fish makes the browser render nothing), sends
+the pose at 25 Hz and draws a scene of lines and ~2k triangles (so a frame takes tens of ms).
 """
 
 from __future__ import annotations
@@ -15,10 +31,12 @@ import os
 import re
 import signal
 import statistics
+import sys
 import tempfile
 import threading
 import time
 from pathlib import Path
+from typing import Any
 
 from tests.support.child import Child
 from tests.support.ports import free_port
@@ -27,9 +45,33 @@ CHROMIUM = "/usr/bin/chromium"
 CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
                  "--disable-background-networking", "--disable-component-update", "--disable-sync",
                  "--enable-unsafe-swiftshader"]
+RUNS = 3
 MEASURE_S = 10.0
 PRESSES = 15
 URL_RE = re.compile(r"boxfish dashboard: (http://127\.0\.0\.1:\d+)")
+
+# Page-side stamps (installed before viser's code runs): the key's input time and handler time, and the
+# hand-over of each GUI update to viser's websocket worker; the main thread's long tasks.
+PAGE_HOOKS = """
+window.__bench = {keys: [], posts: [], long: []};
+window.addEventListener('keydown', e => window.__bench.keys.push([performance.timeOrigin + e.timeStamp, Date.now()]),
+                        true);
+const __post = Worker.prototype.postMessage;
+Worker.prototype.postMessage = function (d, t) {
+  if (d && d.type === 'send' && d.message && d.message.type === 'GuiUpdateMessage')
+    window.__bench.posts.push(Date.now());
+  return __post.call(this, d, t);
+};
+try {
+  new PerformanceObserver(l => { for (const e of l.getEntries()) window.__bench.long.push(e.duration); })
+    .observe({type: 'longtask', buffered: true});
+} catch (e) {}
+"""
+# Worker-side stamp: viser's websocket worker writes GUI updates on the socket in its onmessage handler.
+WORKER_HOOK = """() => { self.__sent = []; const handle = self.onmessage;
+  self.onmessage = (e) => { handle(e);
+    if (e.data && e.data.type === 'send' && e.data.message.type === 'GuiUpdateMessage') self.__sent.push(Date.now()); };
+  return !!handle; }"""
 
 
 def _cpu_s(pid: int) -> float:
@@ -47,7 +89,16 @@ def _cpu_percent(pid: int, seconds: float, parts: int = 5) -> float:
     return statistics.median(shares)
 
 
-def run() -> dict[str, float]:
+def _p90(values: list[float]) -> float:
+    return statistics.quantiles(values, n=10)[8] if len(values) >= 2 else values[0]
+
+
+def _median(values: list[float]) -> float:
+    return statistics.median(values) if values else float("nan")
+
+
+def run_once() -> dict[str, float]:
+    """One run: fresh simulator, dashboard and browser."""
     from playwright.sync_api import sync_playwright
 
     from groundstation import protocol
@@ -85,19 +136,27 @@ def run() -> dict[str, float]:
         with sync_playwright() as p, tempfile.TemporaryDirectory() as profile:
             ctx = p.chromium.launch_persistent_context(profile, executable_path=CHROMIUM, args=CHROMIUM_ARGS,
                                                        viewport={"width": 1280, "height": 800})
+            ctx.add_init_script(PAGE_HOOKS)
             page = ctx.new_page()
+            workers: list[Any] = []
+            page.on("worker", workers.append)
             page.goto(url)
             page.locator("[data-link]").first.wait_for(timeout=120_000)
             time.sleep(3.0)  # first replay and shader compiles done
+            hooked = bool(workers) and bool(workers[0].evaluate(WORKER_HOOK))
+            page.evaluate("() => { window.__bench.long = []; }")
+            frames0 = page.evaluate("() => window.__viserTestpoints.rendererInfo.render.frame")
+            t0 = time.monotonic()
             busy = _cpu_percent(ui.proc.pid, MEASURE_S)
+            fps = (page.evaluate("() => window.__viserTestpoints.rendererInfo.render.frame") - frames0) / (
+                time.monotonic() - t0)
+            long_tasks = page.evaluate("() => window.__bench.long")
 
             ident = page.locator("label", has_text="Roll setpoint [deg]").first.get_attribute("for")
             thumb = page.locator(f"[id='{ident}'] [role=slider]")
-            page.evaluate("() => { window.__keys = []; document.addEventListener('keydown',"
-                          " () => window.__keys.push(Date.now()), true); }")
             thumb.focus()
-            to_bus: list[float] = []
-            to_vehicle: list[float] = []
+            stages: dict[str, list[float]] = {k: [] for k in ("input_bus", "handler_bus", "input_handler",
+                                                              "handler_post", "post_ws", "ws_bus", "vehicle")}
             for i in range(PRESSES):
                 key = "ArrowRight" if i % 2 == 0 else "ArrowLeft"
                 with lock:
@@ -106,23 +165,41 @@ def run() -> dict[str, float]:
                 if not wait_for(lambda n=n_sp: len(setpoints) > n, 10.0):
                     continue
                 wait_for(lambda n=n_ref: len(refs) > n, 5.0)
-                t_key = page.evaluate("() => window.__keys[window.__keys.length - 1]") / 1000.0
+                k_input, k_handler = page.evaluate("() => window.__bench.keys[window.__bench.keys.length - 1]")
+                t_post = page.evaluate("() => window.__bench.posts[window.__bench.posts.length - 1]")
+                t_ws = workers[0].evaluate("() => self.__sent[self.__sent.length - 1]") if hooked else None
                 with lock:
-                    to_bus.append(1000.0 * (setpoints[n_sp][0] - t_key))
-                    if len(refs) > n_ref:
-                        to_vehicle.append(1000.0 * (refs[n_ref][0] - t_key))
+                    t_bus = 1000.0 * setpoints[n_sp][0]
+                    t_vehicle = 1000.0 * refs[n_ref][0] if len(refs) > n_ref else None
+                stages["input_bus"].append(t_bus - k_input)
+                stages["handler_bus"].append(t_bus - k_handler)
+                stages["input_handler"].append(k_handler - k_input)
+                stages["handler_post"].append(t_post - k_handler)
+                if t_ws is not None:
+                    stages["post_ws"].append(t_ws - t_post)
+                    stages["ws_bus"].append(t_bus - t_ws)
+                if t_vehicle is not None:
+                    stages["vehicle"].append(t_vehicle - k_input)
                 time.sleep(0.3)
             ctx.close()
-        if not to_bus:
+        if not stages["input_bus"]:
             raise RuntimeError("no setpoint reached the bus")
-        q = statistics.quantiles(to_bus, n=10) if len(to_bus) >= 2 else [to_bus[0]] * 9
         return {
             "ui_server_cpu_percent": busy,
             "ui_server_cpu_percent_no_browser": idle,
-            "slider_to_vehicle_ms_p50": statistics.median(to_vehicle) if to_vehicle else float("nan"),
-            "slider_to_bus_ms_p50": statistics.median(to_bus),
-            "slider_to_bus_ms_p90": q[8],
-            "slider_samples": float(len(to_bus)),
+            "slider_to_bus_ms_p50": _median(stages["input_bus"]),
+            "slider_to_bus_ms_p90": _p90(stages["input_bus"]),
+            "slider_to_vehicle_ms_p50": _median(stages["vehicle"]),
+            "handler_to_bus_ms_p50": _median(stages["handler_bus"]),
+            "handler_to_bus_ms_p90": _p90(stages["handler_bus"]),
+            "stage_input_to_handler_ms_p90": _p90(stages["input_handler"]),
+            "stage_handler_to_post_ms_p90": _p90(stages["handler_post"]),
+            "stage_post_to_ws_ms_p90": _p90(stages["post_ws"]) if stages["post_ws"] else float("nan"),
+            "stage_ws_to_bus_ms_p90": _p90(stages["ws_bus"]) if stages["ws_bus"] else float("nan"),
+            "page_3d_frames_per_s": fps,
+            "page_long_tasks_per_s": len(long_tasks) / MEASURE_S,
+            "page_long_task_ms_max": max(long_tasks) if long_tasks else 0.0,
+            "slider_samples": float(len(stages["input_bus"])),
         }
     finally:
         if bus is not None:
@@ -132,6 +209,19 @@ def run() -> dict[str, float]:
         sim.stop(sig=signal.SIGINT, timeout=15.0, until_exit=True)
 
 
+def run(runs: int = RUNS) -> dict[str, float]:
+    """`runs` independent runs; the medians of every figure (each run printed as it ends)."""
+    results = []
+    for k in range(runs):
+        r = run_once()
+        results.append(r)
+        shown = ", ".join(f"{key} {value:.3g}" for key, value in r.items())
+        print(f"   run {k + 1}/{runs} (load {os.getloadavg()[0]:.1f}): {shown}", flush=True)
+    out = {key: statistics.median(r[key] for r in results) for key in results[0]}
+    out["runs"] = float(runs)
+    return out
+
+
 if __name__ == "__main__":
-    for k, v in run().items():
-        print(f"{k:40s} {v:.3g}")
+    for name, value in run(int(sys.argv[1]) if len(sys.argv) > 1 else RUNS).items():
+        print(f"{name:40s} {value:.3g}")

@@ -18,6 +18,7 @@ import math
 import threading
 import time
 from collections.abc import Sequence
+from dataclasses import dataclass
 from importlib import metadata
 from typing import Any
 
@@ -30,6 +31,33 @@ log = logging.getLogger(__name__)
 
 TEL_HZ = 50.0
 RESYNC_AFTER_S = 1.0  # a loop later than this skips ahead; below it catches up (the rate does not drift)
+
+
+@dataclass(frozen=True)
+class Start:
+    """How the simulated fish starts (a vehicle-side start behaviour, like a robot's power-on mission):
+    where, facing which way, and which mode it takes by itself once its start-up calibration is over, if
+    no ground station commanded it before. The default is a headless `boxfish sim`'s: the vehicle's own
+    start (tank centre, mid depth, heading along x) and idle until told otherwise."""
+
+    position: tuple[float, float, float] | None = None  # world frame, m; None: the tank centre, mid depth
+    attitude: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0)  # body->world wxyz; identity: along x
+    mode: str | None = None  # a setpoint mode taken after the calibration (None: stay idle)
+
+
+CIRCLE_SPEED_GUESS_M_S = 0.08  # cruise speed in a 30 deg banked turn (as sim.scenarios' loops)
+
+
+def circling_start(tank: Any, loop_rate: float = 0.3) -> Start:
+    """The start of `boxfish ui`'s in-process simulator (docs/design.md "The first minute"): loops around
+    the tank centre. The loops mode circles with radius ~ speed / LOOP_RATE, turning to starboard for a
+    positive rate, so the fish starts that radius off the centre line, heading along the tank's long side,
+    a calibration second of straight swimming (~0.1 m) short of the middle, at mid depth, as the Fig. 15
+    scenario does: the circle is centred in the tank and clears every wall."""
+    rate = abs(loop_rate) or 0.3
+    radius = CIRCLE_SPEED_GUESS_M_S / rate
+    pos = (0.5 * tank.length - 0.1, 0.5 * tank.width - math.copysign(radius, loop_rate or 1.0), 0.5 * tank.depth)
+    return Start(position=pos, attitude=(1.0, 0.0, 0.0, 0.0), mode="loops")
 
 
 class _VehicleParams:
@@ -67,7 +95,8 @@ class SimNode:
 
     def __init__(self, bus: Bus, vid: str = protocol.DEFAULT_VID, vehicle: Any = None, *,
                  speed: float = 1.0, failsafe_s: float | None = None, preset: str = "free_swimming",
-                 seed: int | None = 0, tel_hz: float = TEL_HZ, tethered: bool = False) -> None:
+                 seed: int | None = 0, tel_hz: float = TEL_HZ, tethered: bool = False,
+                 start: Start | None = None) -> None:
         if not protocol.is_valid_vid(vid):
             raise ValueError(f"invalid vehicle id {vid!r}")
         if not 0.1 <= speed <= 10.0:
@@ -78,7 +107,10 @@ class SimNode:
 
             if preset not in PRESETS:
                 raise ValueError(f"unknown preset {preset!r}; choose one of {sorted(PRESETS)}")
-            vehicle = Vehicle(params=PRESETS[preset](), config=VehicleConfig(seed=seed, tethered=tethered))
+            st = start or Start()
+            vehicle = Vehicle(params=PRESETS[preset](),
+                              config=VehicleConfig(seed=seed, tethered=tethered, start_position=st.position,
+                                                   start_attitude=st.attitude))
         self.bus = bus
         self.vid = vid
         self.vehicle = vehicle
@@ -95,6 +127,7 @@ class SimNode:
                                         on_sim_command=self._queue_sim, info=self.info)
         self._paused = False
         self._credit = 0.0
+        self._start_mode = start.mode if start is not None else None  # pending until applied or overridden
         # seq and imu_seq of the next State / Imu batch, loop ticks, overruns, telemetry not published
         self.n: collections.Counter[str] = collections.Counter()
 
@@ -212,10 +245,22 @@ class SimNode:
                 if n:
                     self.vehicle.advance(n / self._imu_hz)
             snap = self.vehicle.snapshot()
+            if self._start_mode is not None and not snap.calibrating:
+                self._take_start_mode()
+                snap = self.vehicle.snapshot()
             samples = self.vehicle.drain_imu()
             self.n["ticks"] += 1
         self._publish_state(snap, self.endpoint.watch.link_lost(now))
         self._publish_imu(samples, snap.gyro_bias)
+
+    def _take_start_mode(self) -> None:
+        """The start behaviour (under the lock): the Start's mode once the calibration is over."""
+        from sim.control import Setpoint
+
+        mode, self._start_mode = self._start_mode, None
+        if mode is not None:
+            self.vehicle.set_setpoint(Setpoint(mode=mode))
+            log.info("vehicle %s: start behaviour: %s", self.vid, mode)
 
     def _apply_commands(self) -> None:
         from groundstation.endpoint import flight_setpoint
@@ -226,6 +271,7 @@ class SimNode:
                 with self.lock:
                     if kind == "setpoint":
                         self.vehicle.set_setpoint(flight_setpoint(msg))
+                        self._start_mode = None  # a ground station commands: no start behaviour
                     else:
                         self._apply_sim(msg)
             except (ValueError, KeyError) as e:

@@ -20,14 +20,14 @@ Outputs, all in this folder:
   boxfish.json          manifest: part files, fin root positions, dimensions
   colours.json          the dashboard palette (fish, tank, plot series), single source of colour
 The GLB writer is a small glTF 2.0 subset (one mesh per file, float32 positions/normals/colours,
-uint32 indices); no third-party dependency.
+uint32 indices; groundstation/ui/lowpoly.py pack_glb, shared with the dashboard's low-polygon copies);
+no third-party dependency.
 """
 
 from __future__ import annotations
 
 import json
 import math
-import struct
 from pathlib import Path
 
 import numpy as np
@@ -75,7 +75,7 @@ PALETTE: dict[str, object] = {
         "amp_r": "#e377c2",
         "rate": "#8c564b",
     },
-    "banner": {"link_lost": "#c62828", "failsafe": "#ef6c00", "ok": "#2e7d32"},
+    "banner": {"link_lost": "#c62828", "failsafe": "#ef6c00", "ok": "#2e7d32", "replay": "#7048e8"},
 }
 
 
@@ -320,21 +320,12 @@ def _merge(parts: list[tuple[npt.NDArray[np.float64], npt.NDArray[np.int64], npt
 
 def glb_bytes(v: npt.NDArray[np.float64], f: npt.NDArray[np.int64], rgb: npt.NDArray[np.float64], *,
               alpha: float = 1.0, roughness: float = 0.55, double_sided: bool = False) -> bytes:
-    """One vertex-coloured mesh as a binary glTF 2.0 file."""
-    pos = np.ascontiguousarray(v, dtype=np.float32)
-    nrm = np.ascontiguousarray(vertex_normals(v, f), dtype=np.float32)
+    """One vertex-coloured mesh as a binary glTF 2.0 file (the container: groundstation/ui/lowpoly.py,
+    which also writes the dashboard's low-polygon copies)."""
+    from groundstation.ui.lowpoly import pack_glb
+
     # glTF vertex colours are linear; the palette is sRGB.
     lin = np.where(rgb <= 0.04045, rgb / 12.92, ((np.clip(rgb, 0, 1) + 0.055) / 1.055) ** 2.4)
-    col = np.ascontiguousarray(np.column_stack([lin, np.full(len(v), 1.0)]), dtype=np.float32)
-    idx = np.ascontiguousarray(f.reshape(-1), dtype=np.uint32)
-    blobs = [pos.tobytes(), nrm.tobytes(), col.tobytes(), idx.tobytes()]
-    views, offset = [], 0
-    for k, blob in enumerate(blobs):
-        views.append({"buffer": 0, "byteOffset": offset, "byteLength": len(blob),
-                      "target": 34963 if k == 3 else 34962})
-        offset += len(blob)
-        offset += (-offset) % 4
-    binary = b"".join(b + b"\0" * ((-len(b)) % 4) for b in blobs)
     material: dict[str, object] = {
         "pbrMetallicRoughness": {"baseColorFactor": [1.0, 1.0, 1.0, alpha], "metallicFactor": 0.0,
                                  "roughnessFactor": roughness},
@@ -342,29 +333,8 @@ def glb_bytes(v: npt.NDArray[np.float64], f: npt.NDArray[np.int64], rgb: npt.NDA
     }
     if alpha < 1.0:
         material["alphaMode"] = "BLEND"
-    doc = {
-        "asset": {"version": "2.0", "generator": "boxfish make_boxfish_mesh.py"},
-        "scene": 0,
-        "scenes": [{"nodes": [0]}],
-        "nodes": [{"mesh": 0}],
-        "meshes": [{"primitives": [{"attributes": {"POSITION": 0, "NORMAL": 1, "COLOR_0": 2},
-                                    "indices": 3, "material": 0}]}],
-        "materials": [material],
-        "buffers": [{"byteLength": len(binary)}],
-        "bufferViews": views,
-        "accessors": [
-            {"bufferView": 0, "componentType": 5126, "count": len(pos), "type": "VEC3",
-             "min": pos.min(axis=0).tolist(), "max": pos.max(axis=0).tolist()},
-            {"bufferView": 1, "componentType": 5126, "count": len(nrm), "type": "VEC3"},
-            {"bufferView": 2, "componentType": 5126, "count": len(col), "type": "VEC4"},
-            {"bufferView": 3, "componentType": 5125, "count": len(idx), "type": "SCALAR"},
-        ],
-    }
-    js = json.dumps(doc, separators=(",", ":")).encode()
-    js += b" " * ((-len(js)) % 4)
-    total = 12 + 8 + len(js) + 8 + len(binary)
-    return (struct.pack("<4sII", b"glTF", 2, total) + struct.pack("<I4s", len(js), b"JSON") + js
-            + struct.pack("<I4s", len(binary), b"BIN\0") + binary)
+    return pack_glb(material, v, vertex_normals(v, f), np.column_stack([lin, np.full(len(v), 1.0)]), f,
+                    "boxfish make_boxfish_mesh.py")
 
 
 def main() -> None:

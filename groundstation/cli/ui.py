@@ -5,6 +5,10 @@ and the dashboard subscribing to that same bus like any remote client would (the
 bus). With --connect ENDPOINT: attach to a headless `boxfish sim`, a vehicle bridge or a router;
 vehicles are discovered by liveliness and picked in the Vehicle list. Web server: 127.0.0.1:8080 by
 default; --host opens it to a network on purpose.
+
+The in-process simulator starts circling the tank centre (`--start loops`, the default: the fish of an
+untouched dashboard stays clear of the walls; docs/design.md "The first minute"); `--start idle` starts
+it as a headless `boxfish sim` does, idle in the middle of the tank (fins beating: it swims straight).
 """
 
 from __future__ import annotations
@@ -45,10 +49,13 @@ def register(sub: Any) -> None:
                    help="in-process simulator on the 2-DoF holder of Fig. 6 (roll and yaw free; for identification)")
     p.add_argument("--preset", default="free_swimming", choices=PRESET_NAMES,
                    help="buoyancy preset of the in-process simulator")
-    p.add_argument("--plot-hz", type=number_in(0.5, 60.0, what="--plot-hz"), default=20.0,
-                   help="chart refresh rate (default 20)")
-    p.add_argument("--pose-hz", type=number_in(1.0, 120.0, what="--pose-hz"), default=50.0,
-                   help="3D pose refresh rate (default 50)")
+    p.add_argument("--start", default="loops", choices=("loops", "idle"),
+                   help="what the in-process simulator does after its start-up calibration until commanded: "
+                        "loops around the tank centre (default) or idle (swims straight, as `boxfish sim`)")
+    p.add_argument("--plot-hz", type=number_in(0.5, 60.0, what="--plot-hz"), default=10.0,
+                   help="chart refresh rate (default 10)")
+    p.add_argument("--pose-hz", type=number_in(1.0, 120.0, what="--pose-hz"), default=25.0,
+                   help="3D pose refresh rate (default 25; every 3D update makes the browsers render)")
     p.add_argument("--gs-id", default=None, type=gs_id, help="ground-station id on the bus (default gs-<random>)")
     p.add_argument("--duration", type=number_in(0.0, 1e9, what="--duration"), default=0.0,
                    help="stop after this many seconds (0: until ^C)")
@@ -70,6 +77,17 @@ def _check_bindable(host: str, port: int) -> None:
         except OSError:
             raise UsageError(f"--host {host} is not an address of this machine; use 127.0.0.1 (default), "
                              "one of this machine's addresses, or 0.0.0.0 to open it to every network") from None
+
+
+def _start(args: argparse.Namespace) -> Any:
+    """The in-process simulator's start behaviour (None: the vehicle's default, idle at the tank centre).
+    On the holder (--tethered) the fish cannot translate: nothing to keep clear of, it starts idle."""
+    if args.start != "loops" or args.tethered:
+        return None
+    from groundstation.sim_node import circling_start
+    from sim.params import PRESETS
+
+    return circling_start(PRESETS[args.preset]().tank)
 
 
 def is_loopback_host(host: str) -> bool:
@@ -95,7 +113,7 @@ def run(args: argparse.Namespace) -> int:
                 from groundstation.sim_node import SimNode
 
                 node = SimNode(bus, args.vehicle_id, speed=args.speed, preset=args.preset,
-                               tethered=args.tethered).start()
+                               tethered=args.tethered, start=_start(args)).start()
             gsid = args.gs_id or new_gs_id()
             dash = Dashboard(bus, gsid, UiConfig(host=args.host, port=args.port, plot_hz=args.plot_hz,
                                                  pose_hz=args.pose_hz, allowed_hosts=tuple(args.allow_host)))

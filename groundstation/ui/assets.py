@@ -1,7 +1,9 @@
 """Load the generated boxfish mesh and the palette from web_assets/ (made by make_boxfish_mesh.py).
 
 Why a module: the scene, the plots and the banners all take their colours from one palette file,
-and the meshes are read once per process (viser sends them to each browser as bytes).
+and the meshes are read once per process (viser sends them to each browser as bytes). The scene draws
+`boxfish_light()`, a ~2k-triangle copy of the carapace and ghost hull (groundstation/ui/lowpoly.py):
+software WebGL pays per triangle, and the full 19k-triangle mesh cost most of every frame.
 """
 
 from __future__ import annotations
@@ -69,3 +71,24 @@ def boxfish() -> BoxfishAssets:
         ghost_faces=np.asarray(ghost["faces"], dtype=np.uint32),
         length=float(manifest["dimensions"]["length"]),
     )
+
+
+BODY_FACES = 1800  # triangles of the drawn carapace (the source has 18.7k): see lowpoly.py
+GHOST_FACES = 1200  # triangles of the translucent hulls (truth ghost, other vehicles)
+
+
+@lru_cache(maxsize=1)
+def boxfish_light() -> BoxfishAssets:
+    """The boxfish with a low-polygon carapace and ghost hull and opaque pectoral fins (fins and caudal
+    fin are small already)."""
+    from dataclasses import replace
+
+    from groundstation.ui import lowpoly
+
+    a = boxfish()
+    col = np.ones((len(a.ghost_vertices), 4), dtype=np.float32)
+    gv, _, gf = lowpoly.decimate(a.ghost_vertices, col, a.ghost_faces.astype(np.int64), GHOST_FACES)
+    return replace(a, body_glb=lowpoly.lowpoly_glb(a.body_glb, BODY_FACES), ghost_vertices=gv,
+                   ghost_faces=gf.astype(np.uint32),
+                   fin_port=replace(a.fin_port, glb=lowpoly.opaque_glb(a.fin_port.glb)),
+                   fin_starboard=replace(a.fin_starboard, glb=lowpoly.opaque_glb(a.fin_starboard.glb)))

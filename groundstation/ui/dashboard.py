@@ -2,10 +2,13 @@
 
 Data flow (docs/design.md: the UI never knows what is behind the bus): zenoh callbacks only store the
 latest State and append one ring row (state.py); the UI loop thread reads the selected vehicle at
-`pose_hz` for the scene, at `plot_hz` for the charts and at 10 Hz for the status panels, each batch
-inside `server.atomic()` so a browser applies it as one update.
-Layout: telemetry charts docked left, the 3D tank in the middle, the control panel docked right
-(vehicle and link status on top, then tabs), a banner window over the scene for LINK LOST/FAILSAFE.
+`pose_hz` for the scene, at `plot_hz` for the charts, at `tank_hz` for the tank overview and at 10 Hz
+for the status panels, each batch inside `server.atomic()` so a browser applies it as one update.
+Layout: the tank overview (top and side view) and the telemetry charts docked left, the 3D tank in the
+middle, the control panel docked right (vehicle and link status, STOP / Reset fish / nudges and the
+key help on top, then tabs), a banner window over the scene for LINK LOST/FAILSAFE.
+Rates are chosen for software WebGL (docs/design.md "Rendering budget"): every 3D message makes a
+browser render, and a page that renders handles no key press.
 """
 
 from __future__ import annotations
@@ -24,17 +27,20 @@ from typing import Any, TypeVar
 from groundstation.bus import Bus
 from groundstation.protocol import State, VehicleInfo
 from groundstation.telemetry import Fleet
+from groundstation.ui import page_script
 from groundstation.ui.context import UiContext
 from groundstation.ui.gateway import VehicleLink
 from groundstation.ui.origin_guard import OriginGuard, is_all_interfaces, make_server
 from groundstation.ui.panels.control import ControlPanel
 from groundstation.ui.panels.gains import GainsPanel
+from groundstation.ui.panels.quick import QuickPanel, nudge_of
 from groundstation.ui.panels.simtab import SimPanel
 from groundstation.ui.panels.status import StatusPanel
-from groundstation.ui.panels.view import ViewPanel
+from groundstation.ui.panels.view import RATE_LIGHT, ViewPanel
 from groundstation.ui.plots import WINDOW_S, Plots
 from groundstation.ui.scene import Pose, TankScene
 from groundstation.ui.selection import Selection
+from groundstation.ui.tankview import TankViews, fish_of
 from sim.frames import euler_to_quat
 from sim.params import TankParams
 
@@ -43,6 +49,7 @@ log = logging.getLogger(__name__)
 warnings.filterwarnings("ignore", message=r"Queued a .* on a closed connection")
 
 TITLE = "Boxfish ground station"
+PLOT_HEIGHT = 125  # px per chart: three charts under the tank overview fill a 800 px high window
 # (tab label, module, class taking a UiContext): panels added by later issues, shown when present.
 EXTRA_TABS: tuple[tuple[str, str, str], ...] = (
     ("Auto-tune", "groundstation.ui.panels.autotune", "AutotunePanel"),
@@ -57,9 +64,10 @@ T = TypeVar("T")
 class UiConfig:
     host: str = "127.0.0.1"
     port: int = 8080
-    pose_hz: float = 50.0
-    plot_hz: float = 20.0
+    pose_hz: float = 25.0  # 3D pose: fins at 3 Hz still flap visibly; see "Rendering budget"
+    plot_hz: float = 10.0
     status_hz: float = 10.0
+    tank_hz: float = 2.0  # the tank overview (top and side view)
     allowed_hosts: tuple[str, ...] = ()
     dark: bool = True
 
@@ -74,7 +82,8 @@ def pose_of(s: State, tank: TankParams) -> Pose:
     true = None
     if s.true_roll is not None and s.true_pitch is not None and s.true_yaw is not None:
         true = euler_to_quat(s.true_roll, s.true_pitch, s.true_yaw)
-    return Pose(position=pos, est_quat=est, true_quat=true, beta_l=s.beta_l, beta_r=s.beta_r)
+    return Pose(position=pos, est_quat=est, true_quat=true, beta_l=s.beta_l, beta_r=s.beta_r, amp_l=s.amp_l,
+                amp_r=s.amp_r)
 
 
 class Dashboard:
@@ -116,16 +125,19 @@ class Dashboard:
                             control_width="large", brand_color=(40, 110, 190))
         gui.set_panel_label(TITLE)
         self.scene = TankScene(server, self.tank)
-        # Left: telemetry charts.
+        # Left: the tank overview, then the telemetry charts.
         self.plot_panel = gui.add_panel()
-        with self.plot_panel.add_tab("Telemetry (last 10 s)"):
-            self.plots = Plots(gui)
+        with self.plot_panel.add_tab("Tank and telemetry"):
+            self.tank_views = TankViews(gui, self.tank)
+            self.plots = Plots(gui, height=PLOT_HEIGHT)
         self.plot_panel.dock_left()
         self.plot_panel.set_width(450)
         # Right: the control panel.
         gui.main_panel.dock_right()
         gui.main_panel.set_width(370)
         self.link_panel = StatusPanel(ctx)
+        self.quick = QuickPanel(ctx, stop=lambda: self.control.stop_now(), nudge=self._nudge,
+                                reset=lambda: self.sim.command("reset"))
         tabs = gui.add_tab_group()
         with tabs.add_tab("Control"):
             self.control = ControlPanel(ctx)
@@ -143,9 +155,11 @@ class Dashboard:
         self.tuning.on_confirmed(self._on_param)
         self.sim.on_action.append(self._on_sim_action)
         self.selection.on_change(self._on_select)
+        self.page_script = page_script.install(server, light_button=(self.view.rate, RATE_LIGHT))
 
         @server.on_client_connect
         def _(client: Any) -> None:
+            self.scene.attach(client)
             self.scene.apply_camera(client, "Follow fish")
 
         @server.on_client_disconnect
@@ -158,8 +172,14 @@ class Dashboard:
         with self.tabs.add_tab(label):
             return build(self.ctx)
 
+    def _nudge(self, label: str) -> None:
+        which = nudge_of(label)
+        if which is not None and self.selection.vid is not None:
+            self.control.nudge(*which)
+
     def _on_select(self, vid: str | None) -> None:
         self.scene.clear_trail()
+        self.tank_views.clear_trail()
         if vid is not None:
             self.ctx.submit(self._load_info, vid)
 
@@ -174,10 +194,12 @@ class Dashboard:
             tank = TankParams(length=info.tank[0], width=info.tank[1], depth=info.tank[2])
             if self.scene.set_tank(tank):
                 self.tank = tank
+                self.tank_views.set_tank(tank)
 
     def _on_sim_action(self, action: str) -> None:
         if action == "reset":
             self.scene.clear_trail()
+            self.tank_views.clear_trail()
         if action in ("aoa", "reset"):
             self.ctx.submit(self._reread, "FIN_AOA")
 
@@ -208,7 +230,7 @@ class Dashboard:
             return max(1, round(cfg.pose_hz / hz))
 
         self._every = {"plot": every(cfg.plot_hz), "status": every(cfg.status_hz), "card": every(2.0),
-                       "follow": every(10.0), "trail": every(5.0), "idle_draw": every(2.0)}
+                       "tank": every(cfg.tank_hz), "idle_draw": every(2.0)}
         next_t = time.monotonic()
         tick = 0
         while not self._stop.is_set():
@@ -250,18 +272,32 @@ class Dashboard:
                 self.link_panel.refresh(snap, card=card)
                 self.control.refresh(snap)
                 self.sim.refresh(snap)
+                self.quick.refresh(snap)
             if not draw:
                 return
             if s is not None and (vid, s.seq) != self._last_drawn:
                 self.scene.update(pose_of(s, self.tank))
+                self.tank_views.push(s.t, s.x, s.y, s.z)
                 self._last_drawn = (vid, s.seq)
                 self.frames += 1
             if track is not None and tick % ev["plot"] == 0:
                 self.plots.update(track.ring.window(WINDOW_S))
-            if tick % ev["trail"] == 0:
-                self.scene.flush_trail()
-        if clients and tick % ev["follow"] == 0:
-            self.scene.follow_clients(clients)
+            if tick % ev["tank"] == 0:
+                self.tank_views.refresh(fish_of(s), self._others(vid))
+        if clients:
+            self.scene.draw(tick, self.config.pose_hz, clients)  # per browser, at its own 3D rate
+
+    def _others(self, selected: str | None) -> list[Any]:
+        """The other live vehicles that report a position, for the tank overview."""
+        out = []
+        for vid in self.fleet.vids():
+            track = self.fleet.get(vid)
+            if vid == selected or track is None or track.latest is None or track.snapshot().lost:
+                continue
+            f = fish_of(track.latest, heading=False)
+            if f is not None:
+                out.append(f)
+        return out
 
     def stop(self) -> None:
         self._stop.set()

@@ -25,6 +25,7 @@ from groundstation.telemetry import Fleet, FleetFeed
 log = logging.getLogger(__name__)
 
 PARAM_TIMEOUT_S = 2.0
+REPLAY_STATUS_STALE_S = 1.5  # no ReplayStatus for this long: the replayer is gone (it sends 5 Hz, paused too)
 
 
 @dataclass(frozen=True)
@@ -65,6 +66,32 @@ class VehicleLink:
         self.last_setpoint: protocol.Setpoint | None = None
         self.feed = FleetFeed(bus, self.fleet)
         self.presence = bus.announce_ground_station(gs_id)
+        self._replay: dict[str, tuple[float, protocol.ReplayStatus]] = {}  # vid -> (monotonic rx, latest)
+        self._replay_sub = bus.subscribe_raw(f"{protocol.ROOT}/*/tel/replay", self._on_replay_status)
+
+    # -- inbound: the replayer's status (a replayed vehicle only) ------------------------------------
+    def _on_replay_status(self, key: str, payload: bytes) -> None:  # zenoh thread: decode, store
+        vid = protocol.parse_vid(key)
+        if vid is None:
+            return
+        try:
+            st = protocol.decode(payload, protocol.ReplayStatus)
+        except ProtocolError:
+            self.bus.count("rejected:ReplayStatus")
+            return
+        with self._lock:
+            self._replay[vid] = (time.monotonic(), st)
+
+    def replay_status(self, vid: str | None, max_age_s: float = REPLAY_STATUS_STALE_S) -> protocol.ReplayStatus | None:
+        """The latest ReplayStatus of `vid` if it is recent (a replayer is behind it), else None. The
+        status card shows REPLAY PAUSED from it instead of LINK LOST; the Record tab drives the replay."""
+        if vid is None:
+            return None
+        with self._lock:
+            got = self._replay.get(vid)
+        if got is None or time.monotonic() - got[0] > max_age_s:
+            return None
+        return got[1]
 
     # -- outbound -----------------------------------------------------------------------------------
     def _publisher(self, key: str) -> object:
@@ -151,6 +178,7 @@ class VehicleLink:
 
     def close(self) -> None:
         self.feed.close()
+        self.bus.undeclare(self._replay_sub)
         try:
             self.presence.close()
         except Exception:

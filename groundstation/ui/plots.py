@@ -45,6 +45,11 @@ def _axes(left: str, right: str | None = None, right_scale: str | None = None) -
     return tuple(axes)
 
 
+# The yaw-rate axis spans at least +-20 deg/s (uPlot soft limits, mode 1: the range grows past them with
+# the data): auto-ranged alone, a steady turn's fin-beat ripple of a degree per second filled the chart.
+RATE_SOFT_DEG_S = 20.0
+RATE_RANGE = {"min": {"pad": 0.1, "soft": -RATE_SOFT_DEG_S, "mode": 1},
+              "max": {"pad": 0.1, "soft": RATE_SOFT_DEG_S, "mode": 1}}
 TRUTH_DASH = (6.0, 4.0)
 REF_DASH = (2.0, 3.0)
 
@@ -117,7 +122,7 @@ class Plots:
             ),
             title="Yaw [deg, unwrapped] and yaw rate [deg/s]",
             axes=_axes("yaw [deg]", "rate [deg/s]", "rate"),
-            scales={"x": {"time": False}, "y": {"auto": True}, "rate": {"auto": True}},
+            scales={"x": {"time": False}, "y": {"auto": True}, "rate": {"auto": True, "range": RATE_RANGE}},
             legend={"show": True, "live": True},
             cursor={"drag": {"x": True, "y": False}},
             height=height,
@@ -131,7 +136,7 @@ class Plots:
                 _series("right fin amp", c["amp_r"], width=1.5, scale="amp", dash=(5.0, 2.0)),
             ),
             title="Control u [-] and fin amplitudes [deg]",
-            axes=_axes("u [-]", "amplitude [deg]", "amp"),
+            axes=_axes("u [-]", "amp [deg]", "amp"),
             scales={"x": {"time": False}, "y": {"range": (-0.55, 0.55)}, "amp": {"range": (0.0, 75.0)}},
             legend={"show": True, "live": True},
             cursor={"drag": {"x": True, "y": False}},

@@ -1,9 +1,19 @@
-"""The 3D view: tank, boxfish (fins flapping with the reported fin angles), truth ghost, trail.
+"""The 3D view: the shared tank, and per browser the fish (fins flapping with the reported fin angles),
+truth ghost and trail (fishview.py), at the 3D rate that browser can afford.
 
 Coordinates are the project's world frame (sim/frames.py: x along the tank, y across, z down,
 origin at a top corner) shown with viser's up direction set to -z, so no conversion is needed
 anywhere: positions and body->world quaternions from the bus go straight to the scene nodes.
-Why one class: every per-frame update happens here, batched by the caller in `server.atomic()`.
+Why one class: every 3D update happens here; the UI loop calls `update` (remember the pose, cheap)
+and `draw` (send what each browser is due).
+
+Rendering budget (docs/design.md): a browser without a GPU renders WebGL in software, where a frame
+costs time for every draw, triangle and covered pixel, and the page handles no key press while a frame
+renders. So the scene is lines and small meshes: tank edges and a floor grid drawn as line segments (no
+translucent water box, no shader grid plane), our own two lights (no environment map, no viser default
+lights), a ~2k-triangle fish (assets.boxfish_light), the truth ghost off by default; poses that did not
+visibly change are not re-sent (each scene message makes viser render for 250 ms); and a browser marked
+light (the page script does it for software WebGL: `set_light`) gets its 3D updates at LIGHT_HZ only.
 """
 
 from __future__ import annotations
@@ -19,110 +29,88 @@ import numpy as np
 import numpy.typing as npt
 
 from groundstation.ui import assets
+from groundstation.ui.fishview import FishView
+from groundstation.ui.geometry import Pose, Quat, add, axis_quat, fin_quats, quat_mul, rot_z
 from sim.params import TankParams
 
-Quat = tuple[float, float, float, float]
+# The pose arithmetic lives in geometry.py; these names stay importable from here (tests/unit/test_ui_mesh.py).
+__all__ = ["CAMERA_PRESETS", "LIGHT_HZ", "Pose", "TankScene", "axis_quat", "fin_quats", "floor_grid", "quat_mul"]
 
-GHOST_MODES = ("beside", "overlay", "hidden")
-# Camera presets. "Follow fish" keeps a fixed world-frame offset (translation only: steady whatever the
-# fish does); "Behind (roll)" and "Side (pitch)" ride in the fish's heading frame (smoothed yaw), so the
-# roll or the pitch angle is seen directly on screen; "Tank overview" is fixed to the tank.
 CAMERA_PRESETS = ("Follow fish", "Behind (roll)", "Side (pitch)", "Tank overview")
-FOLLOW_WORLD = (-0.34, 0.34, -0.20)  # m, world frame: from the tank's near long side, above
+FOLLOW_WORLD = (-0.44, 0.44, -0.26)  # m, world frame: from the tank's near long side, above
 FOLLOW_HEADING: dict[str, tuple[float, float, float]] = {
-    "Behind (roll)": (-0.42, 0.0, -0.04),  # m, heading frame: straight behind
-    "Side (pitch)": (0.0, -0.50, -0.04),  # m, heading frame: port side
+    "Behind (roll)": (-0.50, 0.0, -0.05),  # m, heading frame: straight behind
+    "Side (pitch)": (0.0, -0.60, -0.05),  # m, heading frame: port side
 }
 HEADING_TAU_S = 0.6  # s, smoothing of the heading the riding cameras follow
-# "beside": the truth ghost floats one fish length above the estimate (world -z), where every camera
-# preset sees both and the tall, narrow 3D view between the side panels has room for it.
-GHOST_OFFSET = (0.0, 0.0, -0.12)
+FLOOR_CELL_M = 0.1  # floor grid: a line every 10 cm, another colour every 50 cm
+FLOOR_SECTION_M = 0.5
 CAMERA_FOV_DEG = 50.0  # narrower than viser's 75 deg: less distortion at the edges of a close view
-TRAIL_SECONDS = 30.0
 TRAIL_SPACING_M = 0.004  # a new trail point once the fish moved this far
-POSITION_EPS_M = 0.0003  # smaller moves are not sent
+LIGHT_HZ = 2.0  # 3D updates of a light browser (software WebGL): see the module docstring
+TRAIL_HZ = 2.0  # trail re-sent at most this often
+FOLLOW_HZ = 10.0  # follow cameras re-aimed at most this often
 FOLLOW_EPS_M = 0.005  # the follow camera re-aims once the fish moved this far ...
 FOLLOW_EPS_RAD = math.radians(1.0)  # ... or turned this much
 ORBIT_EPS_M = 0.03  # a reported camera this far from the commanded one was moved by the user
 
 
-def quat_mul(a: Quat, b: Quat) -> Quat:
-    aw, ax, ay, az = a
-    bw, bx, by, bz = b
-    return (
-        aw * bw - ax * bx - ay * by - az * bz,
-        aw * bx + ax * bw + ay * bz - az * by,
-        aw * by - ax * bz + ay * bw + az * bx,
-        aw * bz + ax * by - ay * bx + az * bw,
-    )
+def floor_grid(L: float, W: float, D: float) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.uint8]]:
+    """The tank floor as line segments (every FLOOR_CELL_M, brighter every FLOOR_SECTION_M): segment
+    points (n, 2, 3) and colours (n, 2, 3). Lines instead of viser's grid plane, whose shader covers the
+    whole floor on screen (software WebGL pays for every covered pixel)."""
+    segs: list[tuple[tuple[float, float, float], tuple[float, float, float]]] = []
+    cols: list[tuple[int, int, int]] = []
+    cell, section = assets.rgb("tank", "floor_cell"), assets.rgb("tank", "floor_section")
 
+    def ticks(extent: float) -> list[float]:
+        n = int(round(extent / FLOOR_CELL_M))
+        return [min(extent, k * FLOOR_CELL_M) for k in range(1, n)]
 
-def axis_quat(axis: int, angle: float) -> Quat:
-    h = 0.5 * angle
-    v = [0.0, 0.0, 0.0]
-    v[axis] = math.sin(h)
-    return (math.cos(h), v[0], v[1], v[2])
+    def colour(v: float) -> tuple[int, int, int]:
+        k = v / FLOOR_SECTION_M
+        return section if abs(k - round(k)) < 1e-6 else cell
 
-
-def fin_quats(aoa: float, beta_l: float, beta_r: float) -> tuple[Quat, Quat]:
-    """(port, starboard) fin-frame orientations in the body frame.
-
-    The fin's hinge is the fin frame's x axis, tilted about body y by (aoa - pi/2): at aoa = pi/2 the
-    fins beat up and down about the body x axis (all lift, Fig. 2), at 0 they row fore and aft (all
-    thrust, Fig. 1). Eq. 8 angles: starboard rotates by +beta_r, port by -beta_l, so equal angles
-    flap both fins the same way (symmetric stroke).
-    """
-    tilt = axis_quat(1, aoa - math.pi / 2)
-    return quat_mul(tilt, axis_quat(0, -beta_l)), quat_mul(tilt, axis_quat(0, beta_r))
-
-
-def yaw_of(q: Quat) -> float:
-    w, x, y, z = q
-    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-
-
-@dataclass
-class Pose:
-    position: tuple[float, float, float]
-    est_quat: Quat
-    true_quat: Quat | None
-    beta_l: float
-    beta_r: float
+    for x in ticks(L):
+        segs.append(((x, 0.0, D), (x, W, D)))
+        cols.append(colour(x))
+    for y in ticks(W):
+        segs.append(((0.0, y, D), (L, y, D)))
+        cols.append(colour(y))
+    points = np.asarray(segs, dtype=np.float32).reshape(-1, 2, 3)
+    colours = np.repeat(np.asarray(cols, dtype=np.uint8)[:, None, :], 2, axis=1)
+    return points, colours
 
 
 class TankScene:
-    """Builds the static scene once and exposes cheap per-frame setters."""
+    """The shared static scene, the per-browser fish views and the cameras."""
 
     def __init__(self, server: Any, tank: TankParams | None = None) -> None:
         self.server = server
         self.tank = tank or TankParams()
         self._lock = threading.Lock()
         self._aoa = math.pi / 3
-        self._ghost_mode = "beside"
-        self._has_truth = False
+        self._show_ghost = False  # the truth ghost: off by default (View tab toggle)
+        self._show_axes = True
         self._trail: deque[tuple[float, float, float]] = deque(maxlen=2000)
-        self._trail_dirty = False
+        self._trail_version = 0
         self._last_pos: tuple[float, float, float] = (self.tank.length / 2, self.tank.width / 2,
                                                       self.tank.depth / 2)
+        self.pose: Pose | None = None  # the latest pose handed in (what the views draw)
+        self._views: dict[int, _View] = {}  # client id -> its fish view
         self._follow: dict[int, _Follow] = {}  # client id -> its following camera
         self._watched: set[int] = set()  # clients whose camera reports we listen to
         self._last_yaw = 0.0  # smoothed heading (rad), see _track_heading
         self._heading_t = math.inf
-        self._sent_pos: tuple[float, float, float] = (math.nan, math.nan, math.nan)
-        self._ghost_pos: tuple[float, float, float] = (math.nan, math.nan, math.nan)
         scene = server.scene
         scene.set_up_direction("-z")
         scene.world_axes.visible = False
-        # No shadow maps: viser's default cascaded shadows cost several extra render passes per frame,
-        # which software-rendered browsers (and laptops on battery) feel at 50 Hz; the tank reads fine
-        # without them.
-        scene.configure_default_lights(enabled=True, cast_shadow=False)
+        # Lighting is ours (a hemisphere and one sun, _build_tank): no environment map and no viser default
+        # lights (two more directional lights, shadow maps). Every light and the image-based lighting of the
+        # environment map are computed for every pixel of the fish, which software WebGL pays in full.
+        scene.configure_environment_map(hdri=None)
+        scene.configure_default_lights(enabled=False, cast_shadow=False)
         self._build_tank()
-        self._build_fish()
-        self._trail_handle = scene.add_line_segments(
-            "/trail", points=np.zeros((1, 2, 3), dtype=np.float32), colors=assets.rgb("trail", "new"),
-            thickness=2.0, thickness_units="screen")
-        self._trail_handle.visible = False
         self._set_initial_camera()
 
     # ---- static geometry -------------------------------------------------------------------
@@ -135,40 +123,15 @@ class TankScene:
                  (3, 7)]
         scene.add_line_segments("/tank/edges", points=corners[np.array(edges)], colors=assets.rgb("tank", "edge"),
                                 thickness=1.5, thickness_units="screen")
-        scene.add_box("/tank/water", color=assets.rgb("tank", "water"), dimensions=(L, W, D), opacity=0.10,
-                      side="back", cast_shadow=False, receive_shadow=False, position=(L / 2, W / 2, D / 2))
-        scene.add_grid("/tank/floor", width=L, height=W, plane="xy", cell_size=0.1, section_size=0.5,
-                       cell_color=assets.rgb("tank", "floor_cell"),
-                       section_color=assets.rgb("tank", "floor_section"), plane_color=assets.rgb("tank", "water"),
-                       plane_opacity=0.35, shadow_opacity=0.3, position=(L / 2, W / 2, D))
+        points, colours = floor_grid(L, W, D)
+        scene.add_line_segments("/tank/floor", points=points, colors=colours, thickness=1.0,
+                                thickness_units="screen")
         scene.add_label("/tank/label", f"tank {L:g} x {W:g} x {D:g} m", position=(0.0, 0.0, -0.03),
                         font_screen_scale=0.8)
         scene.add_light_hemisphere("/light/sky", sky_color=(220, 235, 255), ground_color=(40, 70, 100),
                                    intensity=1.2)
         scene.add_light_directional("/light/sun", color=(255, 250, 240), intensity=1.8, cast_shadow=False,
                                     wxyz=(0.924, 0.383, 0.0, 0.0), position=(L / 2, W / 2, -1.0))
-
-    def _build_fish(self) -> None:
-        a = assets.boxfish()
-        scene = self.server.scene
-        self.fish = scene.add_frame("/fish", show_axes=False, position=self._last_pos)
-        scene.add_glb("/fish/body", a.body_glb)
-        scene.add_glb("/fish/caudal", a.caudal_glb)
-        port_q, stbd_q = fin_quats(self._aoa, 0.0, 0.0)
-        self.fin_port = scene.add_frame("/fish/fin_port", show_axes=False, position=a.fin_port.root, wxyz=port_q)
-        scene.add_glb("/fish/fin_port/mesh", a.fin_port.glb)
-        self.fin_stbd = scene.add_frame("/fish/fin_stbd", show_axes=False, position=a.fin_starboard.root,
-                                        wxyz=stbd_q)
-        scene.add_glb("/fish/fin_stbd/mesh", a.fin_starboard.glb)
-        self.body_axes = scene.add_frame("/fish/axes", show_axes=True, axes_length=0.09, axes_radius=0.0018,
-                                         origin_radius=0.003)
-        self.ghost = scene.add_frame("/ghost", show_axes=False, position=self._last_pos, visible=False)
-        scene.add_mesh_simple("/ghost/hull", a.ghost_vertices, a.ghost_faces, color=assets.rgb("ghost"),
-                              opacity=0.45, cast_shadow=False, receive_shadow=False)
-        scene.add_frame("/ghost/axes", show_axes=True, axes_length=0.07, axes_radius=0.0012,
-                        origin_radius=0.002)
-        self.ghost_label = scene.add_label("/ghost/label", "truth", position=(0.0, 0.0, -0.05),
-                                           font_screen_scale=0.7)
 
     def _set_initial_camera(self) -> None:
         pos, look = self._camera_for("Tank overview", self._last_pos, 0.0)
@@ -178,7 +141,29 @@ class TankScene:
         cam.look_at = look
         cam.up = (0.0, 0.0, -1.0)
 
-    # ---- per-frame -------------------------------------------------------------------------
+    # ---- per browser ---------------------------------------------------------------------------
+
+    def attach(self, client: Any, light: bool = False) -> None:
+        """Build the fish view in a browser's own scene (call when it connects)."""
+        with self._lock:
+            pos = self._last_pos
+            if client.client_id in self._views:
+                return
+        view = FishView(client.scene, pos, show_ghost=self._show_ghost, show_axes=self._show_axes, light=light)
+        with self._lock:
+            self._views[client.client_id] = _View(view, light)
+
+    def set_light(self, client_id: int, light: bool) -> bool:
+        """Light 3D for one browser (software WebGL): updates at LIGHT_HZ, fins at their stroke amplitude."""
+        with self._lock:
+            v = self._views.get(client_id)
+            if v is None:
+                return False
+            v.light = light
+            v.view.set_light(light)
+            return True
+
+    # ---- per frame -------------------------------------------------------------------------------
 
     def set_tank(self, tank: TankParams) -> bool:
         """Draw another tank (the selected vehicle's own, from its VehicleInfo); True if it changed."""
@@ -193,48 +178,59 @@ class TankScene:
         if math.isfinite(aoa):
             self._aoa = aoa
 
-    def set_ghost_mode(self, mode: str) -> None:
-        if mode not in GHOST_MODES:
-            raise ValueError(f"ghost mode must be one of {GHOST_MODES}")
-        self._ghost_mode = mode
-        self.ghost.visible = self._has_truth and mode != "hidden"
+    def set_ghost(self, show: bool) -> None:
+        """Show the truth ghost (only a simulator reports truth; without it nothing is drawn)."""
+        self._show_ghost = bool(show)
+
+    @property
+    def ghost_shown(self) -> bool:
+        return self._show_ghost
 
     def set_body_axes(self, visible: bool) -> None:
-        self.body_axes.visible = visible
+        self._show_axes = bool(visible)
 
     def update(self, pose: Pose) -> None:
-        """Move the fish; call from the UI thread inside server.atomic().
-
-        Positions that moved less than POSITION_EPS_M are not re-sent (invisible at any zoom the
-        tank allows, and each pose write costs a message to every browser)."""
-        moved = not math.dist(pose.position, self._sent_pos) < POSITION_EPS_M  # (NaN at start: moved)
-        if moved:
-            self.fish.position = pose.position
-            self._sent_pos = pose.position
-        self.fish.wxyz = pose.est_quat
-        port_q, stbd_q = fin_quats(self._aoa, pose.beta_l, pose.beta_r)
-        self.fin_port.wxyz = port_q
-        self.fin_stbd.wxyz = stbd_q
-        has_truth = pose.true_quat is not None
-        if has_truth != self._has_truth:
-            self._has_truth = has_truth
-            self.ghost.visible = has_truth and self._ghost_mode != "hidden"
-        if has_truth and self._ghost_mode != "hidden":
-            assert pose.true_quat is not None
-            p = pose.position
-            if self._ghost_mode == "beside":
-                p = _add(p, GHOST_OFFSET)
-            if moved or p != self._ghost_pos:
-                self.ghost.position = p
-                self._ghost_pos = p
-            self.ghost.wxyz = pose.true_quat
+        """The selected vehicle's latest pose (UI thread, pose rate): remembered for `draw`, the trail
+        and the follow cameras; nothing is sent here."""
         with self._lock:
+            self.pose = pose
             last = self._trail[-1] if self._trail else None
             if last is None or math.dist(last, pose.position) >= TRAIL_SPACING_M:
                 self._trail.append(pose.position)
-                self._trail_dirty = True
+                self._trail_version += 1
             self._last_pos = pose.position
             self._track_heading(pose.est_quat)
+
+    def draw(self, tick: int, pose_hz: float, clients: dict[int, Any]) -> int:
+        """UI-loop tick `tick` at `pose_hz`: send each connected browser what it is due, in one atomic
+        batch per browser (pose every tick, or every pose_hz / LIGHT_HZ ticks when light; trail at
+        TRAIL_HZ, or with every light update; follow camera at FOLLOW_HZ, or with every light update).
+        Returns the number of browsers drawn."""
+        with self._lock:
+            pose, aoa = self.pose, self._aoa
+            due = [(cid, v) for cid, v in self._views.items() if cid in clients]
+            trail_version = self._trail_version
+        drawn = 0
+        points: npt.NDArray[np.float32] | None = None
+        light_every = max(1, round(pose_hz / LIGHT_HZ))
+        trail_every = max(1, round(pose_hz / TRAIL_HZ))
+        follow_every = max(1, round(pose_hz / FOLLOW_HZ))
+        for cid, v in due:
+            if v.light and tick % light_every:
+                continue
+            v.view.set_options(show_ghost=self._show_ghost, show_axes=self._show_axes)
+            client = clients[cid]
+            with client.atomic():
+                if pose is not None:
+                    v.view.draw(pose, aoa)
+                if (v.light or tick % trail_every == 0) and v.view.trail_stale(trail_version):
+                    if points is None:
+                        points = self.trail_points().astype(np.float32)
+                    v.view.draw_trail(points, trail_version)
+                if v.light or tick % follow_every == 0:
+                    self._follow_one(cid, client)
+            drawn += 1
+        return drawn
 
     def _track_heading(self, q: Quat) -> None:
         """Low-passed heading of the body x axis in the horizontal plane (held when the fish points
@@ -254,26 +250,7 @@ class TankScene:
     def clear_trail(self) -> None:
         with self._lock:
             self._trail.clear()
-            self._trail_dirty = True
-
-    def flush_trail(self) -> None:
-        """Re-send the trail polyline (a few Hz is plenty)."""
-        with self._lock:
-            if not self._trail_dirty:
-                return
-            pts = np.asarray(self._trail, dtype=np.float32)
-            self._trail_dirty = False
-        if len(pts) < 2:
-            self._trail_handle.visible = False
-            return
-        seg = np.stack([pts[:-1], pts[1:]], axis=1)
-        age = np.linspace(0.0, 1.0, len(seg), dtype=np.float32)[:, None]  # 0 oldest, 1 newest
-        new = np.asarray(assets.rgb("trail", "new"), dtype=np.float32)
-        old = np.asarray(assets.rgb("trail", "old"), dtype=np.float32)
-        col = (old + (new - old) * age**1.5).astype(np.uint8)
-        self._trail_handle.points = seg
-        self._trail_handle.colors = np.repeat(col[:, None, :], 2, axis=1)
-        self._trail_handle.visible = True
+            self._trail_version += 1
 
     def trail_points(self) -> npt.NDArray[np.float64]:
         with self._lock:
@@ -284,9 +261,9 @@ class TankScene:
     def _camera_for(self, preset: str, fish: tuple[float, float, float], yaw: float
                     ) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
         if preset == "Follow fish":
-            return _add(fish, FOLLOW_WORLD), fish
+            return add(fish, FOLLOW_WORLD), fish
         if preset in FOLLOW_HEADING:
-            return _add(fish, _rot_z(yaw, FOLLOW_HEADING[preset])), fish
+            return add(fish, rot_z(yaw, FOLLOW_HEADING[preset])), fish
         L, W, D = self.tank.length, self.tank.width, self.tank.depth
         return (L / 2 - 0.3, W + 1.4, -1.1), (L / 2, W / 2, D * 0.55)
 
@@ -322,39 +299,50 @@ class TankScene:
             if not math.dist(look, f.look) < FOLLOW_EPS_M:
                 return  # a report from before our last command arrived (orbiting keeps the target)
             world = tuple(np.asarray(cam.position) - np.asarray(look))
-            expected = _rot_z(f.yaw, f.offset)
+            expected = rot_z(f.yaw, f.offset)
             if math.dist(world, expected) > ORBIT_EPS_M and math.hypot(*world) > 1e-3:
-                f.offset = _rot_z(-f.yaw, world)
+                f.offset = rot_z(-f.yaw, world)
 
     def forget_client(self, client_id: int) -> None:
+        """The browser left: drop its view and camera state (its scene went with it)."""
         with self._lock:
             self._follow.pop(client_id, None)
             self._watched.discard(client_id)
+            self._views.pop(client_id, None)
 
     def follows(self, client_id: int) -> bool:
         with self._lock:
             return client_id in self._follow
 
-    def follow_clients(self, clients: dict[int, Any]) -> None:
-        """Keep each following camera at its offset in the fish's heading frame (10 Hz is plenty)."""
+    def _follow_one(self, cid: int, client: Any) -> None:
+        """Keep a following camera at its offset in the fish's heading frame (call inside the client's
+        atomic(); from `draw`, at FOLLOW_HZ or with each light update)."""
         with self._lock:
+            f = self._follow.get(cid)
+            if f is None:
+                return
             fish, yaw = self._last_pos, self._last_yaw
-            follows = {cid: (f.offset, f.yaw, f.look, f.ride) for cid, f in self._follow.items() if cid in clients}
-        for cid, (offset, yaw_then, look_then, ride) in follows.items():
-            if not ride:
-                yaw = 0.0  # world-frame offset
-            turned = abs(math.remainder(yaw - yaw_then, 2 * math.pi))
-            if math.dist(look_then, fish) < FOLLOW_EPS_M and turned < FOLLOW_EPS_RAD:
-                continue  # the fish hardly moved: leave the camera alone
-            cam = clients[cid].camera
-            pos = _add(fish, _rot_z(yaw, offset))
-            with clients[cid].atomic():
-                cam.position = pos  # moves look_at by the same step ...
-                cam.look_at = fish  # ... then aim exactly
-            with self._lock:
-                f = self._follow.get(cid)
-                if f is not None:
-                    f.yaw, f.look = yaw, fish
+            offset, yaw_then, look_then, ride = f.offset, f.yaw, f.look, f.ride
+        if not ride:
+            yaw = 0.0  # world-frame offset
+        turned = abs(math.remainder(yaw - yaw_then, 2 * math.pi))
+        if math.dist(look_then, fish) < FOLLOW_EPS_M and turned < FOLLOW_EPS_RAD:
+            return  # the fish hardly moved: leave the camera alone
+        cam = client.camera
+        cam.position = add(fish, rot_z(yaw, offset))  # moves look_at by the same step ...
+        cam.look_at = fish  # ... then aim exactly
+        with self._lock:
+            f = self._follow.get(cid)
+            if f is not None:
+                f.yaw, f.look = yaw, fish
+
+
+@dataclass
+class _View:
+    """One browser's fish view and its 3D rate."""
+
+    view: FishView
+    light: bool = False
 
 
 @dataclass
@@ -366,11 +354,3 @@ class _Follow:
     look: tuple[float, float, float] = (math.nan, math.nan, math.nan)
     ride: bool = True  # offset in the heading frame (else world frame)
 
-
-def _rot_z(yaw: float, v: tuple[float, ...]) -> tuple[float, float, float]:
-    c, s = math.cos(yaw), math.sin(yaw)
-    return (c * v[0] - s * v[1], s * v[0] + c * v[1], float(v[2]))
-
-
-def _add(a: tuple[float, ...], b: tuple[float, ...]) -> tuple[float, float, float]:
-    return (a[0] + b[0], a[1] + b[1], a[2] + b[2])

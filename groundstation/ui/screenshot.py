@@ -1,9 +1,12 @@
 """Render the README screenshot: `python -m groundstation.ui.screenshot docs/dashboard.png`.
 
 Why a module: the picture in the README should be reproducible from the code it shows. It starts the
-dashboard with the in-process simulator, flies two roll-hold steps (+30 deg, then -30 deg, like the
-tethered experiments of Fig. 11) so the charts have content, and photographs the page in headless
-Chromium (Debian /usr/bin/chromium; no browser download), 1280 x 800, optimised PNG.
+dashboard with the in-process simulator as `boxfish ui` does (circling the tank centre, docs/design.md
+"The first minute"), lets it fly for --settle seconds (a loop and a half: the tank overview shows the
+circle, the follow camera looks across the tank, the charts show the banked turn), and photographs the
+page in headless Chromium (Debian /usr/bin/chromium; no browser download), 1280 x 800, optimised PNG.
+The page is opened with ?fixedDpr=1 (full resolution: a picture, not an operator's page; see "Rendering
+budget"). --ghost shows the truth ghost too.
 """
 
 from __future__ import annotations
@@ -22,19 +25,20 @@ CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic"
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("out", type=Path, nargs="?", default=Path("docs/dashboard.png"))
-    ap.add_argument("--step", type=float, default=30.0, help="roll step size, deg")
-    ap.add_argument("--hold", type=float, default=3.5, help="seconds per step")
+    ap.add_argument("--settle", type=float, default=33.0, help="seconds of flight before the picture")
+    ap.add_argument("--ghost", action="store_true", help="show the truth ghost (View tab)")
     args = ap.parse_args(argv)
 
     from PIL import Image
     from playwright.sync_api import sync_playwright
 
     from groundstation.bus import BusConfig, open_session, wait_for
-    from groundstation.sim_node import SimNode
+    from groundstation.sim_node import SimNode, circling_start
     from groundstation.ui.dashboard import Dashboard, UiConfig
+    from sim.params import TankParams
 
     bus = open_session(BusConfig())
-    node = SimNode(bus, "boxfish1").start()
+    node = SimNode(bus, "boxfish1", start=circling_start(TankParams())).start()
     dash = Dashboard(bus, "gs-screenshot", UiConfig(port=0)).start()
     try:
         assert wait_for(lambda: dash.selection.vid == "boxfish1", 30.0)
@@ -42,17 +46,16 @@ def main(argv: list[str] | None = None) -> int:
             ctx = p.chromium.launch_persistent_context(profile, executable_path=CHROMIUM, args=CHROMIUM_ARGS,
                                                        viewport={"width": 1280, "height": 800})
             page = ctx.new_page()
-            page.goto(dash.url)
+            page.goto(dash.url + "?fixedDpr=1")
             page.locator("[data-link]").first.wait_for(timeout=120_000)
             notice = page.locator(".mantine-Notification-root", has_text="Software WebGL")
-            if notice.count():
+            try:
+                notice.first.wait_for(timeout=5000)
                 notice.first.locator("button").click()
-            dash.sim.reset.value = True  # a fresh fish in mid-water, start-up calibration, then the steps
-            time.sleep(2.5)
-            dash.control.roll.value = args.step
-            time.sleep(args.hold)
-            dash.control.roll.value = -args.step
-            time.sleep(args.hold)
+            except Exception:
+                pass
+            dash.view.ghost.value = args.ghost
+            time.sleep(max(0.0, args.settle - node.vehicle.t))
             png = args.out.with_suffix(".raw.png")
             args.out.parent.mkdir(parents=True, exist_ok=True)
             page.screenshot(path=str(png))

@@ -120,17 +120,18 @@ def test_roll_slider_reaches_the_selected_vehicle_and_it_rolls(rig):
     assert wait_for(lambda: (s := dash.fleet.get("boxfish1").latest).mode == "roll_hold"
                     and abs(s.roll_ref - math.radians(30.0)) < 1e-6, 5.0)
     assert wait_for(lambda: dash.fleet.get("boxfish1").latest.roll > math.radians(20.0), 20.0)
-    # ... and so does the 3D fish (the scene node carries the estimated attitude, at the vehicle's place).
-    assert wait_for(lambda: abs(_roll_of(dash.scene.fish.wxyz)) > math.radians(20.0), 5.0)
+    # ... and so does the 3D fish (the pose the scene draws carries the estimated attitude, at the vehicle's
+    # place; the nodes themselves live in each browser's scene: tests/integration/browser/).
+    assert wait_for(lambda: abs(_roll_of(dash.scene.pose.est_quat)) > math.radians(20.0), 5.0)
     first = dash.fleet.get("boxfish1").latest
     p0 = (first.x, first.y, first.z)
 
     def drawn_where_it_is() -> bool:
         s = dash.fleet.get("boxfish1").latest
         here = (s.x, s.y, s.z)
-        return math.dist(here, p0) > 0.05 and math.dist(tuple(dash.scene.fish.position), here) < 0.03
+        return math.dist(here, p0) > 0.05 and math.dist(tuple(dash.scene.pose.position), here) < 0.03
 
-    assert wait_for(drawn_where_it_is, 20.0), (tuple(dash.scene.fish.position), p0)
+    assert wait_for(drawn_where_it_is, 20.0), (tuple(dash.scene.pose.position), p0)
 
 
 def _roll_of(q) -> float:
@@ -147,7 +148,7 @@ def test_commands_follow_the_selection(rig):
     assert wait_for(lambda: (sp := obs.last_setpoint("boxfish2")) is not None and sp.mode == "yaw_hold"
                     and sp.yaw_ref == pytest.approx(math.radians(45.0)), 5.0)
     assert obs.count("boxfish1") == n1
-    dash.control.stop.value = True  # STOP button
+    dash.quick.stop.value = True  # STOP button (main panel)
     assert wait_for(lambda: obs.last_setpoint("boxfish2").mode == "idle", 5.0)
     select(dash, "boxfish1")
 

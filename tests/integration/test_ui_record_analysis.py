@@ -135,6 +135,52 @@ def test_replay_controls_drive_the_replayer(rig, recording):
         dash.link_panel.picker.value = "boxfish1"
 
 
+def test_a_paused_replay_shows_replay_paused_and_live_link_loss_still_shows(rig, recording):
+    """A paused replay sends no State: the status says REPLAY PAUSED (the replayer's status says so), not
+    LINK LOST; a replayer that is gone, and a live vehicle that stops, still show LINK LOST."""
+    dash, remote = rig
+    vid = "replay2"
+    status = dash.link_panel
+    rep = Replayer(remote, recording, vehicle_id=vid, exit_at_end=False, speed=0.5).start()
+    node = None
+    try:
+        assert wait_for(lambda: (t := dash.fleet.get(vid)) is not None and t.latest is not None, 15.0)
+        dash.link_panel.picker.value = vid
+        assert wait_for(lambda: 'data-link="ok"' in status.status.content, 5.0), status.status.content
+        panel: RecordPanel = dash.extra["Record"]
+        assert wait_for(lambda: not panel.pause.disabled, 5.0)
+        panel.pause.value = True
+        assert wait_for(lambda: not rep.status().playing, 3.0)
+        time.sleep(2.5)  # longer than the link-loss time: no State since the pause
+        assert dash.fleet.get(vid).snapshot().lost  # the telemetry alone would say LINK LOST ...
+        card = status.status.content
+        assert 'data-link="replay_paused"' in card and "REPLAY PAUSED" in card and "LINK LOST" not in card
+        assert "REPLAY PAUSED" in status.banner.content and "LINK LOST" not in status.banner.content
+        # The replayer goes away: its status stops, and the link shows lost (status stale after 1.5 s).
+        rep.close()
+        t_gone = time.monotonic()
+        assert wait_for(lambda: 'data-link="lost"' in status.status.content, 5.0), status.status.content
+        assert "LINK LOST" in status.banner.content
+        assert time.monotonic() - t_gone <= 1.5 + 1.5
+        # A live vehicle that stops still shows LINK LOST within 1.5 s.
+        node = SimNode(remote, "livefish", seed=3).start()
+        assert wait_for(lambda: (t := dash.fleet.get("livefish")) is not None and t.latest is not None, 15.0)
+        dash.link_panel.picker.value = "livefish"
+        assert wait_for(lambda: 'data-link="ok"' in status.status.content, 5.0), status.status.content
+        t_stop = time.monotonic()
+        node.stop()
+        node = None
+        assert wait_for(lambda: "LINK LOST" in status.banner.content, 3.0)
+        elapsed = time.monotonic() - t_stop
+        assert elapsed <= 1.5, f"LINK LOST after {elapsed:.2f} s"
+        assert 'data-link="lost"' in status.status.content or "LINK LOST" in status.banner.content
+    finally:
+        rep.close()
+        if node is not None:
+            node.stop()
+        dash.link_panel.picker.value = "boxfish1"
+
+
 def test_analysis_runs_the_paper_report_and_shows_table_and_figures(rig, tmp_path, artifacts):
     dash, _ = rig
     panel: AnalysisPanel = dash.extra["Analysis"]

@@ -1,9 +1,13 @@
-"""Control tab: mode, roll/yaw setpoints, sine reference, identification excitation, STOP.
+"""Control tab: mode, roll/yaw setpoints, sine reference, identification excitation; the STOP and
+nudge actions the main panel's buttons and the keys call (`stop_now`, `nudge`).
 
 Every change publishes the full setpoint to the selected vehicle at once (slider-to-vehicle latency
 is one bus hop). Interpretive choice: moving the roll slider selects "Roll hold" and moving the yaw
 slider selects "Yaw hold" (the slider is the operator's intent); the sine sliders switch to "Roll
-sine". The readout underneath shows what the vehicle itself reports, not what we asked for.
+sine". The readout underneath shows what the vehicle itself reports, not what we asked for. Until the
+operator commands anything, the Mode list follows the vehicle's own mode (the in-process simulator
+starts circling the tank by itself, docs/design.md "The first minute"), so it never claims "Idle"
+while the fish loops.
 """
 
 from __future__ import annotations
@@ -17,7 +21,7 @@ from groundstation.ui.context import UiContext
 from groundstation.ui.gateway import Desired
 
 MODE_LABELS: dict[str, str] = {
-    "idle": "Idle (fins symmetric)",
+    "idle": "Idle (fins beat symmetrically: swims straight)",
     "roll_hold": "Roll hold",
     "roll_sine": "Roll sine (Eq. 12)",
     "yaw_hold": "Yaw hold (banked turn)",
@@ -33,6 +37,7 @@ class ControlPanel:
         self._lock = threading.Lock()
         self._desired = Desired()
         self._quiet = threading.local()  # set while we write GUI values ourselves
+        self._touched = False  # has this operator commanded the selected vehicle yet?
         gui = ctx.server.gui
         self.mode = gui.add_dropdown("Mode", tuple(MODE_LABELS.values()), initial_value=MODE_LABELS["idle"],
                                      hint="What the vehicle's controller does")
@@ -48,8 +53,6 @@ class ControlPanel:
         with gui.add_folder("Identification (Fig. 3)", expand_by_default=False):
             self.sysid_sigma = gui.add_slider("White-noise sigma [u]", 0.0, 0.5, 0.01, 0.3,
                                               hint="std of u in System ID mode (paper: 0.3)")
-        self.stop = gui.add_button("STOP: idle now", color="red", icon=None,
-                                   hint="Sends mode idle to the selected vehicle")
         self.readout = gui.add_html(self._readout_html(None))
         self._last_readout = ""
 
@@ -60,7 +63,6 @@ class ControlPanel:
                                                          mode="roll_sine"))
         self.sine_freq.on_update(lambda _e: self._changed(sine_freq=float(self.sine_freq.value), mode="roll_sine"))
         self.sysid_sigma.on_update(lambda _e: self._changed(sysid_sigma=float(self.sysid_sigma.value)))
-        self.stop.on_click(lambda _e: self._changed(mode="idle"))
         ctx.selection.on_change(self._on_select)
         if ctx.vid is not None:
             self._on_select(ctx.vid)
@@ -77,6 +79,7 @@ class ControlPanel:
         with self._lock:
             d = self._desired.with_(**changes)
             self._desired = d
+            self._touched = True
         label = MODE_LABELS[d.mode]
         if self.mode.value != label:
             self._quiet.on = True
@@ -88,8 +91,41 @@ class ControlPanel:
         if vid is not None:
             self.ctx.link.send_setpoint(vid, d)
 
+    def stop_now(self) -> None:
+        """STOP (button, Space, Esc): mode idle to the selected vehicle."""
+        self._changed(mode="idle")
+
+    def nudge(self, axis: str, deg: float) -> None:
+        """Move the roll or heading setpoint by `deg` and send it (selecting Roll hold or Yaw hold, as a
+        slider move does). Outside Yaw hold the heading nudge starts from the vehicle's reported heading
+        (a nudge turns the fish a little, whatever it did); the heading wraps around +-180 deg."""
+        with self._lock:
+            d = self._desired
+        if axis == "roll":
+            base = math.degrees(d.roll_ref) if d.mode == "roll_hold" else 0.0
+            value = float(max(-90.0, min(90.0, round(base + deg))))
+            slider, change = self.roll, {"roll_ref": math.radians(value), "mode": "roll_hold"}
+        elif axis == "yaw":
+            track = self.ctx.fleet.get(self.ctx.vid)
+            s = track.latest if track is not None else None
+            base = math.degrees(d.yaw_ref) if d.mode == "yaw_hold" or s is None else math.degrees(s.yaw)
+            value = float(round(math.remainder(base + deg, 360.0)))
+            slider, change = self.yaw, {"yaw_ref": math.radians(value), "mode": "yaw_hold"}
+        else:
+            raise ValueError(f"nudge axis must be roll or yaw, not {axis!r}")
+        self._quiet.on = True
+        try:
+            slider.value = value
+        finally:
+            self._quiet.on = False
+        self._changed(**change)
+
     def _on_select(self, vid: str | None) -> None:
         """A new vehicle: show its current setpoint (from its telemetry) without commanding anything."""
+        self._touched = False
+        self._adopt(vid)
+
+    def _adopt(self, vid: str | None) -> None:
         track = self.ctx.fleet.get(vid)
         s = track.latest if track is not None else None
         if s is None:
@@ -120,9 +156,12 @@ class ControlPanel:
         return f'<div style="font-size:0.8em;opacity:0.85;padding:2px 0 4px 0">{body}</div>'
 
     def refresh(self, link: TelemetrySnapshot | None) -> None:
-        """UI-loop tick (a few Hz): update the vehicle-reported readout if it changed."""
+        """UI-loop tick (a few Hz): the vehicle-reported readout if it changed; while untouched, the Mode
+        list follows the vehicle's own mode."""
         track = self.ctx.fleet.get(self.ctx.vid)
         s = track.latest if track is not None else None
+        if s is not None and not self._touched and s.mode != self.desired.mode and s.mode in MODE_LABELS:
+            self._adopt(self.ctx.vid)
         html = self._readout_html(link, s.roll_ref if s else 0.0, s.yaw_ref if s else 0.0)
         if html != self._last_readout:
             self._last_readout = html

@@ -5,7 +5,8 @@ Why: several vehicles and several ground stations share one zenoh network (docs/
 must see who is there, how their links are, and who last commanded each one (State.last_cmd_from:
 two dashboards flying the same vehicle see each other's setpoints and who sent them). The table is
 fed from `ctx.fleet` only (the bus snapshots the dashboard already keeps). A small thread refreshes
-the markers at ~10 Hz and the table at ~2 Hz, writing only what changed; markers of vehicles that are
+the markers and the table at 2 Hz, writing only what changed (the markers are in the shared scene, and
+every scene message makes each browser render: docs/design.md "Rendering budget"); markers of vehicles that are
 gone (liveliness lost or no State for LINK_LOST_AFTER_S) or that are now selected are removed.
 """
 
@@ -26,8 +27,8 @@ from sim.frames import euler_to_quat
 log = logging.getLogger(__name__)
 
 NO_VEHICLE = "(none)"
-MARKER_HZ = 10.0
-TABLE_EVERY = 5  # marker ticks per table refresh (2 Hz)
+MARKER_HZ = 2.0
+TABLE_EVERY = 1  # marker ticks per table refresh (2 Hz)
 PREFIX = "/fleet"
 MARKER_COLOURS = ((255, 140, 60), (120, 200, 90), (200, 110, 220), (240, 210, 70), (90, 200, 210))
 MARKER_SCALE = 0.8  # of the selected fish's size: the others read as "other vehicles" at a glance
@@ -47,6 +48,7 @@ class FleetPanel:
         self._lock = threading.Lock()
         self._quiet = threading.local()
         self.markers: dict[str, Any] = {}  # vid -> scene frame under /fleet/<vid>
+        self._sent: dict[str, Any] = {}  # vid -> (position, wxyz) last written
         self._colour: dict[str, tuple[int, int, int]] = {}
         self._stop = threading.Event()
         gui = ctx.server.gui
@@ -141,7 +143,7 @@ class FleetPanel:
         m = self.markers.get(vid)
         if m is None:
             scene = self.ctx.server.scene
-            a = assets.boxfish()
+            a = assets.boxfish_light()  # software WebGL pays per triangle (scene.py)
             colour = self._colour.setdefault(vid, MARKER_COLOURS[len(self._colour) % len(MARKER_COLOURS)])
             m = scene.add_frame(f"{PREFIX}/{vid}", show_axes=False)
             scene.add_mesh_simple(f"{PREFIX}/{vid}/hull", a.ghost_vertices * MARKER_SCALE, a.ghost_faces,
@@ -152,6 +154,7 @@ class FleetPanel:
 
     def _remove(self, vid: str) -> None:
         m = self.markers.pop(vid, None)
+        self._sent.pop(vid, None)
         if m is not None:
             m.remove()
 
@@ -173,8 +176,10 @@ class FleetPanel:
                 self._remove(vid)
             for vid, s in want.items():
                 m = self._marker(vid)
-                m.position = (float(s.x), float(s.y), float(s.z))  # type: ignore[arg-type]
-                m.wxyz = euler_to_quat(s.roll, s.pitch, s.yaw)
+                pose = ((float(s.x), float(s.y), float(s.z)), euler_to_quat(s.roll, s.pitch, s.yaw))  # type: ignore[arg-type]
+                if pose != self._sent.get(vid):  # a still vehicle costs no message
+                    self._sent[vid] = pose
+                    m.position, m.wxyz = pose
 
     # -- loop -----------------------------------------------------------------------------------------------
     def _run(self) -> None:

@@ -7,7 +7,8 @@ current directory unless the folder field says otherwise.
 
 Replay: when the selected vehicle's State.source is "replay" (a `boxfish replay` somewhere on the bus),
 the REPLAY section sends ReplayCommand on protocol.replay_cmd_key(vid) (play/pause, speed, seek) and
-follows the ReplayStatus that the replayer publishes on protocol.replay_status_key(vid) at 5 Hz. The wire
+follows the ReplayStatus that the replayer publishes on protocol.replay_status_key(vid) at 5 Hz (the
+dashboard's VehicleLink subscribes to it, ui/gateway.py: the status card shows REPLAY PAUSED from it). The wire
 contract (groundstation.protocol) validates both like every message: a command is checked before it is
 sent (never send what the replayer would drop), a status that does not validate is counted and dropped.
 """
@@ -22,9 +23,10 @@ from pathlib import Path
 from typing import Any
 
 from groundstation import protocol
-from groundstation.protocol import MAX_REPLAY_SPEED, ProtocolError, ReplayCommand, ReplayStatus
+from groundstation.protocol import MAX_REPLAY_SPEED, ReplayCommand, ReplayStatus
 from groundstation.recording import Recorder
 from groundstation.recording.writer import CHUNK_BYTES
+from groundstation.ui import assets
 from groundstation.ui.context import UiContext
 
 log = logging.getLogger(__name__)
@@ -32,7 +34,6 @@ log = logging.getLogger(__name__)
 DEFAULT_FOLDER = "recordings"
 REFRESH_S = 0.5
 SPEED_MAX = 8.0  # the slider's range; the wire allows up to MAX_REPLAY_SPEED
-STATUS_STALE_S = 1.5  # no ReplayStatus for this long: the replayer is gone
 
 
 def recording_name(now: float | None = None) -> str:
@@ -70,7 +71,6 @@ class RecordPanel:
         self._busy = False
         self._wake = threading.Event()
         self._closed = threading.Event()
-        self._status: dict[str, tuple[float, ReplayStatus]] = {}  # vid -> (monotonic rx, latest)
         self._publishers: dict[str, Any] = {}
         self.sent_commands: list[tuple[str, ReplayCommand]] = []
         gui = ctx.server.gui
@@ -96,7 +96,6 @@ class RecordPanel:
         self.speed.on_update(lambda _e: self._on_user(self.send_replay, "speed", speed=float(self.speed.value)))
         self.position.on_update(lambda _e: self._on_user(self.send_replay, "seek",
                                                          position_s=float(self.position.value)))
-        self._sub = ctx.link.bus.subscribe_raw("boxfish/*/tel/replay", self._on_status)
         ctx.selection.on_change(lambda _vid: self._wake.set())
         self._shown: dict[str, Any] = {}
         self._thread = threading.Thread(target=self._loop, name="ui-record", daemon=True)
@@ -199,27 +198,9 @@ class RecordPanel:
                       f"{st.written:,} messages on {st.channels} channels &middot; {drop_txt} &middot; {size}")
 
     # -- replay -----------------------------------------------------------------------------------
-    def _on_status(self, key: str, payload: bytes) -> None:  # zenoh thread: decode, store, go
-        vid = protocol.parse_vid(key)
-        if vid is None:
-            return
-        try:
-            st = protocol.decode(payload, ReplayStatus)
-        except ProtocolError:
-            self.ctx.link.bus.count("rejected:ReplayStatus")
-            return
-        with self._lock:
-            self._status[vid] = (time.monotonic(), st)
-
     def replay_status(self, vid: str | None) -> ReplayStatus | None:
-        """The latest ReplayStatus of `vid` if it is recent."""
-        if vid is None:
-            return None
-        with self._lock:
-            got = self._status.get(vid)
-        if got is None or time.monotonic() - got[0] > STATUS_STALE_S:
-            return None
-        return got[1]
+        """The latest ReplayStatus of `vid` if it is recent (the dashboard's link keeps it: ui/gateway.py)."""
+        return self.ctx.link.replay_status(vid)
 
     def _is_replay(self, vid: str | None) -> bool:
         track = self.ctx.fleet.get(vid)
@@ -261,7 +242,8 @@ class RecordPanel:
                           "(<code>boxfish replay FILE.mcap</code>)")
         where = (f'<div style="font-size:0.75em;font-weight:400;letter-spacing:0;opacity:0.9">{st.file}</div>'
                  if st is not None else "")
-        return ('<div style="background:#7048e8;color:white;border-radius:4px;padding:4px 8px;'
+        return (f'<div style="background:{assets.css("banner", "replay")};color:white;border-radius:4px;'
+                'padding:4px 8px;'
                 'font-family:system-ui,sans-serif;font-size:0.9em;font-weight:700;letter-spacing:0.08em">'
                 f"&#9654; REPLAY &middot; {vid}{where}</div>")
 
@@ -280,12 +262,8 @@ class RecordPanel:
         if self._shown.get("banner") != banner:
             self._shown["banner"] = banner
             self.replay_banner.content = banner
-        enabled = replay and st is not None
-        if self._shown.get("enabled") != enabled:
-            self._shown["enabled"] = enabled
-            for h in (self.play, self.pause, self.speed, self.position):
-                h.disabled = not enabled
         if st is None:
+            self._enable(False)
             info = _small("waiting for the replay's status&hellip;") if replay else ""
             if self._shown.get("info") != info:
                 self._shown["info"] = info
@@ -302,6 +280,7 @@ class RecordPanel:
             self._set_quiet(self.position, pos)
         if st.speed > 0 and abs(float(self.speed.value) - st.speed) > 1e-6 and st.speed <= SPEED_MAX:
             self._set_quiet(self.speed, st.speed)
+        self._enable(True)  # after the time slider knows the recording's duration (a test waits on this)
         state = "finished" if st.finished else ("playing" if st.playing else "paused")
         speed = "max" if st.speed == 0 else f"{st.speed:g}x"
         info = _small(f"{_fmt_time(st.position_s)} / {_fmt_time(st.duration_s)} &middot; {state} &middot; "
@@ -309,6 +288,12 @@ class RecordPanel:
         if self._shown.get("info") != info:
             self._shown["info"] = info
             self.replay_info.content = info
+
+    def _enable(self, enabled: bool) -> None:
+        if self._shown.get("enabled") != enabled:
+            self._shown["enabled"] = enabled
+            for h in (self.play, self.pause, self.speed, self.position):
+                h.disabled = not enabled
 
     # -- refresh loop (own thread: the dashboard's UI loop does not know this panel) ---------------
     def _dashboard_stopped(self) -> bool:

@@ -61,6 +61,11 @@ class SimPanel:
         finally:
             self._quiet.on = False
 
+    def command(self, action: str, value: float = 0.0, preset: str = "") -> None:
+        """Send a sim command to the selected vehicle as this tab's buttons do (the main panel's Reset fish
+        uses it, so the dashboard's after-reset hooks run either way)."""
+        self._send(action, value, preset)
+
     def _send(self, action: str, value: float = 0.0, preset: str = "") -> None:
         if getattr(self._quiet, "on", False):
             return

@@ -5,6 +5,11 @@ the controls act on and whether it is still listening. Vehicles are discovered b
 telemetry); the picker is the single `Selection` every other panel follows. The banner is a floating
 window over the 3D view so it cannot be missed; it appears within one UI tick (0.1 s) of the link
 state changing, i.e. within LINK_LOST_AFTER_S + 0.1 s of the last State (<= 1.5 s).
+
+A replayed vehicle that is paused (or at its end) sends no State, which alone would read as LINK LOST;
+while its replayer's ReplayStatus keeps arriving (5 Hz, ui/gateway.py keeps the latest) and says it is
+not playing, the card and the banner say REPLAY PAUSED (or REPLAY FINISHED) instead. A live vehicle has
+no replayer: its link loss shows as before, and so does a replay whose replayer is gone.
 """
 
 from __future__ import annotations
@@ -14,21 +19,30 @@ import math
 import threading
 from typing import Any
 
-from groundstation.protocol import Flags
+from groundstation.protocol import Flags, ReplayStatus
 from groundstation.telemetry import TelemetrySnapshot
 from groundstation.ui import assets
 from groundstation.ui.context import UiContext
 
 NO_VEHICLE = "(no vehicle yet)"
 SOURCE_LABELS = {"sim": "SIMULATOR", "mavlink": "MAVLINK (real robot)", "replay": "REPLAY", "?": "unknown"}
-FLAG_NAMES = [(Flags.CALIBRATING, "calibrating"), (Flags.SATURATED, "u saturated"), (Flags.CONTACT, "wall contact"),
-              (Flags.PAUSED, "paused"), (Flags.LINK_LOST, "vehicle sees no GS"), (Flags.TTL_EXPIRED, "setpoint ttl")]
+FLAG_NAMES = [(Flags.CALIBRATING, "calibrating"), (Flags.SATURATED, "u saturated"),
+              (Flags.CONTACT, "wall/floor contact"), (Flags.PAUSED, "paused"),
+              (Flags.LINK_LOST, "vehicle sees no GS"), (Flags.TTL_EXPIRED, "setpoint ttl")]
 
 
-def banner_state(link: TelemetrySnapshot | None) -> str:
-    """'lost', 'failsafe' or 'ok' (pure: unit-tested). No vehicle selected counts as ok (nothing to lose)."""
+WORDS = {"lost": "LINK LOST", "failsafe": "FAILSAFE", "ok": "LINK OK", "replay_paused": "REPLAY PAUSED",
+         "replay_finished": "REPLAY FINISHED"}
+
+
+def banner_state(link: TelemetrySnapshot | None, replay: ReplayStatus | None = None) -> str:
+    """'lost', 'failsafe', 'ok', 'replay_paused' or 'replay_finished' (pure: unit-tested). No vehicle
+    selected counts as ok (nothing to lose). `replay`: the vehicle's recent ReplayStatus, if a replayer
+    is behind it: a replay that is not playing is paused (or finished), not lost."""
     if link is None:
         return "ok"
+    if replay is not None and not replay.playing:
+        return "replay_finished" if replay.finished else "replay_paused"
     if link.lost:
         return "lost"
     if link.failsafe:
@@ -36,13 +50,20 @@ def banner_state(link: TelemetrySnapshot | None) -> str:
     return "ok"
 
 
+def _colour(state: str) -> str:
+    return assets.css("banner", "replay") if state.startswith("replay") else assets.css("banner", {
+        "lost": "link_lost", "failsafe": "failsafe"}.get(state, "ok"))
+
+
 def banner_html(state: str, vid: str, age_s: float) -> str:
-    if state == "lost":
-        colour = assets.css("banner", "link_lost")
+    colour = _colour(state)
+    if state in ("replay_paused", "replay_finished"):
+        where = "at its end" if state == "replay_finished" else "paused"
+        title, sub = WORDS[state], f"{html.escape(vid)}: the recording is {where} (Record tab: Play)."
+    elif state == "lost":
         since = "never heard" if not math.isfinite(age_s) else f"no telemetry for {age_s:.1f} s"
         title, sub = "LINK LOST", f"{html.escape(vid)}: {since}. Commands may not arrive."
     elif state == "failsafe":
-        colour = assets.css("banner", "failsafe")
         title, sub = "FAILSAFE", f"{html.escape(vid)} is holding roll 0, then idles. Send a setpoint to resume."
     else:
         return ""
@@ -52,14 +73,24 @@ def banner_html(state: str, vid: str, age_s: float) -> str:
             f'<div style="font-size:0.85em;opacity:0.95">{sub}</div></div>')
 
 
-def status_html(link: TelemetrySnapshot | None) -> str:
+PAGE_TITLE = "Boxfish ground station"
+
+
+def page_title(link: TelemetrySnapshot | None, replay: ReplayStatus | None = None) -> str:
+    """The browser tab's title: the vehicle and its link state first (page_script.py copies it from the
+    card's data-title)."""
     if link is None:
-        return ('<div style="font-size:0.85em;opacity:0.8;padding:4px 0">No vehicle on the bus yet. '
-                'Waiting for liveliness tokens <code>boxfish/*/alive</code>.</div>')
-    state = banner_state(link)
-    colour = {"lost": assets.css("banner", "link_lost"), "failsafe": assets.css("banner", "failsafe"),
-              "ok": assets.css("banner", "ok")}[state]
-    word = {"lost": "LINK LOST", "failsafe": "FAILSAFE", "ok": "LINK OK"}[state]
+        return f"no vehicle · {PAGE_TITLE}"
+    return f"{link.vid} · {WORDS[banner_state(link, replay)]} · {PAGE_TITLE}"
+
+
+def status_html(link: TelemetrySnapshot | None, replay: ReplayStatus | None = None) -> str:
+    title = html.escape(page_title(link, replay), quote=True)
+    if link is None:
+        return (f'<div data-title="{title}" style="font-size:0.85em;opacity:0.8;padding:4px 0">No vehicle on the '
+                'bus yet. Waiting for liveliness tokens <code>boxfish/*/alive</code>.</div>')
+    state = banner_state(link, replay)
+    colour, word = _colour(state), WORDS[state]
     lat = "n/a" if math.isnan(link.latency_ms) else f"{link.latency_ms:.1f} ms"
     flags = ", ".join(name for bit, name in FLAG_NAMES if link.flags & bit) or "none"
     cell = 'style="padding:1px 6px 1px 0;opacity:0.7"'
@@ -74,8 +105,9 @@ def status_html(link: TelemetrySnapshot | None) -> str:
         ("flags", flags),
     ]
     table = "".join(f"<tr><td {cell}>{k}</td><td {val}>{html.escape(v)}</td></tr>" for k, v in rows)
-    return (f'<div data-link="{state}" style="border-left:5px solid {colour};padding:4px 8px;margin:2px 0 6px 0;'
-            f'font-size:0.8em"><div style="display:flex;justify-content:space-between;align-items:center">'
+    return (f'<div data-link="{state}" data-title="{title}" style="border-left:5px solid {colour};'
+            f'padding:4px 8px;margin:2px 0 6px 0;font-size:0.8em">'
+            f'<div style="display:flex;justify-content:space-between;align-items:center">'
             f'<b style="font-size:1.15em">{html.escape(link.vid)}</b>'
             f'<span style="background:{colour};color:white;border-radius:4px;padding:1px 7px;font-weight:700">'
             f'{word}</span></div><table style="border-collapse:collapse;margin-top:3px">{table}</table></div>')
@@ -142,8 +174,9 @@ class StatusPanel:
         counters change every tick, so the loop refreshes it at a lower rate than the banner."""
         if link is None and self.ctx.selection.vid is None and self.ctx.fleet.vids():
             self._fleet_changed()
-        state = banner_state(link)
-        status = status_html(link)
+        replay = self.ctx.link.replay_status(link.vid) if link is not None else None
+        state = banner_state(link, replay)
+        status = status_html(link, replay)
         if (card or state != self._last_state) and status != self._last_status:
             self._last_status = status
             self.status.content = status

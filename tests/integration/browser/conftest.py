@@ -8,6 +8,7 @@ loopback port, so the test can watch the bus from its own session.
 
 from __future__ import annotations
 
+import contextlib
 import re
 import signal
 import tempfile
@@ -98,14 +99,15 @@ class DashboardProc:
         self.child.stop(sig=signal.SIGINT, timeout=15.0, until_exit=True)
 
 
-def start_dashboard(extra: list[str] | None = None) -> DashboardProc:
+def start_dashboard(extra: list[str] | None = None, defaults: bool = False) -> DashboardProc:
     """`boxfish ui` with the in-process simulator. The browser tests check behaviour, not rates: the
     3D pose goes at 25 Hz and the charts at 5 Hz so that software WebGL keeps up (bench_ui measures
-    the default rates)."""
+    the default rates); `defaults`: the dashboard's own rates, as a user starts it."""
     zport = free_port()
     endpoint = f"tcp/127.0.0.1:{zport}"
+    rates = [] if defaults else ["--pose-hz", "25", "--plot-hz", "5"]
     child = Child.boxfish("ui", "--port", str(free_port()), "--listen", endpoint, "--gs-id", "gs-browser",
-                          "--pose-hz", "25", "--plot-hz", "5", *(extra or []), name="dashboard")
+                          *rates, *(extra or []), name="dashboard")
     try:
         url = child.wait_match(URL_RE, 90.0).group(1)
         watch = BusWatch(open_session(BusConfig(connect=(endpoint,)))).start()
@@ -119,29 +121,46 @@ def start_dashboard(extra: list[str] | None = None) -> DashboardProc:
     return DashboardProc(child, url, endpoint, watch)
 
 
-@pytest.fixture(scope="module")
-def dashboard() -> Iterator[DashboardProc]:
-    d = start_dashboard()
+@contextlib.contextmanager
+def running_dashboard(extra: list[str] | None = None, defaults: bool = False) -> Iterator[DashboardProc]:
+    """`start_dashboard` for the length of a `with` block."""
+    d = start_dashboard(extra, defaults)
     try:
         yield d
     finally:
         d.stop()
 
 
-@pytest.fixture(scope="module")
-def page(chromium: Any, dashboard: DashboardProc) -> Iterator[Any]:
-    """One dashboard page shared by the module's tests (a page load costs seconds in software WebGL)."""
-    pg = open_dashboard(chromium, dashboard.url)
+@contextlib.contextmanager
+def opened_page(ctx: Any, url: str, light: bool = True) -> Iterator[Any]:
+    """`open_dashboard` for the length of a `with` block."""
+    pg = open_dashboard(ctx, url, light=light)
     try:
         yield pg
     finally:
         pg.close()
 
 
+@pytest.fixture(scope="module")
+def dashboard() -> Iterator[DashboardProc]:
+    with running_dashboard() as d:
+        yield d
+
+
+@pytest.fixture(scope="module")
+def page(chromium: Any, dashboard: DashboardProc) -> Iterator[Any]:
+    """One dashboard page shared by the module's tests (a page load costs seconds in software WebGL)."""
+    with opened_page(chromium, dashboard.url) as pg:
+        yield pg
+
+
 # ---- page helpers ------------------------------------------------------------------------------
 
 
-LIGHT = "?fixedDpr=0.5"  # render the 3D view at half resolution: software WebGL on a shared 2-core box
+# Render the 3D view at half resolution (software WebGL on a shared 2-core box). With the parameter the
+# dashboard's page script leaves the page at full 3D rate; without it, as a user opens the page, the
+# script picks the light 3D rate and the same resolution itself (groundstation/ui/page_script.py).
+LIGHT = "?fixedDpr=0.5"
 
 
 def open_dashboard(ctx: Any, url: str, light: bool = True, dismiss: bool = True) -> Any:
@@ -162,6 +181,8 @@ def dismiss_webgl_notice(page: Any) -> None:
     except Exception:
         return
     notice.first.locator("button").click()
+    page.mouse.move(VIEWPORT["width"] / 2, VIEWPORT["height"] - 20)  # off the notifications: a hovered one
+    # (the dashboard's "3D updates: light" slides into the same place) would never auto-close
 
 
 def slider(page: Any, label: str) -> Any:
