@@ -187,6 +187,7 @@ def test_analysis_runs_the_paper_report_and_shows_table_and_figures(rig, tmp_pat
     assert not panel.results.visible
     panel.out.value = str(tmp_path / "paper")
     assert panel.quick.value is True
+    panel.seeds.value = 2  # the report itself is tested in test_paper.py; here the panel around it
     panel.run.value = True  # the Run button
     assert wait_for(lambda: panel.running and panel.bar.visible, 5.0)
     assert panel.run.disabled
@@ -196,7 +197,7 @@ def test_analysis_runs_the_paper_report_and_shows_table_and_figures(rig, tmp_pat
     fracs = [f for f, _ in panel.progress_log]
     assert len(fracs) >= 5 and fracs == sorted(fracs) and fracs[-1] == pytest.approx(1.0)
     result = panel.result
-    assert result is not None
+    assert result is not None and result["monte_carlo"]["seeds"] == 2
     pngs = [f["path"] for f in result["figures"].values() if Path(f.get("path", "")).exists()]
     assert len(pngs) >= 8 and panel.shown_images == len(pngs)
     assert panel.results.visible and not panel.bar.visible and not panel.run.disabled

@@ -27,6 +27,7 @@ log = logging.getLogger(__name__)
 
 DEFAULT_OUT = "reports/paper"
 IMAGE_WIDTH = 720  # px sent to the browser: the panel is ~370 px wide, so this is sharp enough
+MAX_SEEDS = 1000  # as `boxfish paper --seeds`
 
 Builder = Callable[..., dict[str, Any]]  # the signature of groundstation.report.build_report
 
@@ -87,6 +88,9 @@ class AnalysisPanel:
             "10-15 with those gains. Simulation only: no vehicle is commanded.</div>")
         self.quick = gui.add_checkbox("Quick (shorter runs)", True,
                                       hint="Shorter experiments (~15 s); untick for the full report (minutes)")
+        self.seeds = gui.add_number("Seeds (Monte Carlo)", 0, min=0, max=MAX_SEEDS, step=1,
+                                    hint="Runs per closed-loop experiment, for the mean and its 95 % interval "
+                                         "(0: the report's default, 5 quick / 20 full)")
         self.out = gui.add_text("Output folder", DEFAULT_OUT, hint="Figures, summary.json and summary.md")
         self.run = gui.add_button("Run the paper's experiments", color="blue")
         self.bar = gui.add_progress_bar(0.0, visible=False, animated=True, color="blue")
@@ -105,13 +109,14 @@ class AnalysisPanel:
             self.progress_log = []
         self.done.clear()
         quick = bool(self.quick.value)
+        seeds = int(self.seeds.value) or None
         out = Path(self.out.value.strip() or DEFAULT_OUT).expanduser()
-        for h in (self.run, self.quick, self.out):
+        for h in (self.run, self.quick, self.seeds, self.out):
             h.disabled = True
         self.bar.value = 0.0
         self.bar.visible = True
         self._set_status(f"starting ({'quick' if quick else 'full'} run) &hellip;")
-        self.ctx.submit(self._job, out, quick)
+        self.ctx.submit(self._job, out, quick, seeds)
         return True
 
     def _progress(self, frac: float, label: str) -> None:  # called from the job's thread
@@ -123,14 +128,14 @@ class AnalysisPanel:
         self.bar.value = round(100.0 * frac, 1)
         self._set_status(f"{100 * frac:.0f} % &middot; {html.escape(label)}")
 
-    def _job(self, out: Path, quick: bool) -> None:
+    def _job(self, out: Path, quick: bool, seeds: int | None) -> None:
         t0 = time.perf_counter()
         try:
             if self._builder is not None:
                 build = self._builder
             else:
                 from groundstation.report import build_report as build
-            result = build(out, quick=quick, progress=self._progress, jobs=self.jobs)
+            result = build(out, quick=quick, progress=self._progress, jobs=self.jobs, seeds=seeds)
             with self._lock:
                 self.result = result
             self._show(result, out, time.perf_counter() - t0)
@@ -145,7 +150,7 @@ class AnalysisPanel:
             self._set_status(f'<span style="color:#e03131">failed: {html.escape(self.error)}</span>')
         finally:
             self.bar.visible = False
-            for h in (self.run, self.quick, self.out):
+            for h in (self.run, self.quick, self.seeds, self.out):
                 h.disabled = False
             with self._lock:
                 self.running = False

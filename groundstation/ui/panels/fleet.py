@@ -7,7 +7,7 @@ two dashboards flying the same vehicle see each other's setpoints and who sent t
 fed from `ctx.fleet` only (the bus snapshots the dashboard already keeps). A small thread refreshes
 the markers and the table at 2 Hz, writing only what changed (the markers are in the shared scene, and
 every scene message makes each browser render: docs/design.md "Rendering budget"); markers of vehicles that are
-gone (liveliness lost or no State for LINK_LOST_AFTER_S) or that are now selected are removed.
+gone (liveliness lost or no State for TELEMETRY_LOST_AFTER_S) or that are now selected are removed.
 """
 
 from __future__ import annotations

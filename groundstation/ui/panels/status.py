@@ -4,7 +4,7 @@ Why here, at the top of the control panel: the first thing an operator must know
 the controls act on and whether it is still listening. Vehicles are discovered by liveliness (and
 telemetry); the picker is the single `Selection` every other panel follows. The banner is a floating
 window over the 3D view so it cannot be missed; it appears within one UI tick (0.1 s) of the link
-state changing, i.e. within LINK_LOST_AFTER_S + 0.1 s of the last State (<= 1.5 s).
+state changing, i.e. within TELEMETRY_LOST_AFTER_S (groundstation.telemetry) + 0.1 s of the last State (<= 1.5 s).
 
 A replayed vehicle that is paused (or at its end) sends no State, which alone would read as LINK LOST;
 while its replayer's ReplayStatus keeps arriving (5 Hz, ui/gateway.py keeps the latest) and says it is
