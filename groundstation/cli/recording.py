@@ -82,7 +82,10 @@ def run_replay(args: argparse.Namespace) -> int:
                                paused=args.paused)
             except ValueError as e:
                 raise UsageError(str(e)) from None
-            if args.wait_subscribers > 0 and not rep.wait_for_subscribers(args.wait_subscribers):
+            if args.wait_subscribers > 0 and not rep.wait_for_subscribers(args.wait_subscribers, stop.is_set):
+                if stop.is_set():
+                    rep.close()
+                    return 0
                 print(f"no subscriber after {args.wait_subscribers} s: replaying anyway", flush=True)
             rep.start()
             names = ", ".join(f"{s} as {d}" for s, d in rep.vid_map.items())

@@ -17,7 +17,7 @@ import math
 import threading
 import time
 from collections import deque
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -177,14 +177,15 @@ class Replayer:
         self._thread.start()
         return self
 
-    def wait_for_subscribers(self, timeout: float) -> bool:
+    def wait_for_subscribers(self, timeout: float, cancelled: Callable[[], bool] | None = None) -> bool:
         """Wait (at most `timeout` s) until someone subscribes to a replayed vehicle's state stream, so
-        that the start of the recording is not played to nobody. True if someone did."""
+        that the start of the recording is not played to nobody. True if someone did; False on timeout,
+        on close, or as soon as `cancelled()` says so (the CLI's signal)."""
         probes = [self._bus.session.declare_publisher(protocol.state_key(v)) for v in self.vid_map.values()]
         try:
             deadline = time.monotonic() + timeout
             while not any(p.matching_status.matching for p in probes):  # type: ignore[attr-defined]
-                if time.monotonic() >= deadline or self._stop.is_set():
+                if time.monotonic() >= deadline or self._stop.is_set() or (cancelled is not None and cancelled()):
                     return False
                 time.sleep(0.02)
             return True

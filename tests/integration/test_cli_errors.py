@@ -156,6 +156,19 @@ def _dead_ep() -> str:
     return f"tcp/127.0.0.1:{free_port()}"
 
 
+def _recording(tmp: Path) -> str:
+    """A short recording of one synthetic vehicle (2 s of State at 50 Hz), as `boxfish record` writes it."""
+    from groundstation import protocol
+    from groundstation.recording import RecordingFile
+    from tests.support.synth import STAMP0, synth_state
+
+    path = tmp / "short.mcap"
+    with RecordingFile(path) as out:
+        for i in range(100):
+            out.write(STAMP0 + i * 20_000_000, protocol.state_key("rp1"), protocol.encode(synth_state("rp1", i)))
+    return str(path)
+
+
 WAITING: list[tuple[str, Callable[[Path], list[str]], str]] = [
     ("ui waiting for vehicles", lambda t: ["ui", "--connect", _dead_ep(), "--port", str(free_port())],
      "boxfish dashboard:"),
@@ -169,6 +182,10 @@ WAITING: list[tuple[str, Callable[[Path], list[str]], str]] = [
     ("record with no publisher", lambda t: ["record", "--out", str(t / "r.mcap"), "--connect", _dead_ep()],
      "recording"),
     ("tune waiting for telemetry", lambda t: ["tune", "--connect", _dead_ep(), "--connect-timeout", "60"], ""),
+    ("replay paused, serving", lambda t: ["replay", _recording(t), "--paused", "--listen",
+                                          f"tcp/127.0.0.1:{free_port()}"], ""),
+    ("replay waiting for a subscriber", lambda t: ["replay", _recording(t), "--wait-subscribers", "600",
+                                                   "--connect", _dead_ep()], ""),
 ]
 
 
