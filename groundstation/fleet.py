@@ -10,7 +10,10 @@ obey fish1's commands, so a vehicle about to start calls `claim_vehicle_id` befo
 2. declares its own owner token ``boxfish/<vid>/owner/<nonce>/<source>/<host>/<pid>/<unix_ms>`` (a
    liveliness token: it vanishes with the process, so a crashed vehicle frees its id);
 3. waits `settle_s` and looks again. If other owner tokens appeared (two vehicles starting at once),
-   the lowest nonce keeps the id and every other claimant withdraws with `VehicleIdTaken`.
+   the lowest nonce keeps the id and every other claimant withdraws with `VehicleIdTaken`; a token
+   more than ESTABLISHED_S older than ours was a holder that step 1 did not hear (a late reply on a busy
+   network): it keeps the id. Step 1 also waits for the --connect link and asks twice before it
+   believes "nobody".
 
 Why step 3 settles the race: a claimant that did not see the other at step 1 declared its token less
 than one propagation delay p after the other's. Both therefore see each other at step 3 as long as
@@ -43,6 +46,8 @@ log = logging.getLogger(__name__)
 
 DEFAULT_TIMEOUT_S = 0.5  # liveliness queries: a router answers from its table in about a millisecond
 DEFAULT_SETTLE_S = 0.3  # >> 2 x propagation delay over a LAN and a router or two
+CONNECT_WAIT_S = 5.0  # a session told to --connect: how long the claim waits for that link to be up
+ESTABLISHED_S = 2.0  # an owner token this much older than ours was there before we asked: it holds the id
 
 
 def _session(bus_or_session: Any) -> zenoh.Session:
@@ -91,11 +96,31 @@ def _state_source(session: zenoh.Session, vid: str, wait_s: float) -> str | None
     return got[0] if got else None
 
 
+def _wait_for_network(bus: Any, wait_s: float = CONNECT_WAIT_S) -> bool:
+    """With --connect endpoints, wait until the session has a router or peer to ask: zenoh.open can return
+    before the link is up, and a liveliness query sent on no link answers "nobody" at once (a duplicate id
+    would then go unseen). True if connected, or if there is nothing to wait for (no --connect)."""
+    config = getattr(bus, "config", None)
+    if not getattr(config, "connect", ()):
+        return True
+    info = _session(bus).info
+    deadline = time.monotonic() + wait_s
+    while not (list(info.routers_zid()) or list(info.peers_zid())):
+        if time.monotonic() >= deadline:
+            log.warning("no router or peer reached within %.0f s: the vehicle-id check sees only this host's "
+                        "session", wait_s)
+            return False
+        time.sleep(0.02)
+    return True
+
+
 def vehicle_holder(bus: Any, vid: str, *, timeout: float = DEFAULT_TIMEOUT_S) -> tuple[bool, OwnerRecord | None, str]:
     """(taken, holder, description) of `vid` on the bus right now."""
     session = _session(bus)
     owners = [r for r in map(parse_owner_key, _tokens(session, owner_selector(vid), timeout)) if r]
     alive = bool(_tokens(session, protocol.vehicle_alive_key(vid), timeout))
+    if not owners and not alive:  # "nobody" is the answer a lost or late reply gives too: ask once more
+        owners = [r for r in map(parse_owner_key, _tokens(session, owner_selector(vid), timeout)) if r]
     if owners:
         first = min(owners, key=lambda r: (r.since_ms, r.nonce))
         return True, first, f"first seen from {first.describe()}"
@@ -166,6 +191,7 @@ def claim_vehicle_id(bus: Any, vid: str, *, source: str = "sim", timeout: float 
     `bus` is a `groundstation.bus.Bus` or a zenoh.Session. Raises `VehicleIdTaken` (a RuntimeError with
     a message for the operator) if the id is held; returns the claim, to keep for the vehicle's lifetime.
     """
+    _wait_for_network(bus)
     session = _session(bus)
     taken, holder, detail = vehicle_holder(session, vid, timeout=timeout)
     if taken:
@@ -178,6 +204,10 @@ def claim_vehicle_id(bus: Any, vid: str, *, source: str = "sim", timeout: float 
         time.sleep(settle_s)
         owners = [r for r in map(parse_owner_key, _tokens(session, owner_selector(vid), timeout)) if r]
         rivals = [r for r in owners if r.nonce != record.nonce]
+        established = [r for r in rivals if r.since_ms < record.since_ms - 1000 * ESTABLISHED_S]
+        if established:  # step 1 missed a holder (a reply lost or late on a busy network): it keeps its id
+            first = min(established, key=lambda r: (r.since_ms, r.nonce))
+            raise VehicleIdTaken(vid, first, f"first seen from {first.describe()}")
         winner = min([record, *rivals], key=lambda r: r.nonce)
         if winner is not record:
             raise VehicleIdTaken(vid, winner, f"claimed at the same time by {winner.describe()}, which keeps it")

@@ -74,6 +74,23 @@ def test_a_held_id_is_refused_naming_who_holds_it(client: Callable[..., Bus]) ->
     assert other.record.vid == "fish2"
 
 
+def test_a_holder_that_the_first_look_missed_keeps_its_id(client: Callable[..., Bus]) -> None:
+    """The first look can answer "nobody" for a holder (a reply late on a busy network): here the holder's
+    token, minted 60 s ago, appears only after that look, during the settle. The newcomer must withdraw
+    whatever the nonces say: the tie-break is for claims made at the same time."""
+    a, b = client(), client()
+    old = OwnerRecord(vid="fish3", nonce="f" * 16, source="sim", host="hostA", pid=4242,
+                      since_ms=int(time.time() * 1000) - 60_000)  # the highest nonce: it would lose a tie-break
+    later = threading.Timer(0.1, lambda: a.declare_token(old.key))
+    later.start()
+    try:
+        with pytest.raises(VehicleIdTaken) as err:
+            claim_vehicle_id(b, "fish3", source="sim", host="hostB", settle_s=0.6)
+    finally:
+        later.join()
+    assert err.value.holder == old and "first seen from sim on host hostA, pid 4242" in str(err.value)
+
+
 def test_a_vehicle_that_did_not_claim_is_recognised_by_its_token_and_telemetry(client: Callable[..., Bus]) -> None:
     a, b = client(), client()
     a.declare_token(protocol.vehicle_alive_key("fish7"))
