@@ -9,7 +9,8 @@ loop shape the fit). Timestamps are vehicle time (State.t), so a sim run faster 
 the same record.
 
 Safety: the excitation setpoint is re-sent every 0.2 s with a 1 s ttl (a crashed tuner lets the vehicle
-failsafe); the tuner announces itself as a ground station; |roll| > 45 deg, FAILSAFE or CONTACT aborts.
+failsafe); the tuner announces itself as a ground station; |roll| > 45 deg, FAILSAFE or CONTACT aborts, and
+|roll| past 60 % of that halves the excitation first (down to a quarter), so poor gains are tuned, not refused.
 Abort (operator or automatic) restores the setpoint the vehicle reported before (mode and references,
 from State) and the gains read before.
 """
@@ -39,6 +40,9 @@ DEFAULT_SIGMA = 0.15  # u units: half the paper's 0.3, which rolls a Kp/3 fish p
 DEFAULT_DURATION_S = 36.0  # s of vehicle time recorded (after the settle time)
 DEFAULT_SETTLE_S = 2.0  # s of vehicle time discarded after the excitation starts (transient)
 MAX_ROLL_RAD = math.radians(45.0)
+BACKOFF_AT = 0.6  # |roll| past this share of the limit halves the excitation (a poorly damped loop wanders)
+BACKOFF_MIN = 0.25  # ... down to this share of the requested sigma, at most once per BACKOFF_EVERY_S
+BACKOFF_EVERY_S = 1.0  # s of vehicle time
 RESEND_S = 0.2  # wall s between excitation setpoints
 SETPOINT_TTL_S = 1.0
 STALL_S = 3.0  # wall s without a State before giving up
@@ -216,6 +220,7 @@ class Tuner:
             t_rec, t_end = t_start + settle_s, t_start + settle_s + duration
             last_send = time.monotonic()
             report(0.0, f"exciting: sigma {sigma:g}, {duration:g} s")
+            sigma_now, t_backoff, backed = float(sigma), -math.inf, ""
             while True:
                 if self._abort.is_set() or (abort_event is not None and abort_event.is_set()):
                     reason = "aborted by the operator"
@@ -235,7 +240,17 @@ class Tuner:
                     break
                 if s.t >= t_end:
                     break
-                report(max(0.0, min(1.0, (s.t - t_start) / (t_end - t_start))), "exciting")
+                if (_roll_of(s) > BACKOFF_AT * max_roll and sigma_now > BACKOFF_MIN * sigma * 1.0001
+                        and s.t - t_backoff >= BACKOFF_EVERY_S):
+                    # Back off before the safety limit: the fit uses the excitation each State reports
+                    # (u_exc), so a record with a smaller sigma from here on identifies the same plant.
+                    sigma_now, t_backoff = max(BACKOFF_MIN * sigma, 0.5 * sigma_now), s.t
+                    exc = msgspec_copy(exc, excitation_sigma=sigma_now)
+                    self._send(msgspec_copy(exc))
+                    last_send = now
+                    backed = f", backed off at {math.degrees(_roll_of(s)):.0f} deg roll"
+                report(max(0.0, min(1.0, (s.t - t_start) / (t_end - t_start))),
+                       f"exciting (sigma {sigma_now:g}{backed if sigma_now < sigma else ''})")
         finally:
             with self._lock:
                 self._recording = None
@@ -249,7 +264,8 @@ class Tuner:
         report(1.0, "fitting")
         cols = np.array([(m.t, m.p, m.u, m.u_exc, *_applied_amplitudes(m)) for m in data], dtype=float).reshape(-1, 6)
         rolls = [abs(m.true_roll if m.true_roll is not None else m.roll) for m in data] or [0.0]
-        return fit_record(*cols.T, beat_hz=beat_hz, sigma=sigma, max_roll_deg=math.degrees(max(rolls)))
+        # sigma: the smallest the record used (the requested one unless the excitation backed off)
+        return fit_record(*cols.T, beat_hz=beat_hz, sigma=sigma_now, max_roll_deg=math.degrees(max(rolls)))
 
     @staticmethod
     def _unsafe(s: protocol.State, max_roll: float) -> str:
@@ -257,7 +273,7 @@ class Tuner:
             return "vehicle in failsafe"
         if s.flags & Flags.CONTACT:
             return "vehicle touches the tank"
-        roll = max(abs(s.roll), abs(s.true_roll) if s.true_roll is not None else 0.0)
+        roll = _roll_of(s)
         if roll > max_roll:
             return f"roll {math.degrees(roll):.0f} deg beyond {math.degrees(max_roll):.0f} deg"
         return ""
@@ -303,11 +319,16 @@ class Tuner:
         return [asdict(h) for h in self.history]
 
 
-def msgspec_copy(sp: protocol.Setpoint) -> protocol.Setpoint:
-    """A fresh Setpoint with the same fields (each send stamps its own seq)."""
+def msgspec_copy(sp: protocol.Setpoint, **changes: Any) -> protocol.Setpoint:
+    """A fresh Setpoint with the same fields but `changes` (each send stamps its own seq)."""
     import msgspec
 
-    return msgspec.structs.replace(sp)
+    return msgspec.structs.replace(sp, **changes)
+
+
+def _roll_of(s: protocol.State) -> float:
+    """|roll| the safety limit looks at: the larger of the estimate and (in the simulator) the truth."""
+    return max(abs(s.roll), abs(s.true_roll) if s.true_roll is not None else 0.0)
 
 
 # ----------------------------------------------------------------------------------------------------

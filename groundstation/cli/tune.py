@@ -61,13 +61,14 @@ def run(args: argparse.Namespace) -> int:
            "crossover_rad_s": prop.crossover_rad_s, "overshoot_percent": prop.overshoot_percent,
            "settling_s": prop.settling_s, "applied": bool(args.apply), "confirmed": confirmed,
            "previous": previous, "max_roll_deg": ident.max_roll_deg, "fs": ident.fs,
-           "input_shift": ident.input_shift}
+           "input_shift": ident.input_shift, "sigma": ident.sigma}
     if args.json:
         print(json.dumps({k: _jsonable(v) for k, v in out.items()}))
     else:
         print(file=sys.stderr)
         print(f"plant   k = {ident.k:.3f}  a = {ident.a:.3f}  (fit {ident.fit_percent:.1f} % on validation, "
-              f"{ident.method}, {ident.n_samples} samples)")
+              f"{ident.method}, {ident.n_samples} samples, excitation sigma {ident.sigma:g}"
+              f"{' after backing off' if ident.sigma < args.sigma else ''})")
         print(f"design  Kp = {prop.kp:.4f}  Kd = {prop.kd:.4f}  pm {prop.phase_margin_deg:.1f} deg  "
               f"gm {prop.gain_margin_db:.1f} dB  wc {prop.crossover_rad_s:.2f} rad/s")
         print(f"gains   {'applied, confirmed' if args.apply else 'not applied, current'}: {confirmed}")

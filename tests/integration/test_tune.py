@@ -202,6 +202,20 @@ def test_abort_mid_run_restores_mode_and_gains(rig: Rig) -> None:
     assert {"ROLL_KP": rig.param("ROLL_KP"), "ROLL_KD": rig.param("ROLL_KD")} == gains
 
 
+def test_the_excitation_backs_off_before_the_roll_limit(rig: Rig) -> None:
+    """sigma 0.2 on a Kp/3 fish rolls it past 45 deg in about a third of 38 s runs (simulated, 40 seeds): the
+    tuner halves the excitation when |roll| passes 60 % of the limit (27 deg), and still identifies."""
+    rig.param("ROLL_KP", DEFAULT_KP / 3.0)
+    rig.setpoint(mode="roll_hold", roll_ref=0.0)
+    rig.wait_vehicle_time(1.0)
+    t_before = rig.last().t
+    res = run_tune(rig.port, "--sigma", "0.2")
+    assert res["sigma"] < 0.2, res  # it did back off
+    assert abs(res["k"] / PAPER_K - 1.0) < 0.05 and abs(res["a"] / PAPER_A - 1.0) < 0.15, res
+    run = [m for m in rig.since(t_before) if m.u_exc != 0.0]
+    assert run and max(abs(m.true_roll) for m in run) < math.radians(45.0)
+
+
 def test_roll_limit_aborts_automatically(rig: Rig) -> None:
     """Weak gains and strong noise: the roll limit (10 deg here, 45 by default) stops the excitation."""
     rig.param("ROLL_KP", 0.05)
