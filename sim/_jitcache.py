@@ -47,3 +47,4 @@ def drop_stale_caches(module_file: str, sources: Iterable[str]) -> bool:
     except OSError:  # a read-only tree: numba will not cache there either
         return False
     return True
+

@@ -18,6 +18,14 @@ from tests.support.ports import ARTIFACTS, PYTHON, ROOT, free_port, free_udp_por
 _TIERS = {"unit": "unit", "integration": "integration"}
 
 
+def pytest_sessionstart(session: pytest.Session) -> None:
+    """Compile the numba kernels before the first test (sim.warmup.warm): on a fresh clone the first
+    `boxfish` child would otherwise spend its start-up timeout compiling them (~45 s on this machine)."""
+    from sim.warmup import warm
+
+    warm()
+
+
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     """Mark every test with its tier, from the folder it lives in."""
     tests_dir = Path(__file__).resolve().parent
