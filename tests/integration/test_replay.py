@@ -175,7 +175,9 @@ def test_replay_is_a_vehicle_driven_from_the_bus(sim_recording: Path) -> None:
             send(action="speed", speed=0.0)  # as fast as possible to the end, then pause there
             end = status.wait(lambda s: s.finished, 30.0)
             assert not end.playing and end.position_s == pytest.approx(end.duration_s)
-            assert log.latest().seq == states[-1].seq
+            # "finished" says the replayer has sent the last sample; at full speed on a loaded machine the
+            # subscriber may still be taking the last ones in (BLOCK congestion control: none is dropped)
+            assert wait_for(lambda: getattr(log.latest(), "seq", None) == states[-1].seq, 5.0), log.latest()
             assert rep.proc.poll() is None  # without --exit-at-end it keeps serving
             send(action="play")  # play after the end starts over
             assert log.wait(lambda s: s.seq == states[0].seq, 20.0) is not None
