@@ -76,7 +76,8 @@ def _check_bindable(host: str, port: int) -> None:
             s.bind((addr[0], 0))
         except OSError:
             raise UsageError(f"--host {host} is not an address of this machine; use 127.0.0.1 (default), "
-                             "one of this machine's addresses, or 0.0.0.0 to open it to every network") from None
+                             "one of this machine's addresses, or the unspecified address (all interfaces) to "
+                             "open it to every network") from None
 
 
 def _start(args: argparse.Namespace) -> Any:
