@@ -208,6 +208,12 @@ def tail_wrench(v: FloatArray, w: FloatArray, c: PlantConstants) -> FloatArray:
     return np.array([0.0, fy, fz, 0.0, -xk * fz, xc * fy])
 
 
+def _cross(a: FloatArray, b: FloatArray) -> FloatArray:
+    """a x b of two 3-vectors, as written in a textbook: np.cross handles axes and broadcasting and costs
+    ~10 us a call, three quarters of the readable reference's time (eight of them per derivative)."""
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+
+
 def reference_derivative(x: FloatArray, phase: float, u: float, c: PlantConstants,
                          ext: FloatArray, collective: float = 1.0) -> FloatArray:
     """dx/dt of the 13-state model, written to read like Eq. 1-3 (the readable reference)."""
@@ -219,8 +225,8 @@ def reference_derivative(x: FloatArray, phase: float, u: float, c: PlantConstant
 
     # Eq. 1-2: rigid-body Coriolis; Eq. 3: added-mass Coriolis incl. the Munk moment v x M_A,v v
     coriolis = np.concatenate([
-        np.cross(w, c.mass * v) + np.cross(w, m_v @ v),
-        np.cross(w, c.inertia @ w) + np.cross(w, m_w @ w) + np.cross(v, m_v @ v),
+        _cross(w, c.mass * v) + _cross(w, m_v @ v),
+        _cross(w, c.inertia @ w) + _cross(w, m_w @ w) + _cross(v, m_v @ v),
     ])
     # Eq. 3 right-hand side: restoring (gravity + buoyancy with CB at (0, 0, -z_b)) and the torque of
     # the trim ballast's weight at (x_m, 0, 0)
@@ -229,7 +235,7 @@ def reference_derivative(x: FloatArray, phase: float, u: float, c: PlantConstant
     r_m = np.array([c.ballast_x, 0.0, 0.0])
     restoring = np.concatenate([
         (c.mass - c.rho_v_g / c.g) * g_body,
-        np.cross(r_b, -(c.rho_v_g / c.g) * g_body) + np.cross(r_m, (c.ballast_w / c.g) * g_body),
+        _cross(r_b, -(c.rho_v_g / c.g) * g_body) + _cross(r_m, (c.ballast_w / c.g) * g_body),
     ])
     tau = restoring + ext - coriolis
     nu = x[7:13]
@@ -243,7 +249,7 @@ def reference_derivative(x: FloatArray, phase: float, u: float, c: PlantConstant
         tau[:3] += rot.T @ _wall_force(x[:3], pos_dot, c)
 
     qw, qv = q[0], q[1:]
-    q_dot = 0.5 * np.concatenate([[-qv @ w], qw * w + np.cross(qv, w)])  # 0.5 q (x) (0, omega)
+    q_dot = 0.5 * np.concatenate([[-qv @ w], qw * w + _cross(qv, w)])  # 0.5 q (x) (0, omega)
     nu_dot = c.mass_matrix_inv @ tau
     return np.concatenate([pos_dot, q_dot, nu_dot])
 
