@@ -96,8 +96,15 @@ def _sines(rng: np.random.Generator, t: Array, band: tuple[float, float], k: int
 
 
 def _attitudes(truth: Truth, t: Array) -> Rotation:
-    ang = truth.angles(t)
-    return Rotation.from_euler("ZYX", np.column_stack([ang[:, 2], ang[:, 1], ang[:, 0]]))
+    """The Z-Y-X attitudes q = q_z(yaw) q_y(pitch) q_x(roll), the quaternion written out: the same rotations
+    as Rotation.from_euler("ZYX", ...), which takes ~2.5 us per rotation (most of a record's cost)."""
+    half = 0.5 * truth.angles(t)
+    cr, sr = np.cos(half[:, 0]), np.sin(half[:, 0])
+    cp, sp = np.cos(half[:, 1]), np.sin(half[:, 1])
+    cy, sy = np.cos(half[:, 2]), np.sin(half[:, 2])
+    xyzw = np.column_stack([cy * cp * sr - sy * sp * cr, cy * sp * cr + sy * cp * sr,
+                            sy * cp * cr - cy * sp * sr, cy * cp * cr + sy * sp * sr])
+    return Rotation.from_quat(xyzw)
 
 
 SUBSTEPS = 8  # midpoints per sample period over which the ideal specific force is averaged

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from dataclasses import replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 import pytest
@@ -78,9 +78,10 @@ def test_quantiser_is_a_staircase_of_one_lsb_steps():
     assert np.allclose(gyr[:, 2], -gyr[:, 0])
 
 
-def test_white_noise_matches_configured_density_over_1e5_samples():
-    """Measured with a resolution far below the noise, so the quantiser does not mask it."""
-    n = 100_000
+def test_white_noise_matches_configured_density_over_4e4_samples():
+    """Measured with a resolution far below the noise, so the quantiser does not mask it. 4e4 samples: the
+    std is known to 0.4 % (the bound is 10 %), the lag-1 correlation to 0.005 (the bound is 0.02)."""
+    n = 40_000
     for scale in (1.0, 3.0):
         p = replace(FINE, noise_scale=scale)
         omega = (0.1, -0.2, 0.3)
@@ -105,16 +106,19 @@ def test_noise_convention_is_density_times_sqrt_half_rate():
 
 
 def test_noise_through_the_paper_quantiser_adds_the_quantisation_variance():
-    """With the paper's resolutions and noise at ~2 LSB, std^2 = sigma^2 + LSB^2 / 12 (Sheppard)."""
+    """With the paper's resolutions and noise at 1 LSB, std^2 = sigma^2 + LSB^2 / 12 (Sheppard): 4 % above
+    sigma alone, so the 1.5 % bound (4e4 samples know the std to ~0.4 %) tells the two apart."""
     base = ImuParams()
-    target = 2.0  # noise sigma in LSB
+    target = 1.0  # noise sigma in LSB
     p = replace(base, gyro_bias_sigma=0.0, gyro_bias_walk=0.0, acc_bias_sigma=0.0,
                 gyro_noise_density=target * base.gyro_resolution / math.sqrt(0.5 * base.rate_hz),
                 acc_noise_density=target * base.acc_resolution / math.sqrt(0.5 * base.rate_hz))
-    gyr, acc = _record(Imu(p, seed=4), 100_000, (0.3 * base.gyro_resolution,) * 3, LEVEL_AT_REST)
+    gyr, acc = _record(Imu(p, seed=4), 40_000, (0.3 * base.gyro_resolution,) * 3, LEVEL_AT_REST)
     for out, res in ((gyr, p.gyro_resolution), (acc, p.acc_resolution)):
         expected = res * math.sqrt(target**2 + 1.0 / 12.0)
-        assert np.all(np.abs(out.std(axis=0) / expected - 1.0) < 0.10)
+        ratio = out.std(axis=0) / expected
+        assert np.all(np.abs(ratio - 1.0) < 0.015), ratio
+        assert np.all(out.std(axis=0) / (res * target) > 1.025)  # sigma alone would be 1.0
 
 
 def test_values_saturate_at_full_scale():
@@ -157,15 +161,33 @@ def test_seeded_generator_reproduces_every_run():
     assert np.array_equal(imu.sample_many(omega, force)[0], c[0])
 
 
-def test_sample_many_is_the_same_stream_as_single_samples():
-    p = ImuParams()
+@dataclass(frozen=True)
+class _WalkingAccel(ImuParams):
+    """A parameter set with an accelerometer bias walk (sim.imu reads it when a set provides it)."""
+
+    acc_bias_walk: float = 0.0
+
+
+@pytest.mark.parametrize("acc_walk", [0.0, 2e-3])
+def test_sample_many_is_the_same_stream_as_single_samples(acc_walk: float):
+    """Bit for bit, across blocks of normals, started in the middle of a block, and the state it leaves (the
+    walks, the stream's position) is that of the single calls: the samples after it agree too."""
+    p = _WalkingAccel(gyro_bias_walk=5e-3, acc_bias_walk=acc_walk, noise_scale=1.5)
     rng = np.random.default_rng(5)
-    omega, force = rng.normal(0, 1, (300, 3)), rng.normal(0, 5, (300, 3))
-    gyr, acc = Imu(p, seed=5).sample_many(omega, force)
-    imu = Imu(p, seed=5)
-    for k in range(300):
-        g, a = imu.sample(tuple(omega[k]), list(force[k]))
-        assert g == tuple(gyr[k]) and a == tuple(acc[k])
+    omega, force = rng.normal(0, 1, (5000, 3)), rng.normal(0, 5, (5000, 3))
+    many, single = Imu(p, seed=5), Imu(p, seed=5)
+    for imu in (many, single):
+        for k in range(7):
+            imu.sample(omega[k], force[k])
+    gyr, acc = many.sample_many(omega[7:4500], force[7:4500])
+    assert many.sample_many(np.zeros((0, 3)), np.zeros((0, 3)))[0].shape == (0, 3)
+    for k in range(7, 5000):
+        g, a = single.sample(tuple(omega[k]), list(force[k]))
+        if k < 4500:
+            assert g == tuple(gyr[k - 7]) and a == tuple(acc[k - 7]), k
+        else:
+            assert (g, a) == many.sample(omega[k], force[k]), k
+    assert many.true_gyro_bias == single.true_gyro_bias and many.true_accel_bias == single.true_accel_bias
 
 
 def test_constant_bias_is_added_and_spread_as_configured():
