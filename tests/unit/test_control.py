@@ -30,11 +30,10 @@ def run_plant(ctrl: Controller, duration: float, phi0: float = 0.0, wn2: float =
               ) -> dict[str, np.ndarray]:
     """Closed loop: controller at 50 Hz (u held), plant phi'' = -a phi' + k (u + dist) - wn2 sin(phi)
     (Eq. 4 with the restoring term of the bottom-heavy preset), toy yaw psi' = c_yaw sin(phi), RK4."""
-    x = np.array([phi0, p0, 0.0])
+    x = (phi0, p0, 0.0)
 
-    def f(x: np.ndarray, u: float) -> np.ndarray:
-        phi, p, _psi = x
-        return np.array([p, -PAPER_A * p + PAPER_K * (u + dist) - wn2 * math.sin(phi), c_yaw * math.sin(phi)])
+    def f(phi: float, p: float, u: float) -> tuple[float, float, float]:
+        return p, -PAPER_A * p + PAPER_K * (u + dist) - wn2 * math.sin(phi), c_yaw * math.sin(phi)
 
     n = int(round(duration / DT))
     h = DT / substeps
@@ -50,13 +49,15 @@ def run_plant(ctrl: Controller, duration: float, phi0: float = 0.0, wn2: float =
                            ("u_pd", ctrl.u_pd), ("u_ff", ctrl.u_ff), ("u_i", ctrl.u_i), ("u_exc", ctrl.u_exc)):
             rec[key][i] = value
         rec["sat"][i] = ctrl.saturated
-        for _ in range(substeps):
-            k1 = f(x, u)
-            k2 = f(x + 0.5 * h * k1, u)
-            k3 = f(x + 0.5 * h * k2, u)
-            k4 = f(x + h * k3, u)
-            x = x + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
-    rec["x_final"] = x
+        for _ in range(substeps):  # classical RK4 on plain floats (phi and p drive f; psi only integrates)
+            phi, p, psi = x
+            a1, b1, c1 = f(phi, p, u)
+            a2, b2, c2 = f(phi + 0.5 * h * a1, p + 0.5 * h * b1, u)
+            a3, b3, c3 = f(phi + 0.5 * h * a2, p + 0.5 * h * b2, u)
+            a4, b4, c4 = f(phi + h * a3, p + h * b3, u)
+            x = (phi + h / 6.0 * (a1 + 2 * a2 + 2 * a3 + a4), p + h / 6.0 * (b1 + 2 * b2 + 2 * b3 + b4),
+                 psi + h / 6.0 * (c1 + 2 * c2 + 2 * c3 + c4))
+    rec["x_final"] = np.array(x)
     return rec
 
 
