@@ -18,7 +18,6 @@ from sim.sysid import (
     fit_percent,
     identify,
     linear_experiment,
-    measure_rate,
     simulate_rate,
     sine_input,
     white_noise_input,
@@ -112,8 +111,9 @@ def closed_loop_record(seed: int, dist_std: float, sigma: float = 0.3, duration:
     ad = math.exp(-2 * math.pi * 1.0 * dt)
     phi = p = d = 0.0
     u_rec, p_rec, r_rec = np.zeros(n), np.zeros(n), np.zeros(n)
+    gyro_white = gyro_noise * np.random.default_rng(2000 + seed).standard_normal(n)
     for i in range(n):
-        p_meas = float(measure_rate(np.array([p]), GYRO_RES, gyro_noise, 0.01, seed=seed * n + i)[0])
+        p_meas = round((p + 0.01 + gyro_white[i]) / GYRO_RES) * GYRO_RES  # sim.sysid.measure_rate, sample-wise
         u = ctrl.update(i * dt, phi + rng.normal(0.0, 0.005), 0.0, 0.0, p_meas, 0.0)
         u_rec[i], p_rec[i], r_rec[i] = u, p_meas, ctrl.u_exc
         d = ad * d + math.sqrt(1 - ad * ad) * dist_std * rng.normal()
