@@ -22,7 +22,7 @@ import time
 from collections import Counter
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any, Generic
+from typing import Generic, Protocol, TypeVar
 
 import zenoh
 
@@ -30,6 +30,14 @@ from groundstation import protocol
 from groundstation.protocol import M, Message, ProtocolError
 
 log = logging.getLogger(__name__)
+
+
+class Declared(Protocol):
+    """What the bus hands out and undeclares: a zenoh subscriber, queryable, publisher or liveliness token,
+    a `TypedPublisher`."""
+
+    def undeclare(self) -> None: ...
+
 
 MODES = ("peer", "client", "router")
 LOOPBACK_HOSTS = ("127.0.0.1", "localhost", "[::1]")
@@ -158,7 +166,7 @@ class Request:
     key: str  # the query's key expression (may contain wildcards)
     payload: bytes | None  # None for a plain get
     parameters: str
-    _query: Any = field(repr=False)
+    _query: zenoh.Query = field(repr=False)
     replies: int = 0
 
     def reply(self, key: str, msg: Message) -> None:
@@ -236,6 +244,10 @@ class Presence:
                 pass
 
 
+Entity = Declared | Presence  # what `Bus.undeclare` takes
+E = TypeVar("E", bound=Entity)
+
+
 class Bus:
     """A zenoh session plus counters; open with `open_session`."""
 
@@ -244,7 +256,7 @@ class Bus:
         self.config = config
         self._counts: Counter[str] = Counter()
         self._lock = threading.Lock()
-        self._entities: list[Any] = []
+        self._entities: list[Entity] = []
         self._closed = False
         self.rlog = RateLimitedLog(log)
 
@@ -269,19 +281,19 @@ class Bus:
     def _error(self, topic: str, msg: str, *, exc_info: bool = False) -> None:
         self.rlog.log(logging.ERROR, topic, msg, exc_info=exc_info)
 
-    def _keep(self, entity: Any) -> Any:
+    def _keep(self, entity: E) -> E:
         with self._lock:
             self._entities.append(entity)
         return entity
 
-    def _forget(self, entity: Any) -> None:
+    def _forget(self, entity: Entity) -> None:
         with self._lock:
             if entity in self._entities:
                 self._entities.remove(entity)
 
     # -- publish ------------------------------------------------------------------------------------
     def publisher(self, key: str, *, express: bool = False, priority: zenoh.Priority | None = None,
-                  congestion_control: zenoh.CongestionControl | None = None) -> TypedPublisher[Any]:
+                  congestion_control: zenoh.CongestionControl | None = None) -> TypedPublisher[Message]:
         """A publisher on `key`.
 
         Batching stays on (express=False): measured here, express samples are dropped when a loop
@@ -301,7 +313,7 @@ class Bus:
 
     # -- subscribe ------------------------------------------------------------------------------------
     def subscribe(self, key: str, cls: type[M], callback: Callable[[M, str], None], *,
-                  on_reject: Callable[[str, ProtocolError], None] | None = None) -> Any:
+                  on_reject: Callable[[str, ProtocolError], None] | None = None) -> zenoh.Subscriber[None]:
         """Decode every sample on `key` as `cls` and call ``callback(msg, sample_key)``.
 
         A sample that fails decoding or validation is counted (``rejected``, ``rejected:<cls>``), logged
@@ -323,7 +335,7 @@ class Bus:
 
         return self._keep(self.session.declare_subscriber(key, on_sample))
 
-    def subscribe_raw(self, key: str, callback: Callable[[str, bytes], None]) -> Any:
+    def subscribe_raw(self, key: str, callback: Callable[[str, bytes], None]) -> zenoh.Subscriber[None]:
         """``callback(key, payload)`` for every sample (recorders); exceptions are logged and counted."""
 
         def on_sample(sample: zenoh.Sample) -> None:
@@ -331,7 +343,7 @@ class Bus:
 
         return self._keep(self.session.declare_subscriber(key, on_sample))
 
-    def _call(self, topic: str, fn: Callable[..., Any], *args: Any) -> None:
+    def _call(self, topic: str, fn: Callable[..., object], *args: object) -> None:
         try:
             fn(*args)
         except Exception:
@@ -339,7 +351,8 @@ class Bus:
             self._error(f"cb:{topic}", f"callback for {topic} raised", exc_info=True)
 
     # -- query ------------------------------------------------------------------------------------------
-    def queryable(self, key: str, handler: Callable[[Request], None], *, complete: bool = False) -> Any:
+    def queryable(self, key: str, handler: Callable[[Request], None], *,
+                  complete: bool = False) -> zenoh.Queryable[None]:
         """Serve queries on `key`. A handler that raises answers ``reply_err`` with the reason:
         ProtocolError/KeyError/ValueError give their message, anything else "internal error: ..."."""
 
@@ -407,7 +420,7 @@ class Bus:
         return sorted(keys)
 
     def watch_liveliness(self, selector: str, on_change: Callable[[str, bool], None], *,
-                         history: bool = True) -> Any:
+                         history: bool = True) -> zenoh.Subscriber[None]:
         """``on_change(key, alive)`` when a token under `selector` appears (True) or vanishes (False);
         with history, tokens already present are reported at once."""
 
@@ -423,7 +436,7 @@ class Bus:
         return self._keep(Presence(self, gs_id, hz))
 
     # -- lifetime -------------------------------------------------------------------------------------------
-    def undeclare(self, entity: Any) -> None:
+    def undeclare(self, entity: Entity) -> None:
         """Undeclare one subscriber/queryable/token/publisher/presence this bus handed out."""
         self._forget(entity)
         try:
@@ -453,6 +466,9 @@ class Bus:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+BusOrSession = Bus | zenoh.Session  # what the recorder, the replayer and the id claim accept
 
 
 def open_session(config: BusConfig | None = None) -> Bus:

@@ -35,12 +35,15 @@ import socket
 import threading
 import time
 from collections.abc import Callable
-from typing import Any
+from typing import TYPE_CHECKING
 
 import zenoh
 
 from groundstation import protocol
 from groundstation.protocol import OwnerRecord, State, key_chunk, owner_selector, parse_owner_key
+
+if TYPE_CHECKING:
+    from groundstation.bus import BusOrSession
 
 log = logging.getLogger(__name__)
 
@@ -50,9 +53,9 @@ CONNECT_WAIT_S = 5.0  # a session told to --connect: how long the claim waits fo
 ESTABLISHED_S = 2.0  # an owner token this much older than ours was there before we asked: it holds the id
 
 
-def _session(bus_or_session: Any) -> zenoh.Session:
+def _session(bus_or_session: BusOrSession) -> zenoh.Session:
     """Accept a `groundstation.bus.Bus` (its .session) or a plain zenoh.Session."""
-    return getattr(bus_or_session, "session", bus_or_session)
+    return bus_or_session if isinstance(bus_or_session, zenoh.Session) else bus_or_session.session
 
 
 class VehicleIdTaken(RuntimeError):
@@ -96,12 +99,11 @@ def _state_source(session: zenoh.Session, vid: str, wait_s: float) -> str | None
     return got[0] if got else None
 
 
-def _wait_for_network(bus: Any, wait_s: float = CONNECT_WAIT_S) -> bool:
+def _wait_for_network(bus: BusOrSession, wait_s: float = CONNECT_WAIT_S) -> bool:
     """With --connect endpoints, wait until the session has a router or peer to ask: zenoh.open can return
     before the link is up, and a liveliness query sent on no link answers "nobody" at once (a duplicate id
     would then go unseen). True if connected, or if there is nothing to wait for (no --connect)."""
-    config = getattr(bus, "config", None)
-    if not getattr(config, "connect", ()):
+    if isinstance(bus, zenoh.Session) or not bus.config.connect:  # a plain session: no config to read
         return True
     info = _session(bus).info
     deadline = time.monotonic() + wait_s
@@ -114,7 +116,8 @@ def _wait_for_network(bus: Any, wait_s: float = CONNECT_WAIT_S) -> bool:
     return True
 
 
-def vehicle_holder(bus: Any, vid: str, *, timeout: float = DEFAULT_TIMEOUT_S) -> tuple[bool, OwnerRecord | None, str]:
+def vehicle_holder(bus: BusOrSession, vid: str, *,
+                   timeout: float = DEFAULT_TIMEOUT_S) -> tuple[bool, OwnerRecord | None, str]:
     """(taken, holder, description) of `vid` on the bus right now."""
     session = _session(bus)
     owners = [r for r in map(parse_owner_key, _tokens(session, owner_selector(vid), timeout)) if r]
@@ -142,8 +145,8 @@ class VehicleIdClaim:
         self._session = session
         self._on_conflict = on_conflict
         self._lock = threading.Lock()
-        self._token: Any = session.liveliness().declare_token(record.key)
-        self._watch: Any = None
+        self._token: zenoh.LivelinessToken | None = session.liveliness().declare_token(record.key)
+        self._watch: zenoh.Subscriber[None] | None = None
 
     def _start_watch(self) -> None:
         # No history: rivals seen at the re-check lost the tie-break and are withdrawing; only an
@@ -183,7 +186,7 @@ class VehicleIdClaim:
         self.release()
 
 
-def claim_vehicle_id(bus: Any, vid: str, *, source: str = "sim", timeout: float = DEFAULT_TIMEOUT_S,
+def claim_vehicle_id(bus: BusOrSession, vid: str, *, source: str = "sim", timeout: float = DEFAULT_TIMEOUT_S,
                      settle_s: float = DEFAULT_SETTLE_S, host: str | None = None,
                      on_conflict: Callable[[OwnerRecord], None] | None = None) -> VehicleIdClaim:
     """Claim `vid` on the bus before declaring ``boxfish/<vid>/alive`` (see the module docstring).

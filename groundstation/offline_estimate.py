@@ -106,6 +106,7 @@ def read_csv(path: Path) -> Record:
 
 def read_mcap(path: Path, vehicle: str | None = None) -> Record:
     """(t, gyr, acc) of the ``boxfish/<vid>/tel/imu`` samples of a recording."""
+    from groundstation import protocol
     from groundstation.recording import read_messages
 
     per_vid: dict[str, list[tuple[float, float, tuple[float, ...], tuple[float, ...]]]] = {}
@@ -115,7 +116,7 @@ def read_mcap(path: Path, vehicle: str | None = None) -> Record:
             if vehicle is not None and vid != vehicle:
                 continue
             msg = m.message()
-            if msg is None:
+            if not isinstance(msg, protocol.Imu):  # None: not a contract sample (tel/imu carries Imu only)
                 continue
             rows = per_vid.setdefault(vid, [])
             for i, (g, a) in enumerate(zip(msg.gyro, msg.accel, strict=False)):

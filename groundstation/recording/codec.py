@@ -24,9 +24,10 @@ tests can check them without a bus or a file.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 from functools import cache
-from typing import Any
+from typing import TypeVar
 
 import msgspec
 
@@ -38,7 +39,8 @@ OCTETS = "application/octet-stream"
 SCHEMA_ENCODING = "jsonschema"
 DERIVED_PREFIX = "/foxglove/"
 
-_TAIL_TYPES: dict[str, type] = {
+S = TypeVar("S", bound=msgspec.Struct)
+_TAIL_TYPES: dict[str, type[protocol.Message]] = {
     "tel/state": protocol.State, "tel/imu": protocol.Imu, "cmd/setpoint": protocol.Setpoint,
     "cmd/sim": protocol.SimCommand, "tel/replay": protocol.ReplayStatus, "cmd/replay": protocol.ReplayCommand,
 }
@@ -53,7 +55,7 @@ def is_derived(topic: str) -> bool:
 
 
 # -- message types per key and their JSON form --------------------------------------------------------
-def message_type(topic: str) -> type | None:
+def message_type(topic: str) -> type[protocol.Message] | None:
     """The message struct carried on a key expression, or None when the key is not in the contract."""
     parts = topic.split("/")
     if len(parts) < 3 or parts[0] != protocol.ROOT:
@@ -66,7 +68,7 @@ def message_type(topic: str) -> type | None:
 
 
 @cache
-def _object_twin(cls: Any) -> Any:
+def _object_twin(cls: type[msgspec.Struct]) -> type[msgspec.Struct]:
     """The same struct encoded as a JSON object (State/Imu are array-like on the wire)."""
     if not cls.__struct_config__.array_like:
         return cls
@@ -75,7 +77,7 @@ def _object_twin(cls: Any) -> Any:
     return msgspec.defstruct(cls.__name__, fields, kw_only=True, forbid_unknown_fields=True)
 
 
-def _inline_refs(node: Any, defs: dict[str, Any]) -> Any:
+def _inline_refs(node: object, defs: Mapping[str, object]) -> object:
     """Inline "$ref"s: some viewers do not resolve them."""
     if isinstance(node, dict):
         ref = node.get("$ref")
@@ -88,17 +90,19 @@ def _inline_refs(node: Any, defs: dict[str, Any]) -> Any:
 
 
 @cache
-def json_schema(cls: type) -> bytes:
+def json_schema(cls: type[msgspec.Struct]) -> bytes:
     """JSON Schema (object form) of a message type."""
-    schema = msgspec.json.schema(_object_twin(cls))
-    schema = _inline_refs(schema, schema.get("$defs", {}))
+    raw = msgspec.json.schema(_object_twin(cls))
+    schema = _inline_refs(raw, raw.get("$defs", {}))
+    if not isinstance(schema, dict):  # a struct's schema is an object ({"$ref": ...} inlined)
+        raise TypeError(f"JSON Schema of {cls.__name__} is not an object")
     schema.setdefault("title", cls.__name__)
     if cls.__doc__:
         schema["description"] = cls.__doc__.strip().splitlines()[0]
     return msgspec.json.encode(schema)
 
 
-def _infer_schema(value: Any) -> dict[str, Any]:
+def _infer_schema(value: object) -> dict[str, object]:
     """A JSON Schema describing one decoded sample (keys outside the contract)."""
     if isinstance(value, bool):
         return {"type": "boolean"}
@@ -122,8 +126,8 @@ class Stored:
 
     encoding: str  # JSON | MSGPACK | OCTETS
     data: bytes
-    obj: Any  # the sample as builtins (a dict for contract messages), None if opaque
-    cls: type | None  # contract type when JSON-encoded from one
+    obj: object  # the sample as builtins (a dict for contract messages), None if opaque
+    cls: type[msgspec.Struct] | None  # contract type when JSON-encoded from one
 
 
 def schema_for(topic: str, st: Stored) -> tuple[str, bytes] | None:
@@ -140,7 +144,7 @@ def schema_for(topic: str, st: Stored) -> tuple[str, bytes] | None:
     return name, msgspec.json.encode({"title": name, **_infer_schema(st.obj)})
 
 
-def _to_json_obj(msg: Any, cls: Any) -> Any:
+def _to_json_obj(msg: msgspec.Struct, cls: type[msgspec.Struct]) -> msgspec.Struct:
     twin = _object_twin(cls)
     if twin is cls:
         return msg
@@ -153,7 +157,7 @@ def _as_contract_json(topic: str, payload: bytes) -> Stored | None:
     if cls is None:
         return None
     try:
-        msg: Any = msgspec.msgpack.decode(payload, type=cls, strict=True)
+        msg = msgspec.msgpack.decode(payload, type=cls, strict=True)
         js = msgspec.json.encode(_to_json_obj(msg, cls))
         if stored_to_payload(JSON, js, cls) == payload:
             return Stored(JSON, js, msgspec.json.decode(js), cls)
@@ -185,16 +189,16 @@ def encode_for_storage(topic: str, payload: bytes) -> Stored:
     return Stored(MSGPACK, payload, obj, None)
 
 
-def stored_to_message(data: bytes, cls: Any) -> Any:
+def stored_to_message(data: bytes, cls: type[S]) -> S:
     """A stored JSON object back as the contract message."""
     twin = _object_twin(cls)
-    obj: Any = msgspec.json.decode(data, type=twin, strict=True)
     if twin is cls:
-        return obj
+        return msgspec.json.decode(data, type=cls, strict=True)
+    obj = msgspec.json.decode(data, type=twin, strict=True)
     return cls(**{f: getattr(obj, f) for f in cls.__struct_fields__})
 
 
-def stored_to_payload(encoding: str, data: bytes, cls: type | None = None) -> bytes:
+def stored_to_payload(encoding: str, data: bytes, cls: type[msgspec.Struct] | None = None) -> bytes:
     """The exact bus payload back from a stored message."""
     if encoding == JSON:
         if cls is not None:
@@ -203,7 +207,7 @@ def stored_to_payload(encoding: str, data: bytes, cls: type | None = None) -> by
     return bytes(data)
 
 
-def stored_to_obj(encoding: str, data: bytes) -> Any:
+def stored_to_obj(encoding: str, data: bytes) -> object:
     """The stored sample as builtins (field-named dict for contract messages); None if opaque."""
     if encoding == JSON:
         return msgspec.json.decode(data)
@@ -212,11 +216,11 @@ def stored_to_obj(encoding: str, data: bytes) -> Any:
     return None
 
 
-def _is_int_in(value: Any, lo: int, hi: int) -> bool:
+def _is_int_in(value: object, lo: int, hi: int) -> bool:
     return isinstance(value, int) and not isinstance(value, bool) and lo <= value < hi
 
 
-def stamp_and_seq(obj: Any, fallback_ns: int, counter: int) -> tuple[int, int]:
+def stamp_and_seq(obj: object, fallback_ns: int, counter: int) -> tuple[int, int]:
     """(publish_time, sequence) of a sample: its stamp_ns and seq when it has valid ones."""
     stamp, seq = fallback_ns, counter
     if isinstance(obj, dict):

@@ -9,17 +9,22 @@ from __future__ import annotations
 
 import csv
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, TextIO
 
 from groundstation import protocol
 from groundstation.recording.codec import OCTETS
 from groundstation.recording.reader import RecordedMessage, read_messages
 
+if TYPE_CHECKING:
+    from _csv import Writer
+
+Row = dict[str, object]  # one CSV row: column -> value (a decoded field)
+
 _AXES = ("x", "y", "z")
 _IMU_ARRAYS = ("gyro", "accel", "gyro_bias")
 
 
-def _flatten(prefix: str, value: Any, out: dict[str, Any]) -> None:
+def _flatten(prefix: str, value: object, out: Row) -> None:
     if isinstance(value, dict):
         for k, v in value.items():
             _flatten(f"{prefix}.{k}" if prefix else str(k), v, out)
@@ -30,13 +35,13 @@ def _flatten(prefix: str, value: Any, out: dict[str, Any]) -> None:
         out[prefix or "value"] = value
 
 
-def _imu_rows(obj: dict[str, Any]) -> list[dict[str, Any]]:
+def _imu_rows(imu: protocol.Imu) -> list[Row]:
     """One row per raw sample of an Imu batch: i, t = t0 + i dt, gyro_x.., accel_x.., gyro_bias_x.."""
-    base = {k: v for k, v in obj.items() if k not in _IMU_ARRAYS}
-    bias = obj.get("gyro_bias")
+    base: Row = {k: getattr(imu, k) for k in imu.__struct_fields__ if k not in _IMU_ARRAYS}  # in field order
+    bias = imu.gyro_bias
     rows = []
-    for i, (g, a) in enumerate(zip(obj["gyro"], obj["accel"], strict=True)):
-        row = {**base, "i": i, "t": obj["t0"] + i * obj["dt"]}
+    for i, (g, a) in enumerate(zip(imu.gyro, imu.accel, strict=True)):
+        row = {**base, "i": i, "t": imu.t0 + i * imu.dt}
         row.update({f"gyro_{ax}": g[j] for j, ax in enumerate(_AXES)})
         row.update({f"accel_{ax}": a[j] for j, ax in enumerate(_AXES)})
         row.update({f"gyro_bias_{ax}": (None if bias is None else bias[j]) for j, ax in enumerate(_AXES)})
@@ -44,19 +49,21 @@ def _imu_rows(obj: dict[str, Any]) -> list[dict[str, Any]]:
     return rows
 
 
-def _rows(m: RecordedMessage) -> list[dict[str, Any]]:
+def _rows(m: RecordedMessage) -> list[Row]:
     """CSV rows of one message: Imu batches give one row per raw sample, everything else one row."""
     if m.encoding == OCTETS:
         return [{"payload_hex": m.data.hex()}]
+    if m.cls is protocol.Imu:
+        imu = m.message()
+        if isinstance(imu, protocol.Imu):
+            return _imu_rows(imu)
     obj = m.obj()
-    if m.cls is protocol.Imu and isinstance(obj, dict):
-        return _imu_rows(obj)
-    row: dict[str, Any] = {}
+    row: Row = {}
     _flatten("", obj, row)
     return [row]
 
 
-def _csv_value(v: Any) -> str:
+def _csv_value(v: object) -> str:
     if isinstance(v, bool):
         return "true" if v else "false"
     if isinstance(v, float):
@@ -95,8 +102,8 @@ def export_csv(path: str | Path, out_dir: str | Path) -> dict[str, Path]:
     out.mkdir(parents=True, exist_ok=True)
     columns = _columns(path)  # pass 1; pass 2 writes
     files: dict[str, Path] = {}
-    handles: dict[str, Any] = {}
-    writers: dict[str, Any] = {}
+    handles: dict[str, TextIO] = {}
+    writers: dict[str, Writer] = {}
     try:
         for topic, cols in columns.items():
             p = out / stream_filename(topic)

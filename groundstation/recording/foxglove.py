@@ -36,11 +36,10 @@ import base64
 import json
 import logging
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from functools import cache
 from pathlib import Path
-from typing import Any
 
 import msgspec
 
@@ -59,6 +58,7 @@ _DEFAULT_TANK = TankParams()
 DEFAULT_TANK = (_DEFAULT_TANK.length, _DEFAULT_TANK.width, _DEFAULT_TANK.depth)
 Tank = tuple[float, float, float]  # m: length (x), width (y), depth (z)
 Quat = dict[str, float]  # Foxglove order: x, y, z, w
+JsonObject = dict[str, object]  # a Foxglove message (or part of one) built here, for msgspec.json
 
 # Foxglove's 3D panel turns a glTF model from glTF's y-up into its own z-up (+90 deg about x); the
 # meshes of web_assets/ are written in the body frame already, so each model's pose first turns them
@@ -107,7 +107,7 @@ def _vec(x: float, y: float, z: float) -> dict[str, float]:
     return {"x": float(x), "y": float(y), "z": float(z)}
 
 
-def _pose(position: dict[str, float], orientation: Quat) -> dict[str, Any]:
+def _pose(position: dict[str, float], orientation: Quat) -> JsonObject:
     return {"position": position, "orientation": orientation}
 
 
@@ -120,20 +120,20 @@ def _identity() -> Quat:
 
 
 def frame_transform(t_ns: int, parent: str, child: str, translation: dict[str, float], rotation: Quat
-                    ) -> dict[str, Any]:
+                    ) -> JsonObject:
     return {"timestamp": stamp(t_ns), "parent_frame_id": parent, "child_frame_id": child,
             "translation": translation, "rotation": rotation}
 
 
-def _entity(t_ns: int, frame: str, eid: str, *, locked: bool, cubes: list[Any] | None = None,
-            lines: list[Any] | None = None, models: list[Any] | None = None) -> dict[str, Any]:
+def _entity(t_ns: int, frame: str, eid: str, *, locked: bool, cubes: list[JsonObject] | None = None,
+            lines: list[JsonObject] | None = None, models: list[JsonObject] | None = None) -> JsonObject:
     """A SceneEntity that stays until replaced (lifetime 0); every primitive list present, as required."""
     return {"timestamp": stamp(t_ns), "frame_id": frame, "id": eid, "lifetime": {"sec": 0, "nsec": 0},
             "frame_locked": locked, "metadata": [], "arrows": [], "cubes": cubes or [], "spheres": [],
             "cylinders": [], "lines": lines or [], "triangles": [], "texts": [], "models": models or []}
 
 
-def _scene(entities: list[dict[str, Any]]) -> dict[str, Any]:
+def _scene(entities: list[JsonObject]) -> JsonObject:
     return {"deletions": [], "entities": entities}
 
 
@@ -148,7 +148,7 @@ def _palette() -> dict[str, tuple[int, int, int]]:
 
 
 @cache
-def _fish_models() -> tuple[dict[str, Any], ...]:
+def _fish_models() -> tuple[JsonObject, ...]:
     """ModelPrimitives of the fish in its body frame (hull, caudal fin, pectoral fins at rest at the
     nominal angle of attack); empty when web_assets/ is not there (an installed copy without it)."""
     try:
@@ -179,7 +179,7 @@ def _box_edges(size: Tank) -> list[dict[str, float]]:
     return [_vec(*p) for pair in pairs for p in pair]
 
 
-def tank_scene(t_ns: int, vid: str, size: Tank) -> dict[str, Any]:
+def tank_scene(t_ns: int, vid: str, size: Tank) -> JsonObject:
     """The tank of a vehicle in the ``tank`` frame: translucent water and its edges."""
     L, W, D = size
     rgb = _palette()
@@ -190,7 +190,7 @@ def tank_scene(t_ns: int, vid: str, size: Tank) -> dict[str, Any]:
     return _scene([_entity(t_ns, TANK_FRAME, f"{vid}/tank", locked=False, cubes=[water], lines=[edges])])
 
 
-def model_scene(t_ns: int, vid: str, truth: bool) -> dict[str, Any]:
+def model_scene(t_ns: int, vid: str, truth: bool) -> JsonObject:
     """The fish mesh locked to the body frame and, with truth, a hull-sized ghost locked to the truth frame."""
     hull = BoxfishParams()
     entities = [_entity(t_ns, body_frame(vid), f"{vid}/fish", locked=True, models=list(_fish_models()))]
@@ -202,15 +202,18 @@ def model_scene(t_ns: int, vid: str, truth: bool) -> dict[str, Any]:
 
 
 # -- per State ---------------------------------------------------------------------------------------
-def _floats(state: dict[str, Any], *names: str) -> tuple[float, ...] | None:
+def _floats(state: Mapping[str, object], *names: str) -> tuple[float, ...] | None:
     """The named fields as floats when each is a finite number, else None (absent, null, not a number)."""
-    values = [state.get(n) for n in names]
-    if all(isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v) for v in values):
-        return tuple(float(v) for v in values)  # type: ignore[arg-type]
-    return None
+    out = []
+    for n in names:
+        v = state.get(n)
+        if not (isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)):
+            return None
+        out.append(float(v))
+    return tuple(out)
 
 
-def _enc(obj: Any) -> bytes:
+def _enc(obj: JsonObject) -> bytes:
     return msgspec.json.encode(obj)
 
 
@@ -233,7 +236,7 @@ class FoxgloveDeriver:
         return [Derived(topic(vid, "tank"), SCENE_UPDATE, _enc(tank_scene(t_ns, vid, tank))),
                 Derived(topic(vid, "model"), SCENE_UPDATE, _enc(model_scene(t_ns, vid, truth)))]
 
-    def derive(self, state: dict[str, Any], t_ns: int) -> list[Derived]:
+    def derive(self, state: Mapping[str, object], t_ns: int) -> list[Derived]:
         """Derived messages of one State at time t_ns (its stamp); [] for a State without a usable
         attitude (it cannot be drawn)."""
         vid = state.get("vid")

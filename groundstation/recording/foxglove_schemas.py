@@ -15,7 +15,6 @@ Pure data: no bus, no file.
 from __future__ import annotations
 
 from functools import cache
-from typing import Any
 
 import msgspec
 
@@ -25,7 +24,8 @@ SCENE_UPDATE = "foxglove.SceneUpdate"
 
 # A field type: a primitive name, a message name (a key of _MESSAGES), ("enum", name), or a list of one
 # of those (an array).
-_Type = Any
+_Scalar = str | tuple[str, str]
+_Type = _Scalar | list[_Scalar]
 _ENUMS: dict[str, list[tuple[str, int]]] = {
     "LineType": [("LINE_STRIP", 0), ("LINE_LOOP", 1), ("LINE_LIST", 2)],
     "SceneEntityDeletionType": [("MATCHING_ID", 0), ("ALL", 1)],
@@ -70,7 +70,7 @@ _DESCRIPTIONS = {
     "SceneUpdate": "An update to the entities displayed in a 3D scene",
 }
 _NSEC = {"type": "integer", "minimum": 0, "maximum": 999_999_999}
-_PRIMITIVES: dict[str, dict[str, Any]] = {
+_PRIMITIVES: dict[str, dict[str, object]] = {
     "string": {"type": "string"},
     "boolean": {"type": "boolean"},
     "float64": {"type": "number"},
@@ -82,7 +82,7 @@ _PRIMITIVES: dict[str, dict[str, Any]] = {
 }
 
 
-def _field(t: _Type) -> dict[str, Any]:
+def _field(t: _Type) -> dict[str, object]:
     if isinstance(t, list):
         return {"type": "array", "items": _field(t[0])}
     if isinstance(t, tuple):
@@ -92,13 +92,13 @@ def _field(t: _Type) -> dict[str, Any]:
     return _message(t)
 
 
-def _message(name: str) -> dict[str, Any]:
+def _message(name: str) -> dict[str, object]:
     fields = _MESSAGES[name]
     return {"title": f"foxglove.{name}", "type": "object", "properties": {f: _field(t) for f, t in fields},
             "required": [f for f, _ in fields]}
 
 
-def schema_dict(schema_name: str) -> dict[str, Any]:
+def schema_dict(schema_name: str) -> dict[str, object]:
     """The JSON Schema of a Foxglove message, e.g. ``schema_dict("foxglove.FrameTransform")``."""
     name = schema_name.removeprefix("foxglove.")
     out = _message(name)

@@ -19,14 +19,15 @@ import struct
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, BinaryIO
+from typing import BinaryIO
 
 import zstandard
 from mcap.exceptions import McapError
 from mcap.reader import NonSeekingReader, SeekingReader
-from mcap.records import Channel, Message
+from mcap.records import Channel, Message, Schema
 from mcap.summary import Summary
 
+from groundstation import protocol
 from groundstation.recording.codec import (
     JSON,
     is_derived,
@@ -57,18 +58,18 @@ class RecordedMessage:
     data: bytes
 
     @property
-    def cls(self) -> type | None:
+    def cls(self) -> type[protocol.Message] | None:
         return message_type(self.topic) if self.encoding == JSON else None
 
     def payload(self) -> bytes:
         """The bus payload exactly as it was received."""
         return stored_to_payload(self.encoding, self.data, self.cls)
 
-    def obj(self) -> Any:
+    def obj(self) -> object:
         """The sample as builtins (field-named dict for contract messages); None if opaque."""
         return stored_to_obj(self.encoding, self.data)
 
-    def message(self) -> Any:
+    def message(self) -> protocol.Message | None:
         """The contract message (State, Imu, ...) or None."""
         cls = self.cls
         return None if cls is None else stored_to_message(self.data, cls)
@@ -136,7 +137,8 @@ def _seeking(f: BinaryIO, size: int) -> SeekingReader:
     return SeekingReader(f, validate_crcs=True, record_size_limit=size)
 
 
-def _guarded(path: str | Path, messages: Callable[[], Iterator[Any]]) -> Iterator[tuple[Channel, Message]]:
+def _guarded(path: str | Path, messages: Callable[[], Iterator[tuple[Schema | None, Channel, Message]]]
+             ) -> Iterator[tuple[Channel, Message]]:
     """(channel, message) of the library's iteration, any error of its parsing as one RecordingError."""
     try:
         for _schema, channel, msg in messages():

@@ -19,12 +19,12 @@ import time
 from collections import deque
 from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import Any
 
 import msgspec
 import zenoh
 
 from groundstation import protocol
+from groundstation.bus import BusOrSession, Declared, TypedPublisher
 from groundstation.protocol import MAX_REPLAY_SPEED as MAX_SPEED
 from groundstation.protocol import ProtocolError, ReplayCommand, ReplayStatus, replay_cmd_key, replay_status_key
 from groundstation.recording.codec import is_derived
@@ -44,21 +44,21 @@ def _replayable(topic: str) -> bool:
             and topic != replay_status_key(parts[1]))
 
 
-def _retarget(m: RecordedMessage, vid_map: dict[str, str]) -> tuple[str, Any, bytes | None]:
-    """(topic, message or None, raw payload or None) to publish: the topic under the replayed vehicle
-    id, State marked source = "replay" and vid fields renamed (so re-encoded)."""
+def _retarget(m: RecordedMessage, vid_map: dict[str, str]) -> tuple[str, protocol.Message | bytes]:
+    """(topic, message or raw payload) to publish: the topic under the replayed vehicle id, State
+    marked source = "replay" and vid fields renamed (so re-encoded)."""
     parts = m.topic.split("/")
     parts[1] = vid_map.get(parts[1], parts[1])
     topic = "/".join(parts)
     msg = m.message()
     if msg is None:
-        return topic, None, m.payload()
-    changes: dict[str, Any] = {}
+        return topic, m.payload()
+    changes: dict[str, str] = {}
     if isinstance(msg, protocol.State):
         changes["source"] = "replay"
     if hasattr(msg, "vid") and msg.vid in vid_map:
         changes["vid"] = vid_map[msg.vid]
-    return topic, msgspec.structs.replace(msg, **changes) if changes else msg, None
+    return topic, msgspec.structs.replace(msg, **changes) if changes else msg
 
 
 def _source_vids(counts: dict[str, int], only_vehicle: str | None) -> list[str]:
@@ -98,7 +98,7 @@ class Replayer:
 
     STATUS_PERIOD_S = 0.2
 
-    def __init__(self, bus_or_session: Any, path: str | Path, *, speed: float = 1.0, start_s: float = 0.0,
+    def __init__(self, bus_or_session: BusOrSession, path: str | Path, *, speed: float = 1.0, start_s: float = 0.0,
                  vehicle_id: str | None = None, only_vehicle: str | None = None, loop: bool = False,
                  exit_at_end: bool = True, paused: bool = False) -> None:
         self.path = Path(path)
@@ -124,8 +124,8 @@ class Replayer:
         self._wake = threading.Event()
         self._stop = threading.Event()
         self._done = threading.Event()
-        self._pubs: dict[str, Any] = {}
-        self._entities: list[Any] = []
+        self._pubs: dict[str, TypedPublisher[protocol.Message]] = {}
+        self._entities: list[Declared] = []
         self._thread: threading.Thread | None = None
 
     # -- control (thread-safe; also reachable over the bus) -------------------------------------------
@@ -214,7 +214,7 @@ class Replayer:
         self.close()
 
     # -- playback thread ------------------------------------------------------------------------------
-    def _publisher(self, topic: str) -> Any:
+    def _publisher(self, topic: str) -> TypedPublisher[protocol.Message]:
         pub = self._pubs.get(topic)
         if pub is None:  # every recorded sample must arrive: block rather than drop when the link is full
             pub = self._bus.publisher(topic, congestion_control=zenoh.CongestionControl.BLOCK)
@@ -271,10 +271,10 @@ class Replayer:
             self._done.set()
 
     def _send(self, m: RecordedMessage) -> None:
-        topic, msg, raw = _retarget(m, self.vid_map)
+        topic, msg = _retarget(m, self.vid_map)
         pub = self._publisher(topic)
-        if raw is not None:
-            pub.put_raw(raw)
+        if isinstance(msg, bytes):
+            pub.put_raw(msg)
         else:
             try:
                 pub.put(msg)  # validated again: a recording never puts an invalid message on the bus

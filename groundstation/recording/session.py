@@ -6,14 +6,12 @@ session; the wrapped session is not owned here and never closed.
 
 from __future__ import annotations
 
-from typing import Any
-
 import zenoh
 
-from groundstation.bus import Bus, BusConfig
+from groundstation.bus import Bus, BusConfig, BusOrSession
 
 
-def as_bus(bus_or_session: Any) -> Bus:
+def as_bus(bus_or_session: BusOrSession) -> Bus:
     """A Bus around a raw zenoh.Session (not owned: never closed here), or the Bus itself."""
     if isinstance(bus_or_session, Bus):
         return bus_or_session

@@ -23,11 +23,11 @@ from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 from mcap.writer import CompressionType, Writer
 
 from groundstation import protocol
+from groundstation.bus import Bus, BusOrSession
 from groundstation.recording.codec import JSON, SCHEMA_ENCODING, Stored, encode_for_storage, schema_for, stamp_and_seq
 from groundstation.recording.foxglove import Derived, FoxgloveDeriver, Tank
 from groundstation.recording.foxglove_schemas import schema_bytes
@@ -53,7 +53,7 @@ class RecorderStats:
     derive_errors: int = 0  # States whose Foxglove messages could not be derived (the State itself is written)
 
 
-def vehicle_tank(bus: Any, vid: str, timeout: float = INFO_TIMEOUT_S) -> Tank | None:
+def vehicle_tank(bus: Bus, vid: str, timeout: float = INFO_TIMEOUT_S) -> Tank | None:
     """The tank size a vehicle reports in its VehicleInfo, None when it does not answer (a replay, an
     older vehicle) or has no tank; never raises (a recording goes on without it)."""
     try:
@@ -155,7 +155,8 @@ class RecordingFile:
         """The Foxglove messages of one State, at its times. A failure here costs those messages only:
         the State is already written; it is counted (`derive_errors`) and the first one is logged."""
         try:
-            derived = self._derive.derive(st.obj, stamp) if self._derive is not None else []
+            state = st.obj if isinstance(st.obj, dict) else {}  # a State's stored JSON object
+            derived = self._derive.derive(state, stamp) if self._derive is not None else []
             for d in derived:
                 self._writer.add_message(self._derived_channel(d), log_time=log_time_ns, data=d.data,
                                          publish_time=stamp, sequence=seq)
@@ -187,7 +188,7 @@ class Recorder:
     and thread-safe; also a context manager. `stats` is live.
     """
 
-    def __init__(self, bus_or_session: Any, path: str | Path, selector: str = DEFAULT_SELECTOR, *,
+    def __init__(self, bus_or_session: BusOrSession, path: str | Path, selector: str = DEFAULT_SELECTOR, *,
                  max_queue: int = 200_000, compression: str = "zstd", foxglove: bool = True) -> None:
         self.path = Path(path)
         self.selector = selector
