@@ -1,9 +1,12 @@
 """`boxfish sweep` on Dask: scaling from one local worker to two, and a 1000-run sweep's memory.
 
-- sweep_2_vs_1_workers: runs per second of the same sweep (roll-step 8 s, 128 Monte Carlo seeds) on a
+- sweep_2_vs_1_workers: runs per second of the same sweep (roll-step 8 s, 256 Monte Carlo seeds) on a
   LocalCluster of 1 and of 2 worker processes, the workers' kernels loaded first (DaskRunner.warm), timed
   from the submission to the last row (groundstation.sweep.DaskRunner.run); issue: >= 1.7x. Both clusters
-  are up at once and measured in turn, three rounds: the median of the rounds' ratios.
+  are up at once and measured in turn: one round each that is not counted (the first sweep on a fresh
+  cluster also pays Dask's own first-task costs: the scheduler learns the task durations, the workers
+  deserialise the function), then three rounds: the median of the rounds' ratios.
+  `sweep_2_vs_1_first_round` is the uncounted round's ratio, for the record.
   `load_average_1min` is the machine's load when it ran: the two workers need two idle cores, and
   `two_processes_vs_one` is what the machine gave at the time to two plain processes running the same
   batched runs side by side against one (the ceiling of any scaling; Dask's own efficiency is the ratio).
@@ -34,19 +37,21 @@ def _timed(runner: sweep.DaskRunner, spec: sweep.SweepSpec, tasks: list[sweep.Ru
     return len(rows) / (time.perf_counter() - t0)
 
 
-def _scaling(rounds: int = 3) -> tuple[float, float, float]:
-    """(runs/s on 1 worker, on 2, median ratio of the rounds): both clusters up, measured in turn."""
-    spec = sweep.make_spec("roll-step", duration=8.0, mc=128)
+def _scaling(rounds: int = 3) -> tuple[float, float, float, float]:
+    """(runs/s on 1 worker, on 2, median ratio of the counted rounds, ratio of the uncounted first round):
+    both clusters up, measured in turn."""
+    spec = sweep.make_spec("roll-step", duration=8.0, mc=256)
     tasks = sweep.plan(spec)
     with sweep.DaskRunner(None, 1) as one, sweep.DaskRunner(None, 2) as two:
         one.warm()
         two.warm()
+        first = _timed(two, spec, tasks) / _timed(one, spec, tasks)
         ones, twos = [], []
         for _ in range(rounds):
             ones.append(_timed(one, spec, tasks))
             twos.append(_timed(two, spec, tasks))
     return (statistics.median(ones), statistics.median(twos),
-            statistics.median(b / a for a, b in zip(ones, twos, strict=True)))
+            statistics.median(b / a for a, b in zip(ones, twos, strict=True)), first)
 
 
 _PLAIN = r"""
@@ -97,7 +102,7 @@ def _thousand_runs() -> tuple[float, float]:
 
 
 def run() -> dict[str, float]:
-    one, two, ratio = _scaling()
+    one, two, ratio, first = _scaling()
     load = os.getloadavg()[0]
     plain = statistics.median(_plain(2) / _plain(1) for _ in range(3))
     wall, peak = _thousand_runs()
@@ -106,6 +111,7 @@ def run() -> dict[str, float]:
         "sweep_1_worker_runs_per_s": one,
         "sweep_2_workers_runs_per_s": two,
         "sweep_2_vs_1_workers": ratio,
+        "sweep_2_vs_1_first_round": first,
         "two_processes_vs_one": plain,
         "sweep_1000_runs_wall_s": wall,
         "sweep_1000_runs_peak_rss_mb": peak,
