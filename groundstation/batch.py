@@ -10,7 +10,6 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any
 
 from groundstation.tables import Table
 
@@ -18,6 +17,7 @@ OPEN_LOOP_SCENARIOS = ("open-loop", "aoa-sweep")
 CLOSED_LOOP_SCENARIOS = ("roll-step", "roll-sine", "yaw-steps", "loops", "sysid-noise", "estimator-compare")
 SCENARIOS = OPEN_LOOP_SCENARIOS + CLOSED_LOOP_SCENARIOS
 TEXT_OPTIONS = ("preset", "fin_mode", "estimator")  # scenario options whose value is a word
+Option = float | str  # a scenario option's value: a number, or a word (TEXT_OPTIONS)
 
 # Closed-loop scenario columns: the model's columns first (truth), then the onboard view.
 CLOSED_LOOP_COLUMNS: tuple[tuple[str, str], ...] = (
@@ -41,24 +41,24 @@ class RunSpec:
     scenario: str
     duration: float | None = None  # None: the scenario's default
     params: dict[str, float] = field(default_factory=dict)
-    options: dict[str, Any] = field(default_factory=dict)
+    options: dict[str, Option] = field(default_factory=dict)
 
 
 @dataclass
 class RunResult:
     table: Table
-    metrics: dict[str, Any]
+    metrics: dict[str, object]  # sim.metrics: numbers, flags, nested dicts and lists of segments
     units: dict[str, str]
 
 
-def parse_sets(items: Sequence[str]) -> tuple[dict[str, float], dict[str, Any]]:
+def parse_sets(items: Sequence[str]) -> tuple[dict[str, float], dict[str, Option]]:
     """--set NAME=VALUE: UPPER_CASE names are vehicle parameters (checked against the vehicle's table, so
     a typo fails before the run), lower-case ones scenario options. ValueError with what is allowed."""
     from sim.flight import PARAM_NAMES
     from sim.scenarios import SCENARIO_OPTIONS
 
     params: dict[str, float] = {}
-    opts: dict[str, Any] = {}
+    opts: dict[str, Option] = {}
     for item in items:
         name, sep, raw = item.partition("=")
         name, raw = name.strip(), raw.strip()

@@ -35,7 +35,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from groundstation.batch import CLOSED_LOOP_SCENARIOS, TEXT_OPTIONS
+from groundstation.batch import CLOSED_LOOP_SCENARIOS, TEXT_OPTIONS, Option
 
 GRID_EXCLUDED = ("seed", "start")  # seeds come from --mc; `start` is a position, not one number
 MAX_RUNS = 1_000_000
@@ -54,7 +54,7 @@ class SweepSpec:
     mc: int = 1
     base_seed: int = 0
     params: Mapping[str, float] = field(default_factory=dict)
-    options: Mapping[str, Any] = field(default_factory=dict)
+    options: Mapping[str, Option] = field(default_factory=dict)
 
     @property
     def grid_names(self) -> tuple[str, ...]:
@@ -153,10 +153,13 @@ def plan(spec: SweepSpec) -> list[RunTask]:
 
 
 # -- one run, one row ----------------------------------------------------------------------------------------
-def flatten(value: Any, prefix: str = "") -> dict[str, Any]:
+Row = dict[str, object]  # one run: run, seed, the grid values, the flattened metrics, error
+
+
+def flatten(value: object, prefix: str = "") -> Row:
     """Nested metrics as flat columns: dicts by dotted names, lists by index (`segments[0].target_deg`)."""
     if isinstance(value, Mapping):
-        out: dict[str, Any] = {}
+        out: Row = {}
         for k, v in value.items():
             out.update(flatten(v, f"{prefix}.{k}" if prefix else str(k)))
         return out
@@ -168,9 +171,9 @@ def flatten(value: Any, prefix: str = "") -> dict[str, Any]:
     return {prefix: value}
 
 
-def _task_inputs(spec: SweepSpec, task: RunTask) -> tuple[dict[str, Any], dict[str, float], dict[str, Any]]:
+def _task_inputs(spec: SweepSpec, task: RunTask) -> tuple[Row, dict[str, float], dict[str, Option]]:
     """(row so far, parameters, options) of one run: the fixed --set values, the grid's, the seed."""
-    row: dict[str, Any] = {"run": task.run, "seed": task.seed, **dict(task.values)}
+    row: Row = {"run": task.run, "seed": task.seed, **dict(task.values)}
     params = dict(spec.params)
     opts = dict(spec.options)
     for name, value in task.values:
@@ -183,7 +186,7 @@ def _error(exc: BaseException) -> str:
     return f"{type(exc).__name__}: {exc}".splitlines()[0]
 
 
-def run_one(spec: SweepSpec, task: RunTask) -> dict[str, Any]:
+def run_one(spec: SweepSpec, task: RunTask) -> Row:
     """One run as a row, exactly as `boxfish run` runs it; an exception becomes the row's `error`."""
     from groundstation.batch import RunSpec, run_closed_loop
 
@@ -206,7 +209,7 @@ def warm_worker() -> None:
     run_plans([PLANS["roll-step"](1.2, {}, {})])
 
 
-def run_chunk(spec: SweepSpec, tasks: Sequence[RunTask]) -> list[dict[str, Any]]:
+def run_chunk(spec: SweepSpec, tasks: Sequence[RunTask]) -> list[Row]:
     """The unit of work a Dask worker runs: a few runs flown side by side in one compiled batch (sim.batch,
     the same metrics as one by one); a run that cannot be set up is a row with its error, and if the batch
     fails the runs are retried one by one so that the error lands on the run that caused it."""
@@ -234,10 +237,17 @@ def run_chunk(spec: SweepSpec, tasks: Sequence[RunTask]) -> list[dict[str, Any]]
     return rows
 
 
-def table(spec: SweepSpec, rows: Iterable[Mapping[str, Any]]) -> tuple[list[str], list[list[Any]]]:
+def _run_index(row: Mapping[str, object]) -> int:
+    run = row["run"]
+    if not isinstance(run, int):  # every row is made here, with its RunTask's index
+        raise TypeError(f"a sweep row without an integer run index: {run!r}")
+    return run
+
+
+def table(spec: SweepSpec, rows: Iterable[Mapping[str, object]]) -> tuple[list[str], list[list[object]]]:
     """Header and cells, rows sorted by run: fixed and grid columns, the metric columns in first-seen order,
     `error` last; a run without a metric leaves its cell empty."""
-    ordered = sorted(rows, key=lambda r: int(r["run"]))
+    ordered = sorted(rows, key=_run_index)
     head = [*FIXED_COLUMNS, *spec.grid_names]
     metrics: dict[str, None] = {}
     for r in ordered:
@@ -248,7 +258,7 @@ def table(spec: SweepSpec, rows: Iterable[Mapping[str, Any]]) -> tuple[list[str]
     return header, [[_cell(r.get(k, "")) for k in header] for r in ordered]
 
 
-def _cell(v: Any) -> Any:
+def _cell(v: object) -> object:
     """CSV text of a value: floats with repr() (read back exactly), flags 0/1, None empty."""
     if hasattr(v, "item") and not isinstance(v, str):  # a numpy scalar: its Python value
         v = v.item()
@@ -261,7 +271,7 @@ def _cell(v: Any) -> Any:
     return v
 
 
-def write_csv(path: str | os.PathLike[str], header: Sequence[str], cells: Sequence[Sequence[Any]]) -> None:
+def write_csv(path: str | os.PathLike[str], header: Sequence[str], cells: Sequence[Sequence[object]]) -> None:
     """Write to a temporary file beside `path`, then rename: a reader never sees half a sweep."""
     import csv
 

@@ -16,11 +16,12 @@ from typing import Any
 
 import numpy as np
 
-Columns = Mapping[str, Sequence[Any] | np.ndarray]
-Table = Columns | list[dict[str, Any]]
+Cell = float | str  # a table's value: a number (ints and flags too) or text
+Columns = Mapping[str, Sequence[Cell] | np.ndarray]
+Table = Columns | list[dict[str, Cell]]
 
 
-def jsonable(value: Any) -> Any:
+def jsonable(value: object) -> object:
     """A value strict JSON can hold: non-finite floats -> None, numpy scalars and arrays -> Python."""
     if isinstance(value, dict):
         return {str(k): jsonable(v) for k, v in value.items()}
@@ -49,7 +50,7 @@ def finite_number(text: str, what: str) -> float:
     return value
 
 
-def _cell(v: Any) -> float | str:
+def _cell(v: Cell | np.generic) -> float | str:
     """Numbers as floats, flags as 0/1, text as text."""
     return v if isinstance(v, str) else float(v)
 
@@ -63,7 +64,7 @@ def to_columns(table: Table) -> dict[str, list[float | str]]:
             for n, col in table.items()}
 
 
-def write_table(table: Table, out: str | Path | None, meta: Mapping[str, Any] | None = None,
+def write_table(table: Table, out: str | Path | None, meta: Mapping[str, object] | None = None,
                 units: Mapping[str, str] | None = None) -> None:
     """CSV (default; stdout when out is None or '-') or JSON when out ends in .json (meta and units beside
     the columns)."""

@@ -13,6 +13,7 @@ import os
 import re
 from collections.abc import Callable
 from pathlib import Path
+from typing import TypeAlias
 
 from groundstation.bus import DEFAULT_PORT, BusConfig
 from groundstation.bus import MODES as BUS_MODES
@@ -20,6 +21,9 @@ from groundstation.cli.errors import UsageError
 
 __all__ = ["DEFAULT_PORT", "add_bus_arguments", "bus_config", "endpoint", "input_file", "number_in",
            "output_dir", "output_file", "port_number"]
+
+# What each command module's `register` gets from the parser (argparse's class is generic in the stubs only).
+Subparsers: TypeAlias = "argparse._SubParsersAction[argparse.ArgumentParser]"
 
 ENDPOINT_PROTOCOLS = ("tcp", "udp", "tls", "quic")
 _ENDPOINT_RE = re.compile(r"^(?P<proto>[a-z]+)/(?P<host>\[[0-9A-Fa-f:.]+\]|[^/:\[\]]+):(?P<port>[^/#?]+)$")

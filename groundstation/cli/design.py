@@ -5,12 +5,12 @@ from __future__ import annotations
 
 import argparse
 import json
+from collections.abc import Callable, Mapping
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
-from groundstation.cli.common import input_file, number_in
+from groundstation.cli.common import Subparsers, input_file, number_in
 from groundstation.cli.errors import UsageError
 from sim.params import PAPER_A, PAPER_K
 
@@ -52,7 +52,7 @@ def load_record(path: str | Path, p_column: str | None = None, fs: float | None 
     return u, p, float(fs), exc
 
 
-def run_sysid(args: argparse.Namespace) -> dict[str, Any]:
+def run_sysid(args: argparse.Namespace) -> Mapping[str, object]:
     from sim import sysid
     from sim.experiments import sysid_experiment, sysid_validation_experiment
 
@@ -100,7 +100,7 @@ def run_sysid(args: argparse.Namespace) -> dict[str, Any]:
     return out
 
 
-def run_design(args: argparse.Namespace) -> dict[str, Any]:
+def run_design(args: argparse.Namespace) -> Mapping[str, object]:
     from sim.design import design_pd
 
     try:
@@ -109,7 +109,7 @@ def run_design(args: argparse.Namespace) -> dict[str, Any]:
         raise UsageError(str(e)) from None
 
 
-def _print(result: dict[str, Any], as_json: bool) -> None:
+def _print(result: Mapping[str, object], as_json: bool) -> None:
     from groundstation.tables import jsonable
 
     if as_json:
@@ -121,7 +121,7 @@ def _print(result: dict[str, Any], as_json: bool) -> None:
         print(f"{key:<{width}}  {text}")
 
 
-def _printing(fn: Any) -> Any:
+def _printing(fn: Callable[[argparse.Namespace], Mapping[str, object]]) -> Callable[[argparse.Namespace], int]:
     def run(args: argparse.Namespace) -> int:
         _print(fn(args), args.json)
         return 0
@@ -129,7 +129,7 @@ def _printing(fn: Any) -> Any:
     return run
 
 
-def register(sub: Any) -> None:
+def register(sub: Subparsers) -> None:
     sp = sub.add_parser("sysid", help="identify k, a of G(s) = k/(s(s+a)) (Eq. 10-11, Fig. 3)")
     sp.add_argument("--from", dest="from_file", metavar="FILE",
                     help="CSV (t,u,p[,u_exc]) or JSON record; default: run the white-noise experiment")

@@ -3,9 +3,8 @@
 from __future__ import annotations
 
 import argparse
-from typing import Any
 
-from groundstation.cli.common import input_file, number_in, output_file
+from groundstation.cli.common import Subparsers, input_file, number_in, output_file
 from groundstation.cli.errors import UsageError
 from groundstation.cli.sim import vehicle_id
 
@@ -24,7 +23,7 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError(str(e)) from None
 
 
-def register(sub: Any) -> None:
+def register(sub: Subparsers) -> None:
     p = sub.add_parser("estimate", help="run an attitude estimator offline on an IMU log (CSV or MCAP)",
                        description="Reads t,gyro_x,gyro_y,gyro_z,accel_x,accel_y,accel_z (s, rad/s, m/s^2, "
                                    "accelerometer as specific force; extra columns ignored, so the IMU CSV of "

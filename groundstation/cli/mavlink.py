@@ -6,9 +6,10 @@ import argparse
 import ipaddress
 import re
 import socket
-from typing import Any
+import threading
+from collections.abc import Callable
 
-from groundstation.cli.common import add_bus_arguments, bus_config, input_file, number_in
+from groundstation.cli.common import Subparsers, add_bus_arguments, bus_config, input_file, number_in
 from groundstation.cli.errors import CliError, UsageError
 from groundstation.cli.signals import StopOnSignals
 from groundstation.cli.sim import vehicle_id
@@ -60,7 +61,7 @@ def _open_link_error(e: OSError, endpoint: str) -> CliError:
                        if endpoint.startswith("udpin") else ""))
 
 
-def _serve(args: argparse.Namespace, start: Any) -> int:
+def _serve(args: argparse.Namespace, start: Callable[[threading.Event], object]) -> int:
     """Run `start(stop_event)` until a signal; the link's and the bus's failures in the operator's terms."""
     from groundstation.fleet import VehicleIdTaken
 
@@ -104,7 +105,7 @@ def _link_arguments(p: argparse.ArgumentParser, endpoint: str, control_help: str
                    help="stop after this many seconds")
 
 
-def register(sub: Any) -> None:
+def register(sub: Subparsers) -> None:
     p = sub.add_parser("sitl", help="simulated boxfish speaking MAVLink 2 (for the bridge and other GCS)")
     _link_arguments(p, "udpout:127.0.0.1:14550",
                     "onboard: the vehicle runs estimator+controller; ground: it streams raw IMU at 200 Hz and "

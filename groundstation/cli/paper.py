@@ -3,9 +3,8 @@
 from __future__ import annotations
 
 import argparse
-from typing import Any
 
-from groundstation.cli.common import number_in, output_dir
+from groundstation.cli.common import Subparsers, number_in, output_dir
 
 
 def run(args: argparse.Namespace) -> int:
@@ -34,7 +33,7 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def register(sub: Any) -> None:
+def register(sub: Subparsers) -> None:
     p = sub.add_parser("paper", help="run the paper's experiments; write figures and a summary")
     p.add_argument("--out", required=True, help="output folder (created if its parent exists)")
     p.add_argument("--quick", action="store_true", help="shorter runs (tests, previews)")

@@ -4,9 +4,16 @@ from __future__ import annotations
 
 import argparse
 import time
-from typing import Any
 
-from groundstation.cli.common import add_bus_arguments, bus_config, input_file, number_in, output_dir, output_file
+from groundstation.cli.common import (
+    Subparsers,
+    add_bus_arguments,
+    bus_config,
+    input_file,
+    number_in,
+    output_dir,
+    output_file,
+)
 from groundstation.cli.errors import CliError, UsageError
 from groundstation.cli.signals import StopOnSignals
 from groundstation.cli.sim import vehicle_id
@@ -109,7 +116,7 @@ def run_export(args: argparse.Namespace) -> int:
     return 0
 
 
-def register(sub: Any) -> None:
+def register(sub: Subparsers) -> None:
     p = sub.add_parser("record", help="record bus traffic to an MCAP file (Foxglove/PlotJuggler)")
     p.add_argument("--out", required=True, help="output .mcap file")
     p.add_argument("--selector", default=DEFAULT_SELECTOR, help="key expression to record")

@@ -4,14 +4,13 @@ from __future__ import annotations
 
 import argparse
 from pathlib import Path
-from typing import Any
 
-from groundstation.cli.common import endpoint, input_file, number_in
+from groundstation.cli.common import Subparsers, endpoint, input_file, number_in
 from groundstation.cli.errors import UsageError
 from groundstation.cli.signals import StopOnSignals
 
 
-def register(sub: Any) -> None:
+def register(sub: Subparsers) -> None:
     from groundstation.router import DEFAULT_LISTEN
 
     p = sub.add_parser(

@@ -5,10 +5,9 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from typing import Any
 
 from groundstation.batch import AOA_UNITS, CLOSED_LOOP_COLUMNS, OPEN_LOOP_SCENARIOS, SCENARIOS
-from groundstation.cli.common import number_in, output_file
+from groundstation.cli.common import Subparsers, number_in, output_file
 from groundstation.cli.errors import UsageError
 from groundstation.protocol import PRESET_NAMES
 
@@ -45,7 +44,7 @@ def run(args: argparse.Namespace) -> int:
                 result = run_closed_loop(spec, progress)
             except (ValueError, KeyError) as e:  # a parameter out of range, an unknown preset, ...
                 raise UsageError(str(e.args[0]) if isinstance(e, KeyError) and e.args else str(e)) from None
-    meta: dict[str, Any] = {"scenario": args.scenario, "preset": opts["preset"], "fin_mode": opts["fin_mode"]}
+    meta: dict[str, object] = {"scenario": args.scenario, "preset": opts["preset"], "fin_mode": opts["fin_mode"]}
     if result.metrics:
         meta["metrics"] = result.metrics
         print(json.dumps(result.metrics, default=str), file=sys.stderr)
@@ -55,7 +54,7 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def register(sub: Any) -> None:
+def register(sub: Subparsers) -> None:
     p = sub.add_parser(
         "run", help="run a simulator scenario as fast as possible and write CSV/JSON",
         description="open-loop: constant u from rest (columns t,u,u_applied,roll,pitch,yaw,p,q,r,x,y,z,u_body,"

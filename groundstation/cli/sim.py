@@ -6,9 +6,8 @@ import argparse
 import math
 import sys
 import time
-from typing import Any
 
-from groundstation.cli.common import DEFAULT_PORT, add_bus_arguments, bus_config, number_in
+from groundstation.cli.common import DEFAULT_PORT, Subparsers, add_bus_arguments, bus_config, number_in
 from groundstation.cli.errors import CliError, UsageError
 from groundstation.cli.signals import StopOnSignals
 from groundstation.protocol import DEFAULT_VID, PRESET_NAMES, is_valid_vid
@@ -22,7 +21,7 @@ def vehicle_id(text: str) -> str:
     return text
 
 
-def register(sub: Any) -> None:
+def register(sub: Subparsers) -> None:
     p = sub.add_parser("sim", help="headless simulator server on the zenoh bus",
                        description="Run the simulated boxfish in real time on the zenoh bus: tel/state at 50 Hz, "
                                    "tel/imu, cmd/setpoint, cmd/sim, param/*, info.")

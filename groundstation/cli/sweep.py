@@ -6,10 +6,9 @@ from __future__ import annotations
 import argparse
 import re
 import sys
-from typing import Any
 
 from groundstation.batch import CLOSED_LOOP_SCENARIOS
-from groundstation.cli.common import number_in, output_file
+from groundstation.cli.common import Subparsers, number_in, output_file
 from groundstation.cli.errors import EXIT_INTERRUPTED, CliError, UsageError
 from groundstation.cli.parser import print_error
 from groundstation.cli.signals import StopOnSignals
@@ -65,7 +64,7 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def register(sub: Any) -> None:
+def register(sub: Subparsers) -> None:
     p = sub.add_parser(
         "sweep", help="a scenario over a parameter grid x Monte Carlo seeds on Dask, one CSV row per run",
         description="Every combination of the --grid values times --mc seeds (seed, seed+1, ...; the same seeds at "

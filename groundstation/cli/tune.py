@@ -6,13 +6,17 @@ import argparse
 import json
 import math
 import sys
+import threading
 import time
-from typing import Any
+from typing import TYPE_CHECKING
 
-from groundstation.cli.common import add_bus_arguments, bus_config, number_in
+from groundstation.cli.common import Subparsers, add_bus_arguments, bus_config, number_in
 from groundstation.cli.errors import CliError
 from groundstation.cli.signals import StopOnSignals
 from groundstation.cli.sim import vehicle_id
+
+if TYPE_CHECKING:
+    from groundstation.tune import Tuner
 from groundstation.protocol import DEFAULT_VID
 
 
@@ -21,7 +25,7 @@ def _jsonable(v: object) -> object:
     return None if isinstance(v, float) and not math.isfinite(v) else v
 
 
-def _wait_for_telemetry(tuner: Any, timeout: float, stop: Any) -> None:
+def _wait_for_telemetry(tuner: Tuner, timeout: float, stop: threading.Event) -> None:
     """The vehicle's first State within `timeout` s; a signal meanwhile ends the wait at once."""
     deadline = time.monotonic() + timeout
     while not stop.is_set():
@@ -75,7 +79,7 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def register(sub: Any) -> None:
+def register(sub: Subparsers) -> None:
     from groundstation.tune import DEFAULT_DURATION_S, DEFAULT_SIGMA
     from sim.control import DEFAULT_DELAY_S
 

@@ -16,12 +16,15 @@ from __future__ import annotations
 import argparse
 import ipaddress
 import socket
-from typing import Any
+from typing import TYPE_CHECKING
 
-from groundstation.cli.common import add_bus_arguments, bus_config, number_in, port_number
+from groundstation.cli.common import Subparsers, add_bus_arguments, bus_config, number_in, port_number
 from groundstation.cli.errors import UsageError
 from groundstation.cli.signals import StopOnSignals
 from groundstation.cli.sim import vehicle_id
+
+if TYPE_CHECKING:
+    from groundstation.sim_node import SimNode, Start
 from groundstation.protocol import DEFAULT_VID, PRESET_NAMES, is_valid_id
 
 
@@ -31,7 +34,7 @@ def gs_id(text: str) -> str:
     return text
 
 
-def register(sub: Any) -> None:
+def register(sub: Subparsers) -> None:
     p = sub.add_parser("ui", help="web dashboard (default: with the in-process simulator)",
                        description="Viser web dashboard. Without --connect it runs the simulator in-process.")
     p.add_argument("--host", default="127.0.0.1",
@@ -80,7 +83,7 @@ def _check_bindable(host: str, port: int) -> None:
                              "open it to every network") from None
 
 
-def _start(args: argparse.Namespace) -> Any:
+def _start(args: argparse.Namespace) -> Start | None:
     """The in-process simulator's start behaviour (None: the vehicle's default, idle at the tank centre).
     On the holder (--tethered) the fish cannot translate: nothing to keep clear of, it starts idle."""
     if args.start != "loops" or args.tethered:
@@ -107,7 +110,7 @@ def run(args: argparse.Namespace) -> int:
         connect = list(args.connect or [])
         with_sim = not connect and not args.no_sim
         bus = open_session(bus_config(args))
-        node: Any = None
+        node: SimNode | None = None
         dash: Dashboard | None = None
         try:
             if with_sim:

@@ -36,7 +36,7 @@ import math
 import threading
 import time
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, TypedDict
 
 from groundstation import protocol
 from groundstation.bus import Bus, BusConfig, open_session
@@ -47,12 +47,29 @@ from groundstation.mavlink.link import MavLink, Received
 from groundstation.mavlink.param_client import RemoteParams
 from groundstation.protocol import Flags, ProtocolError
 
+if TYPE_CHECKING:
+    from sim.flight import FlightComputer
+
 log = logging.getLogger(__name__)
 
 COMMAND_RETRY_S = 0.3
 COMMAND_TRIES = 4
 SIM_STATE_FRESH_S = 0.5  # truth older than this is not reported
 STOPPING = "bridge stopping"
+
+
+class _StateExtras(TypedDict, total=False):
+    """The optional State fields the vehicle's telemetry fills when it sends them: sim truth, position."""
+
+    true_roll: float
+    true_pitch: float
+    true_yaw: float
+    true_p: float
+    true_q: float
+    true_r: float
+    x: float
+    y: float
+    z: float
 
 
 @dataclass
@@ -98,15 +115,15 @@ class Bridge:
         self.link_up = False
         self._last_frame = -math.inf
         # latest telemetry pieces
-        self._att: Any = None
+        self._att: d.MAVLink_attitude_message | None = None
         self._target: tuple[float, float] = (0.0, 0.0)
         self._act: list[float] = [0.0] * v.ACT_COUNT
         self._act_active = 0  # ACTUATOR_OUTPUT_STATUS.active: the slots the vehicle fills
         # mode, failsafe, calibrating, in_contact, saturated (NAMED_VALUE_INT BF_FLAGS)
         self._flags: tuple[str | None, bool, bool, bool, bool] = (None, False, False, False, False)
         self._hb_mode: str = "idle"
-        self._pos: Any = None
-        self._sim: Any = None
+        self._pos: d.MAVLink_local_position_ned_message | None = None
+        self._sim: d.MAVLink_sim_state_message | None = None
         self._sim_t = -math.inf
         self._firmware = ""
         self._depth: float | None = None  # the vehicle's depth sensor (NAMED_VALUE_FLOAT BF_DEPTH)
@@ -128,7 +145,7 @@ class Bridge:
         self.tel_errors = 0
         self._last_hb_sent = -math.inf
 
-    def _ground_flight_computer(self) -> Any:
+    def _ground_flight_computer(self) -> FlightComputer:
         """The flight software run here (--control ground), gains mirrored from the vehicle's parameters."""
         from sim.flight import FIN_PARAMS, FlightComputer
 
@@ -226,29 +243,29 @@ class Bridge:
         if handler is not None:
             handler(self, m, r.t)
 
-    def _h_attitude(self, m: Any, now: float) -> None:
+    def _h_attitude(self, m: d.MAVLink_attitude_message, now: float) -> None:
         self._att = m
         if not self.ground:
             self._publish_state(m.time_boot_ms * 1e-3, (m.roll, m.pitch, m.yaw, m.rollspeed, m.pitchspeed,
                                                         m.yawspeed))
             self._publish_imu(None)
 
-    def _h_target(self, m: Any, now: float) -> None:
+    def _h_target(self, m: d.MAVLink_attitude_target_message, now: float) -> None:
         if not m.type_mask & d.ATTITUDE_TARGET_TYPEMASK_ATTITUDE_IGNORE:
             try:
                 self._target = v.quat_roll_yaw(m.q)
             except ValueError:
                 self.endpoint.count_reject()
 
-    def _h_actuators(self, m: Any, now: float) -> None:
+    def _h_actuators(self, m: d.MAVLink_actuator_output_status_message, now: float) -> None:
         self._act = [float(x) for x in m.actuator[: v.ACT_COUNT]]
         self._act_active = int(m.active)
 
-    def _h_named_int(self, m: Any, now: float) -> None:
+    def _h_named_int(self, m: d.MAVLink_named_value_int_message, now: float) -> None:
         if m.name == v.FLAGS_NAME:
             self._flags = v.unpack_flags(m.value)
 
-    def _h_named_float(self, m: Any, now: float) -> None:
+    def _h_named_float(self, m: d.MAVLink_named_value_float_message, now: float) -> None:
         if m.name == v.DEPTH_NAME:
             value = float(m.value)
             self._depth = value if math.isfinite(value) else None
@@ -256,17 +273,17 @@ class Bridge:
                 with self._lock:
                     self.flight.depth_sample(self._depth)
 
-    def _h_position(self, m: Any, now: float) -> None:
+    def _h_position(self, m: d.MAVLink_local_position_ned_message, now: float) -> None:
         self._pos = m
 
-    def _h_sim_state(self, m: Any, now: float) -> None:
+    def _h_sim_state(self, m: d.MAVLink_sim_state_message, now: float) -> None:
         self._sim, self._sim_t = m, now
 
-    def _h_version(self, m: Any, now: float) -> None:
+    def _h_version(self, m: d.MAVLink_autopilot_version_message, now: float) -> None:
         sw = int(m.flight_sw_version)
         self._firmware = f"MAVLink autopilot {sw >> 24 & 0xFF}.{sw >> 16 & 0xFF}.{sw >> 8 & 0xFF}"
 
-    def _h_imu(self, m: Any, now: float) -> None:
+    def _h_imu(self, m: d.MAVLink_highres_imu_message, now: float) -> None:
         t = m.time_usec * 1e-6
         sample = (t, (m.xgyro, m.ygyro, m.zgyro), (m.xacc, m.yacc, m.zacc))
         if self._imu and t > self._imu[-1][0]:
@@ -289,10 +306,10 @@ class Bridge:
             self._publish_state(t, state)
             self._publish_imu(bias)
 
-    def _h_param_value(self, m: Any, now: float) -> None:
+    def _h_param_value(self, m: d.MAVLink_param_value_message, now: float) -> None:
         self.remote.on_param_value(m)
 
-    def _h_ack(self, m: Any, now: float) -> None:
+    def _h_ack(self, m: d.MAVLink_command_ack_message, now: float) -> None:
         if m.target_system not in (0, self.cfg.system_id):
             return
         with self._lock:
@@ -333,15 +350,15 @@ class Bridge:
             if on:
                 flags |= bit
         roll, pitch, yaw, p, q, r = est
-        kw: dict[str, Any] = {}
+        kw: _StateExtras = {}
         if self._sim is not None and now - self._sim_t < SIM_STATE_FRESH_S:
             s = self._sim
-            kw.update(true_roll=s.roll, true_pitch=s.pitch, true_yaw=s.yaw, true_p=s.xgyro, true_q=s.ygyro,
-                      true_r=s.zgyro)
+            kw.update(_StateExtras(true_roll=s.roll, true_pitch=s.pitch, true_yaw=s.yaw, true_p=s.xgyro,
+                                   true_q=s.ygyro, true_r=s.zgyro))
         speed = 0.0
         if self._pos is not None:
             pos = self._pos
-            kw.update(x=pos.x, y=pos.y, z=pos.z)
+            kw.update(_StateExtras(x=pos.x, y=pos.y, z=pos.z))
             cp = math.cos(pitch)
             speed = pos.vx * math.cos(yaw) * cp + pos.vy * math.sin(yaw) * cp - pos.vz * math.sin(pitch)
         rejected, commands, last_from = self.endpoint.counters()

@@ -15,8 +15,8 @@ import threading
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any
 
+from groundstation.mavlink import dialect as d
 from groundstation.mavlink import vocab as v
 from sim.flight import ParamSpec, param_specs
 
@@ -41,7 +41,8 @@ class _Wait:
 class RemoteParams:
     """A MAVLink vehicle's parameters (see the module docstring)."""
 
-    def __init__(self, vid: str, send: Callable[..., None], mav: Any, target: Callable[[], tuple[int, int]],
+    def __init__(self, vid: str, send: Callable[[d.MAVLink_message], None], mav: d.MAVLink,
+                 target: Callable[[], tuple[int, int]],
                  link_up: Callable[[], bool]) -> None:
         self.vid = vid
         self._send = send
@@ -60,7 +61,7 @@ class RemoteParams:
         self._listeners.append(fn)
 
     # -- the link thread ----------------------------------------------------------------------------------
-    def on_param_value(self, m: Any) -> None:
+    def on_param_value(self, m: d.MAVLink_param_value_message) -> None:
         name = v.param_name(m.param_id)
         value = float(m.param_value)
         with self._lock:
@@ -98,7 +99,7 @@ class RemoteParams:
         if not self._link_up():
             raise ValueError(f"vehicle {self.vid}: MAVLink link lost")
 
-    def _await(self, name: str, want: float | None, request: Any) -> _Wait:
+    def _await(self, name: str, want: float | None, request: d.MAVLink_message) -> _Wait:
         w = _Wait(name, want)
         with self._lock:
             self._waits.append(w)

@@ -56,7 +56,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import replace
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -81,6 +81,9 @@ from groundstation.report.results import (
     YawTry,
     YawTryMetrics,
 )
+
+if TYPE_CHECKING:
+    from sim.scenarios import ScenarioResult
 
 CHOICES_MARKER = "Choices where the paper is vague (also written into summary.md):"
 ROLL_COLS = ("t", "true_roll", "est_roll", "roll_ref", "u", "true_yaw", "est_yaw", "est_pitch",
@@ -111,12 +114,12 @@ def durations(quick: bool) -> Durations:
                      roll_step=8.0, held_roll=15.0, yaw_try=30.0, sine=20.0, loops=240.0)
 
 
-def _cols(res: Any, names: tuple[str, ...]) -> Columns:
+def _cols(res: ScenarioResult, names: tuple[str, ...]) -> Columns:
     return {n: res.array(n) for n in names if n in res.columns}
 
 
 def _fly(name: str, duration: float, opts: dict[str, Any], params: dict[str, float], seeds: Sequence[int]
-         ) -> list[Any]:
+         ) -> list[ScenarioResult]:
     """One scenario of sim.scenarios (PLANS) over the seeds, flown side by side in one compiled batch
     (sim.batch.run_plans: the same results, to the bit, as one by one)."""
     from sim.batch import run_plans
@@ -206,7 +209,7 @@ def exp_estimators(duration: float, seeds: Sequence[int]) -> tuple[EstimatorsRes
     return tuple(_estimators(res, int(s)) for res, s in zip(runs, seeds, strict=True))
 
 
-def _estimators(res: Any, seed: int) -> EstimatorsResult:
+def _estimators(res: ScenarioResult, seed: int) -> EstimatorsResult:
     from sim.estimator import estimate_with
     from sim.frames import quats_to_euler, wrap_angle
     from sim.scenarios import CALIBRATION_S
@@ -254,7 +257,7 @@ def exp_yaw_try(target_deg: float, duration: float, params: dict[str, float], se
                  for res, veh in zip(run_plans(plans), (p.vehicle for p in plans), strict=True))
 
 
-def _yaw_metrics(res: Any, target_deg: float, roll_sat: float) -> YawTry:
+def _yaw_metrics(res: ScenarioResult, target_deg: float, roll_sat: float) -> YawTry:
     from sim.frames import wrap_angle
     from sim.metrics import settling_time
     from sim.scenarios import CALIBRATION_S

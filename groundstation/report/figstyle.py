@@ -11,7 +11,6 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any
 
 import matplotlib
 
@@ -19,6 +18,11 @@ matplotlib.use("Agg")
 
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+import numpy.typing as npt  # noqa: E402
+from matplotlib.artist import Artist  # noqa: E402
+from matplotlib.axes import Axes  # noqa: E402
+from matplotlib.figure import Figure  # noqa: E402
+from matplotlib.typing import ColorType  # noqa: E402
 
 from groundstation.report.results import Columns  # noqa: E402
 from groundstation.report.stats import band  # noqa: E402
@@ -37,27 +41,27 @@ CALIBRATION_S = 1.0
 BAND_ALPHA = 0.18
 
 
-def series_colours(n: int) -> list[Any]:
+def series_colours(n: int) -> list[ColorType]:
     return [plt.cm.viridis(x) for x in np.linspace(0.0, 0.85, n)]
 
 
-def deg(x: Any) -> np.ndarray:
+def deg(x: npt.ArrayLike) -> np.ndarray:
     return np.degrees(np.asarray(x, dtype=float))
 
 
-def shade_calibration(ax: Any, label: bool = False) -> None:
+def shade_calibration(ax: Axes, label: bool = False) -> None:
     ax.axvspan(0.0, CALIBRATION_S, color=C["cal"], zorder=0, label="calibration" if label else None)
 
 
-def save(fig: Any, path: Path) -> Path:
+def save(fig: Figure, path: Path) -> Path:
     fig.savefig(path, dpi=DPI, bbox_inches="tight")  # nothing clipped, whatever a title's length
     plt.close(fig)
     return path
 
 
-def legend_below(fig: Any, axes: Sequence[Any], ncol: int = 4) -> None:
+def legend_below(fig: Figure, axes: Sequence[Axes], ncol: int = 4) -> None:
     """One legend for several panels, below them, so that no curve is hidden behind it."""
-    seen: dict[str, Any] = {}
+    seen: dict[str, Artist] = {}
     for ax in axes:
         for h, label in zip(*ax.get_legend_handles_labels(), strict=True):
             if not label.startswith("_"):
@@ -65,7 +69,7 @@ def legend_below(fig: Any, axes: Sequence[Any], ncol: int = 4) -> None:
     fig.legend(list(seen.values()), list(seen), loc="outside lower center", ncol=ncol, frameon=False)
 
 
-def title(fig: Any, n: int | None, text: str, seeds: int | None = None) -> None:
+def title(fig: Figure, n: int | None, text: str, seeds: int | None = None) -> None:
     """Bold title naming the paper figure; with seeds, a second line saying how the bands are drawn."""
     head = f"Fig. {n} (simulated): {text}" if n is not None else f"{text} (simulated; not a figure of the paper)"
     if seeds is not None and seeds > 1:
@@ -73,7 +77,7 @@ def title(fig: Any, n: int | None, text: str, seeds: int | None = None) -> None:
     fig.suptitle(head, fontsize=10.5, fontweight="bold")
 
 
-def draw_band(ax: Any, runs: Sequence[Columns], key: str, colour: Any, label: str | None = None,
+def draw_band(ax: Axes, runs: Sequence[Columns], key: str, colour: ColorType, label: str | None = None,
               transform: Callable[[np.ndarray], np.ndarray] = deg, ls: str = "-", lw: float = 1.4,
               fill: bool = True) -> None:
     """Mean line and 5-95 % envelope of column `key` over the runs (all on the first run's time grid)."""

@@ -7,12 +7,12 @@ a PNG; the look is figstyle's.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from pathlib import Path
-from typing import Any
 
 import matplotlib.pyplot as plt
 import numpy as np
+from matplotlib.axes import Axes
 from matplotlib.collections import LineCollection
 from matplotlib.patches import Rectangle
 
@@ -37,7 +37,7 @@ PAPER_PD_COLOURS = {"neutral": "#6baed6", "bottom_heavy": "#fd8d3c"}
 POSES_S = 45.0  # Fig. 15: heading arrows over the first 45 s
 
 
-def _ci(values: Any, nd: int = 3, unit: str = "") -> str:
+def _ci(values: Iterable[float], nd: int = 3, unit: str = "") -> str:
     s = t_interval(values)
     return "never" if s.n_finite == 0 else ci_text(s.mean, s.half_width, nd, unit)
 
@@ -222,7 +222,7 @@ def fig14(pd: Sequence[SineRun], ffw: Sequence[SineRun], path: Path) -> Path:
     return save(fig, path)
 
 
-def _top_view(ax: Any, runs: Sequence[LoopsRun], head: str) -> Any:
+def _top_view(ax: Axes, runs: Sequence[LoopsRun], head: str) -> LineCollection:
     length, width, _ = runs[0].tank
     ax.add_patch(Rectangle((0, 0), length, width, fill=False, ec="0.3", lw=2))
     for k, r in enumerate(runs[1:]):
@@ -260,7 +260,7 @@ def fig15(loops: Mapping[str, Sequence[LoopsRun]], path: Path) -> Path:
     ad = fig.add_subplot(gs[1, :])
     lc = None
     n = 1
-    tops: list[Any] = []
+    tops: list[Axes] = []
     for i, (var, runs) in enumerate(loops.items()):
         n = len(runs)
         ms = [r.metrics for r in runs]

@@ -7,10 +7,10 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Any
 
 import matplotlib.pyplot as plt
 import numpy as np
+from matplotlib.axes import Axes
 
 from groundstation.report.figstyle import save, title
 from groundstation.report.results import RobustnessResult, RobustPoint
@@ -26,7 +26,7 @@ def _series(res: RobustnessResult, option: str) -> list[RobustPoint]:
     return sorted(nominal + [p for p in res.points if p.option == option], key=lambda p: p.relative)
 
 
-def _flown(ax: Any, x: np.ndarray, stats: list[Stat], colour: str, label: str | None) -> None:
+def _flown(ax: Axes, x: np.ndarray, stats: list[Stat], colour: str, label: str | None) -> None:
     mean = np.array([s.mean for s in stats])
     err = np.array([s.half_width if math.isfinite(s.half_width) else 0.0 for s in stats])
     ok = np.isfinite(mean)

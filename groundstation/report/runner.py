@@ -19,7 +19,7 @@ Job = tuple[str, Callable[..., object], tuple[Any, ...]]  # (name, experiment fu
 Done = tuple[str, object, float, float]  # (name, what it returned, wall seconds, CPU seconds of its process)
 
 
-def call_named(target: str, *args: Any) -> object:
+def call_named(target: str, *args: object) -> object:
     """`module:function`(*args), imported where the job runs (a figure job names its function, so that the
     process that plans the jobs never loads matplotlib)."""
     import importlib
