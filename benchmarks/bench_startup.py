@@ -6,6 +6,10 @@
   process (benchmarks/pvs.py, the same 200 s; issue: >= 1.0x).
 - time_to_first_step_s: wall time from the interpreter's start to the first Vehicle.advance of that command
   (median of 5; issue: <= 1 s), and the CPU time of the process by then.
+- compiled_ready_s: in the same child (`boxfish run roll-step --duration 1`), when sim._jit's loader had the
+  compiled kernels installed, from the interpreter's start (median of 5): until then the vehicle flies its
+  kernels as Python (sim._jit), which is how the first step can come before numba's floor; and
+  python_phase_s, the seconds the kernels ran as Python in that child.
 - numba_floor_s: a child that imports numpy and numba and calls one cached compiled function: the part of
   any start-up that is numba's own (its import and target initialisation, which imports scipy.linalg to
   probe BLAS); time_to_first_step_s minus it is the project's own start-up.
@@ -55,7 +59,11 @@ def advance(self, s):
     return _advance(self, s)
 V.Vehicle.advance = advance
 from groundstation.cli import main
-sys.exit(main(sys.argv[1:]))
+code = main(sys.argv[1:])
+from sim import _jit
+_jit.load()  # the loader may still be at work when a short run ends: when did it finish
+print(f"COMPILED_READY {_jit.ready_at() - T0:.4f} {_jit.python_phase_s():.4f}", file=sys.stderr)
+sys.exit(code)
 """
 
 
@@ -72,12 +80,13 @@ def _boxfish_run() -> float:
     return time.perf_counter() - t0
 
 
-def _first_step(out: Path) -> tuple[float, float]:
+def _first_step(out: Path) -> tuple[float, float, float, float]:
     r = subprocess.run([sys.executable, "-c", _FIRST_STEP, "run", "roll-step", "--duration", "1", "--out", str(out)],
                        env=_env(), check=True, capture_output=True, text=True, timeout=300)
     m = re.search(r"FIRST_STEP (\S+) (\S+)", r.stderr)
-    assert m, r.stderr
-    return float(m.group(1)), float(m.group(2))
+    ready = re.search(r"COMPILED_READY (\S+) (\S+)", r.stderr)
+    assert m and ready, r.stderr
+    return float(m.group(1)), float(m.group(2)), float(ready.group(1)), float(ready.group(2))
 
 
 def run() -> dict[str, float | str]:
@@ -102,8 +111,10 @@ def run() -> dict[str, float | str]:
         "pvs_remus100_process_sim_s_per_s": float(pvs["process_sim_s_per_s"]),
         "pvs_source": str(pvs["source"]),
         "boxfish_run_vs_pvs": rate / float(pvs["process_sim_s_per_s"]),
-        "time_to_first_step_s": statistics.median(w for w, _ in firsts),
-        "time_to_first_step_cpu_s": statistics.median(c for _, c in firsts),
+        "time_to_first_step_s": statistics.median(f[0] for f in firsts),
+        "time_to_first_step_cpu_s": statistics.median(f[1] for f in firsts),
+        "compiled_ready_s": statistics.median(f[2] for f in firsts),
+        "python_phase_s": statistics.median(f[3] for f in firsts),
         "numba_floor_s": statistics.median(floors[1:]),
         "numpy_import_s": statistics.median(numpy_s),
     }

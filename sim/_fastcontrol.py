@@ -20,10 +20,9 @@ from __future__ import annotations
 
 import math
 
-from numba import njit
-
 from sim import control as _ctl
 from sim import depth as _dep
+from sim._jit import kernels
 from sim._jitcache import drop_stale_caches
 from sim.control import MODES
 from sim.frames import wrap_angle
@@ -55,6 +54,7 @@ N_DG = 9
 COLLECTIVE, DEPTH_REF, DEPTH, DEPTH_PREV, RATE, INTEGRAL, D_MODE = range(7)
 N_DS = 7
 
+njit = kernels(globals())  # numba.njit, swapped in by sim._jit.load: the module starts as plain Python
 _jit = njit(cache=True, error_model="numpy")
 _inline = njit(error_model="numpy", inline="always")  # the shared scalar helpers, inlined where called
 _wrap = _inline(wrap_angle)

@@ -6,7 +6,8 @@ both give the same trajectories. Parameters travel as one flat float64 vector `P
 index constants below (`sim.dynamics.pack_constants` fills it); the state is
 x = (x, y, z world; q_w, q_x, q_y, q_z body->world; u, v, w; p, q, r body).
 
-The first call compiles (a few seconds); `cache=True` keeps the machine code in __pycache__.
+The kernels run as the plain Python functions below until sim._jit loads numba (the same numbers); then the
+first call compiles (a few seconds) unless `cache=True` has the machine code in __pycache__.
 """
 
 from __future__ import annotations
@@ -14,7 +15,10 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit
+
+from sim._jit import kernels
+
+njit = kernels(globals())  # numba.njit, swapped in by sim._jit.load: the module starts as plain Python
 
 # --- layout of the parameter vector P ---------------------------------------------------------------
 MASS, RHOVG, GRAV, ZB = 0, 1, 2, 3

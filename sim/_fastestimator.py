@@ -54,9 +54,11 @@ from collections.abc import Sequence
 
 import numpy as np
 import numpy.typing as npt
-from numba import njit
 
+from sim._jit import kernels
 from sim.frames import GRAVITY
+
+njit = kernels(globals())  # numba.njit, swapped in by sim._jit.load: the module starts as plain Python
 
 # --- defaults (sim.estimator documents their meaning) --------------------------------------------
 # Nominal gains. kp = 1/3 s^-1: tau = 3 s, the accelerometer is trusted below ~0.05 Hz; VQF's default

@@ -19,20 +19,22 @@ seeded numpy Generators in blocks ZI, ZP, ZC: a tick that would need a normal fr
 the call (W[NEED] says which) and sim.loopstate draws the next block from the same Generator, so the streams
 are exactly those of the readable loop. No allocation per tick: views of W are made once per call.
 
-The first call compiles (tens of seconds); `cache=True` keeps the machine code in __pycache__, and
-`sim._jitcache` drops it when any source the kernels are built from changes (numba itself only watches the
-file of the top-level function).
+The kernels start as the plain Python functions below (`njit` is sim._jit's: importing this module does not
+import numba); sim._jit.load swaps in numba's dispatchers, loaded from the cache, and until then
+sim.loopstate flies these same functions as Python, the same numbers to the bit. `cache=True` keeps the
+machine code in __pycache__ (without it the first compiled call compiles, tens of seconds: sim.warmup does
+it once after installing), and `sim._jitcache` drops it when any source the kernels are built from changes
+(numba itself only watches the file of the top-level function).
 """
 
 from __future__ import annotations
 
 import math
 
-from numba import njit
-
 from sim import _fastcontrol as fcl
 from sim import _fastcore as fc
 from sim import _fastestimator as fe
+from sim._jit import kernels
 from sim._jitcache import drop_stale_caches
 from sim.depth import pressure_depth
 from sim.dynamics import COLLECTIVE_MAX
@@ -43,6 +45,7 @@ from sim.imu import quantise
 drop_stale_caches(__file__, ("_fastcore.py", "_fastestimator.py", "_fastcontrol.py", "_fastloop.py",
                              "control.py", "depth.py", "imu.py", "fins.py", "frames.py", "dynamics.py"))
 
+njit = kernels(globals())  # numba.njit, swapped in by sim._jit.load: the module starts as plain Python
 _jit = njit(cache=True, error_model="numpy")
 _inline = njit(error_model="numpy", inline="always")  # the shared scalar helpers, inlined where called
 _quantise = _inline(quantise)

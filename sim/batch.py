@@ -24,6 +24,7 @@ import numpy as np
 import numpy.typing as npt
 
 from sim import _fastloop as fl
+from sim import _jit
 from sim.control import MODES
 from sim.loopstate import LoopState, new_arrays
 from sim.scenarios import Plan, ScenarioResult, run_plan
@@ -63,6 +64,7 @@ class VehicleBatch:
         ticks = int(round(seconds * self.imu_hz))
         todo = self._todo
         todo[:] = ticks if active is None else np.where(active, ticks, 0)
+        _jit.load()  # compiled only, never the Python phase: waits for the kernels (sim._jit)
         while True:
             fl.run_batch(self.W, self.ZI, self.ZP, self.ZC, self.LOG, todo)
             left = np.flatnonzero(todo).tolist()

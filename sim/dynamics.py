@@ -32,12 +32,14 @@ Equation of motion (Eq. 3, Fossen form, CG at the body origin):
   around the CG, so the fish can never leave the water box.
 
 Kinematics: world position rate R(q) v, quaternion rate 0.5 q (x) (0, omega), normalised each step.
-`reference_derivative` is the readable model; `sim._fastcore` is the compiled copy used by default.
+`reference_derivative` is the readable model; `sim._fastcore` is the compiled copy used by default (its
+kernels run as Python, the same numbers, until sim._jit has loaded them: a Plant starts that load).
 """
 
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass
 from typing import Literal
 
@@ -45,6 +47,7 @@ import numpy as np
 import numpy.typing as npt
 
 from sim import _fastcore as fc
+from sim import _jit
 from sim import fins as fin_model
 from sim.frames import quat_to_euler
 from sim.params import BoxfishParams
@@ -375,6 +378,8 @@ class Plant:
                        omega_body=(0.0, 0.0, 0.0))
         if holder is not None:
             self.set_holder(holder)
+        if backend == "numba":
+            _jit.start_background_load()  # steps before it is done run the kernels as Python (sim._jit)
 
     # --- configuration ------------------------------------------------------------------------------
     def set_params(self, params: BoxfishParams) -> None:
@@ -437,9 +442,12 @@ class Plant:
         ext = np.asarray(self.external_wrench, dtype=float)
         if self.backend == "numba":
             b = self._buf
+            t0 = None if _jit.ready() else time.perf_counter()  # the Python phase (sim._jit)
             self._phase, self.u_applied, self.collective_applied = fc.step_n(
                 self._x, self._phase, u, self.u_applied, col, self.collective_applied, int(n), self.dt, self._P,
                 ext, self._u_int, b[0], b[1], b[2], b[3], b[4])
+            if t0 is not None:
+                _jit.python_phase_ran(time.perf_counter() - t0)  # may sleep: the loader needs the GIL
         else:
             applied = (self.u_applied, self.collective_applied)
             for _ in range(int(n)):

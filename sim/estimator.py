@@ -44,6 +44,8 @@ Baselines of Fig. 7: :class:`GyroOnly` (the calibrated gyro integrated alone) an
 wraps the published VQF (PyPI ``vqf``) behind the same interface; :func:`make_estimator` builds any of
 them by name. All but VQF run the compiled kernel of `sim._fastestimator` (flat state and configuration
 arrays, callable from other numba code); :class:`ReferenceFilter` is the same filter in plain Python.
+Sample by sample, the kernel runs as Python until sim._jit has loaded it (the same numbers; the first
+sample starts that load); a whole record (`run`) waits for the compiled kernel.
 """
 
 from __future__ import annotations
@@ -56,6 +58,7 @@ import numpy as np
 import numpy.typing as npt
 
 from sim import _fastestimator as fe
+from sim import _jit
 from sim._fastestimator import pack_config, tilt_quaternion  # noqa: F401 (part of this module's API)
 from sim.frames import quat_to_euler
 
@@ -131,6 +134,8 @@ class _KernelFilter:
 
     def update(self, gyr: Sequence[float], acc: Sequence[float]) -> None:
         """Fuse one gyro (rad/s) and accelerometer (m/s^2, specific force) sample, body axes."""
+        if not _jit.ready():
+            _jit.start_background_load()  # fed samples: the kernel is wanted (a probe filter never is)
         fe.cf_step(self._s, self._cfg, float(gyr[0]), float(gyr[1]), float(gyr[2]),
                    float(acc[0]), float(acc[1]), float(acc[2]))
 
@@ -138,6 +143,7 @@ class _KernelFilter:
         """A whole record from the present state: (N, 4) attitudes, row k after sample k."""
         g, a = _as_record(gyr, acc)
         out = np.empty((g.shape[0], 4))
+        _jit.load()  # a whole record: compiled only
         fe.cf_run(self._s, self._cfg, g, a, out)
         return out
 

@@ -12,11 +12,18 @@ the one definition of what a vehicle is; this module copies their numbers into W
 Random numbers: each stream is drawn from the readable object's own seeded Generator (the IMU's after its six
 bias draws, the pressure sensor's after its offset draw, the controller's) in blocks, when the kernel reports
 one exhausted: the very sequence the readable loop draws one sample at a time.
+
+Start-up (sim._jit): until the compiled kernels are loaded, `advance` flies the same kernels as Python
+functions on the same arrays, PYTHON_CHUNK ticks per call, holding `sim._jit.one_tier()` so the loader swaps
+the kernels between two calls (the next call is compiled), and pausing between calls so that the loader gets
+most of the GIL (sim._jit.PYTHON_SHARE). Nothing is handed over (both tiers work on W, ZI,
+ZP, ZC, LOG) and the results are the same to the bit (tests/unit/test_tiered_start.py).
 """
 
 from __future__ import annotations
 
 import math
+import time
 from typing import Any
 
 import numpy as np
@@ -25,12 +32,14 @@ import numpy.typing as npt
 from sim import _fastcontrol as fcl
 from sim import _fastestimator as fe
 from sim import _fastloop as fl
+from sim import _jit
 from sim.control import MODES, Setpoint
 
 IMU_BLOCK = 512  # IMU samples per block of normals (12 each): 2.56 s at 200 Hz, 48 kB
 PRESSURE_BLOCK = 256
 CONTROL_BLOCK = 256
 LOG_CAPACITY = 4097  # the readable loop's list: at most 4096 samples, then the oldest 2048 dropped
+PYTHON_CHUNK = 5  # IMU ticks per call in the Python phase (~10 ms): how long the switch may wait
 
 FloatArray = npt.NDArray[np.float64]
 ImuSample = tuple[float, tuple[float, float, float], tuple[float, float, float]]
@@ -53,6 +62,8 @@ class LoopState:
         self._estimator: Any = None
         self._setpoint = Setpoint()
         self.failsafe_reason = ""
+        self.python_ticks = 0  # IMU ticks flown on the Python functions (the start-up phase)
+        _jit.start_background_load()
 
     # -- packing --------------------------------------------------------------------------------------------
     def pack(self, *, plant: Any, imu: Any, pressure: Any, flight: Any, steps_per_imu: int, ticks_per_depth: int,
@@ -94,7 +105,8 @@ class LoopState:
         self._rngs = (imu._rng, pressure._rng, ctl._rng)
         W[fl.IMU_IDX], W[fl.PRESS_IDX], cs[fcl.ZIDX] = self.ZI.size, self.ZP.size, self.ZC.size  # drawn when needed
         self.LOG[:] = 0.0
-        fl.outputs(W)
+        with _jit.one_tier():
+            fl.outputs(W)
 
     def pack_plant(self, plant: Any) -> None:
         """The plant's constants P (a preset, FIN_FREQ, FIN_AOA: sim.dynamics.pack_constants)."""
@@ -139,10 +151,18 @@ class LoopState:
     def advance(self, ticks: int) -> None:
         left = int(ticks)
         while True:
-            left -= fl.run_ticks(self.W, self.ZI, self.ZP, self.ZC, self.LOG, left)
+            t0 = time.perf_counter()
+            with _jit.one_tier():  # the Python phase: the loader installs between two calls (docstring)
+                compiled = _jit.ready()
+                done = fl.run_ticks(self.W, self.ZI, self.ZP, self.ZC, self.LOG,
+                                    left if compiled else min(left, PYTHON_CHUNK))
+            if not compiled:
+                self.python_ticks += done
+                _jit.python_phase_ran(time.perf_counter() - t0)  # may sleep: the loader needs the GIL
+            left -= done
             if left <= 0:
                 return
-            self.refill()
+            self.refill()  # a block of normals ran out (or a Python-phase chunk ended: nothing to draw)
 
     def refill(self) -> None:
         """Draw the next block of each stream the kernel found exhausted (W[NEED])."""
@@ -177,9 +197,10 @@ class LoopState:
 
     def _write_setpoint(self, sp: Setpoint, t: float) -> None:
         sigma = math.nan if sp.sysid_sigma is None else float(sp.sysid_sigma)
-        fcl.ctl_setpoint(self.W[fl.CS:fl.CS + fcl.N_CS], self.W[fl.CG:fl.CG + fcl.N_CG], float(MODES.index(sp.mode)),
-                         float(sp.roll_ref), float(sp.yaw_ref), float(sp.sine_amp), float(sp.sine_freq), sigma,
-                         float(bool(sp.excitation_on_hold)), float(t))
+        with _jit.one_tier():
+            fcl.ctl_setpoint(self.W[fl.CS:fl.CS + fcl.N_CS], self.W[fl.CG:fl.CG + fcl.N_CG],
+                             float(MODES.index(sp.mode)), float(sp.roll_ref), float(sp.yaw_ref), float(sp.sine_amp),
+                             float(sp.sine_freq), sigma, float(bool(sp.excitation_on_hold)), float(t))
 
     def set_setpoint(self, sp: Setpoint) -> None:
         """FlightComputer.set_setpoint: ValueError if invalid (nothing changes); ends a failsafe."""

@@ -9,13 +9,16 @@ initial attitude while u = 0.
 
 Two loops fly the same vehicle (VehicleConfig.backend):
 - "numba" (the default): the whole loop of `advance` in one compiled call (sim._fastloop, state in
-  sim.loopstate), no Python per tick. The readable objects (Plant, Imu, PressureSensor, FlightComputer) still
-  define the vehicle (parameters, presets, noise, the estimator's filter) and are packed into it; every live
-  change (set_setpoint, set_param, set_preset, kick, set_noise_scale, reset, set_external_u, enter_failsafe)
-  works between advances as on the readable loop. `flight` then holds the parameter table and the
-  configuration (its estimator's arrays are the compiled loop's, read live); the loop's dynamic state (u,
-  failsafe, the controller's state) lives in sim.loopstate. With estimator="vqf" (a C++ library the compiled
-  code cannot call) the vehicle falls back to the readable loop.
+  sim.loopstate), no Python per tick. Until numba is loaded (sim._jit, in a background thread that the first
+  vehicle starts; ~1.3 s) the same kernels run as Python functions (~2.5x real time), so a process flies its
+  first ticks at once, with the same numbers to the bit; the next advance after the load is compiled.
+  Importing this module does not import numba. The readable objects (Plant, Imu, PressureSensor,
+  FlightComputer) still define the vehicle (parameters, presets, noise, the estimator's filter) and are packed
+  into it; every live change (set_setpoint, set_param, set_preset, kick, set_noise_scale, reset,
+  set_external_u, enter_failsafe) works between advances as on the readable loop. `flight` then holds the
+  parameter table and the configuration (its estimator's arrays are the compiled loop's, read live); the
+  loop's dynamic state (u, failsafe, the controller's state) lives in sim.loopstate. With estimator="vqf" (a
+  C++ library the compiled code cannot call) the vehicle falls back to the readable loop.
 - "reference": the readable per-tick Python loop below (`_tick`). tests/unit/test_fastloop.py runs both on
   the same seed: the same trajectories to the bit.
 """

@@ -1,0 +1,282 @@
+"""The numba kernels start as plain Python; `load()` swaps in the compiled ones from numba's cache.
+
+Why: importing numba (~0.5 s) and the first call of any cached function (~0.7 s: numba initialises its
+target) are 1.3 s that no project code can shorten, more than the 1 s `boxfish run` may spend before its
+first step. The kernels (sim._fastcore, sim._fastestimator, sim._fastcontrol, sim._fastloop) are scalar code
+without fastmath, so numba evaluates each one with the same IEEE operations in the same order as CPython:
+run as Python they give the same numbers to the bit, only slower (~2.5x real time for a vehicle). So:
+
+- `kernels(globals())` gives a kernel module its `njit`: it takes numba's options, registers the function
+  (its module, the name it gets there, the options) and returns it unchanged, so importing sim.vehicle does
+  not import numba and a vehicle's first ticks run the Python functions (the "Python phase").
+- `load()` (blocking, idempotent, thread-safe) imports numba, builds every dispatcher, loads the machine code
+  of the public ones (what Python calls) from numba's on-disk cache, and only then installs the dispatchers into
+  the kernel modules' globals, so compiled kernels call compiled kernels and a caller flying the Python
+  phase waits at most for the assignments. A cache hit needs no callee installed; typing a kernel (a cache
+  miss) resolves its callees in those globals, so the install goes callees first: any dispatcher that can
+  be reached has compiled callees, and a Python function that meets a dispatcher just calls it (same bits).
+  A missing or stale cache (sim._jitcache drops stale ones) loads nothing: the dispatchers are installed
+  all the same and the first call compiles, as it did before this module.
+- `start_background_load()` runs `load()` once in a daemon thread. The objects that call kernels from
+  Python step by step start it: sim.loopstate.LoopState (a compiled vehicle) and sim.dynamics.Plant (numba
+  backend) when built, sim.estimator's kernel filters at their first sample (sim.flight builds a probe
+  filter at import, which must not import numba); the bulk callers (sim.batch, a whole record through the
+  filter) call `load()` and never run the Python phase; sim.warmup calls it before it compiles.
+- `one_tier()`: hold it around a call from Python that must see one tier throughout (sim.loopstate: no
+  compiled helper met half-way through a Python tick); `ready()`: the compiled kernels are installed;
+  `python_phase_ran(seconds)`: the step-by-step callers report their Python-phase calls and are paused so
+  that the loader, which needs the GIL, gets most of it (PYTHON_SHARE).
+
+Kernel modules call each other through module aliases (`fc.step_n`), never `from ... import` a kernel: an
+imported name would keep the Python function for good.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import os
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from types import CodeType
+from typing import Any, Protocol, TypeVar, overload
+
+log = logging.getLogger(__name__)
+
+F = TypeVar("F", bound=Callable[..., Any])
+
+
+class Decorator(Protocol):
+    def __call__(self, fn: F, /) -> F: ...
+
+
+@dataclass
+class _Kernel:
+    namespace: dict[str, Any]  # the kernel module's globals: where its dispatcher goes
+    py: Callable[..., Any]
+    options: dict[str, Any]
+    taken: frozenset[str]  # names bound to `py` before it was registered (its import, its def): not ours
+    dispatcher: Any = None
+    names: tuple[str, ...] = ()  # what it is called in `namespace` (set when its dispatcher is built)
+
+
+_KERNELS: list[_Kernel] = []
+_REGISTRY = threading.Lock()  # _KERNELS and _built
+_LOADING = threading.Lock()  # one load at a time
+_SWITCH = threading.Lock()  # held while the dispatchers are swapped in (or out), and by one_tier's callers
+_built = False  # every registered kernel has its dispatcher: a kernel registered now is compiled at once
+_ready = False
+_ready_at: float | None = None
+_started = False
+# While the loader runs, the Python phase takes at most this share of the wall time. numba's import and target
+# initialisation are Python (GIL-bound), so every second the Python phase holds the GIL delays the compiled
+# kernels by about as much, while one Python tick costs as much as ~100 compiled ones: flat out (a batch-like
+# `boxfish run`), the loader took 3-5x longer and the 200 s run 3x longer. At 0.15 a vehicle flies ~0.4x real
+# time until the load is done (~1.5 s, its start-up calibration) and a long run loses ~0.2 s.
+PYTHON_SHARE = 0.15
+_phase_t0: float | None = None
+_phase_busy = 0.0
+
+
+def kernels(namespace: dict[str, Any]) -> Njit:
+    """The `njit` of the kernel module whose globals() these are: `njit = kernels(globals())`."""
+    return Njit(namespace)
+
+
+class Njit:
+    """A kernel module's `njit` (module docstring): registers instead of compiling until `load()`."""
+
+    def __init__(self, namespace: dict[str, Any]) -> None:
+        self._ns = namespace
+
+    @overload
+    def __call__(self, fn: F, /) -> F: ...
+
+    @overload
+    def __call__(self, /, **options: Any) -> Decorator: ...
+
+    def __call__(self, fn: Any = None, /, **options: Any) -> Any:
+        if fn is not None:
+            return self._register(fn, {})
+        return lambda f: self._register(f, options)
+
+    def _register(self, fn: Any, options: dict[str, Any]) -> Any:
+        taken = frozenset(n for n, v in self._ns.items() if v is fn)
+        with _REGISTRY:
+            if not _built:
+                _KERNELS.append(_Kernel(self._ns, fn, dict(options), taken))
+                return fn
+        import numba  # loaded already: a kernel module imported late is compiled as numba.njit would
+
+        return numba.njit(**options)(fn)
+
+
+def ready() -> bool:
+    """True when the compiled kernels are installed in the kernel modules."""
+    return _ready
+
+
+def ready_at() -> float | None:
+    """time.perf_counter() when they were installed (None before): start-up figures."""
+    return _ready_at
+
+
+def python_phase_s() -> float:
+    """Seconds this process has run kernels as Python (accounted by python_phase_ran): start-up figures."""
+    return _phase_busy
+
+
+def one_tier() -> contextlib.AbstractContextManager[Any]:
+    """Hold around a call from Python that must run one tier throughout: the install waits for it (the
+    Python phase only; a no-op once the compiled kernels are in place)."""
+    return contextlib.nullcontext() if _ready else _SWITCH
+
+
+def python_phase_ran(seconds: float) -> None:
+    """A caller ran kernels as Python for `seconds`: sleep (the GIL free for the loader) while the Python
+    phase is over PYTHON_SHARE of the wall time since it began, at most in proportion to this call (a
+    real-time caller slows down evenly). Only while a load is under way."""
+    global _phase_t0, _phase_busy
+    now = time.perf_counter()
+    if _phase_t0 is None:
+        _phase_t0 = now - seconds
+    _phase_busy += seconds
+    rest = _phase_busy / PYTHON_SHARE - (now - _phase_t0)
+    if rest > 0.0 and _LOADING.locked() and not _ready:
+        time.sleep(min(rest, seconds * (1.0 / PYTHON_SHARE - 1.0)))
+
+
+def load() -> None:
+    """Import numba, build and load every kernel, install them (module docstring); blocks until done."""
+    global _built, _ready, _ready_at
+    if _ready:
+        return
+    with _LOADING:
+        if _ready:
+            return
+        t0 = time.perf_counter()
+        while True:
+            with _REGISTRY:
+                todo = [k for k in _KERNELS if k.dispatcher is None]
+                if not todo:
+                    _built = True
+                    break
+            loaded = _build(todo)
+            log.debug("%d kernels built, %d overloads loaded from the cache", len(todo), loaded)
+        order = _install_order(list(_KERNELS))
+        with _SWITCH:
+            for k in order:  # callees first
+                for name in k.names:
+                    k.namespace[name] = k.dispatcher
+            _ready, _ready_at = True, time.perf_counter()
+        log.debug("compiled kernels installed after %.2f s", _ready_at - t0)
+
+
+def start_background_load() -> None:
+    """`load()` in a daemon thread, once per process (a no-op when the kernels are in place)."""
+    global _started
+    if _started:
+        return
+    with _REGISTRY:
+        start, _started = not (_started or _ready), True
+    if start:
+        threading.Thread(target=_load_in_background, name="numba-loader", daemon=True).start()
+
+
+def uninstall() -> None:
+    """Put the Python functions back, callers first (tests fly the Python phase in a process whose kernels
+    are loaded; `load()` installs the dispatchers again)."""
+    global _ready, _ready_at, _phase_t0
+    with _LOADING, _SWITCH:
+        for k in reversed(_install_order(list(_KERNELS))):
+            for name in k.names:
+                k.namespace[name] = k.py
+        _ready, _ready_at = False, None
+        _phase_t0 = None
+
+
+def _load_in_background() -> None:
+    try:
+        load()
+    except Exception:  # the Python phase goes on (same numbers); a blocking load() will raise it again
+        log.warning("loading the compiled kernels failed; the kernels run as Python", exc_info=True)
+
+
+def _build(todo: list[_Kernel]) -> int:
+    """Dispatchers for `todo`, and their machine code from the cache; returns the overloads loaded."""
+    import numba
+
+    for k in todo:
+        k.names = tuple(n for n, v in k.namespace.items() if v is k.py and n not in k.taken)
+        k.dispatcher = numba.njit(**k.options)(k.py)
+    # the public kernels are the ones Python calls (a helper's own cache entry is loaded if Python ever
+    # calls it, at that call): ~15 ms each, 40 helpers fewer to load
+    return sum(_preload(k.dispatcher) for k in todo
+               if k.options.get("cache") and any(not n.startswith("_") for n in k.names))
+
+
+def _preload(disp: Any) -> int:
+    """Load every signature numba's cache index lists for this function's current code. Only a cache
+    hit is wanted here (its callees are still Python): an entry that fails to load is left to the first call.
+    """
+    try:  # numba internals (0.6x): the index of cached signatures
+        cache = disp._cache
+        index = cache._cache_file._load_index()
+        codegen = disp.targetctx.codegen()
+        sigs = [key[0] for key in index if key[1:] == cache._index_key(key[0], codegen)[1:]]
+    except Exception:  # another numba: nothing preloaded, the first call loads from the cache itself
+        log.debug("no cache index for %r", disp, exc_info=True)
+        return 0
+    n = 0
+    for sig in sigs:
+        try:
+            disp.compile(sig)
+            n += 1
+        except Exception:  # listed but unreadable: typing it here fails on its Python callees
+            log.debug("cached %r%s not loaded", disp, sig, exc_info=True)
+    return n
+
+
+def _names_used(code: CodeType) -> set[str]:
+    names = set(code.co_names)
+    for const in code.co_consts:
+        if isinstance(const, CodeType):
+            names |= _names_used(const)
+    return names
+
+
+def _install_order(ks: list[_Kernel]) -> list[_Kernel]:
+    """Every kernel after the kernels it may call (a name it uses that one of them is installed as)."""
+    by_name: dict[str, list[_Kernel]] = {}
+    for k in ks:
+        for name in k.names:
+            by_name.setdefault(name, []).append(k)
+    order: list[_Kernel] = []
+    seen: set[int] = set()
+
+    def visit(k: _Kernel) -> None:
+        if id(k) in seen:
+            return
+        seen.add(id(k))  # before its callees: a cycle (only a recursive kernel) ends here
+        for name in sorted(_names_used(k.py.__code__)):
+            for callee in by_name.get(name, ()):
+                if callee is not k:
+                    visit(callee)
+        order.append(k)
+
+    for k in ks:
+        visit(k)
+    return order
+
+
+def _after_fork_in_child() -> None:
+    """A forked child has no loader thread: fresh locks, and it may start its own."""
+    global _REGISTRY, _LOADING, _SWITCH, _started
+    _REGISTRY, _LOADING, _SWITCH = threading.Lock(), threading.Lock(), threading.Lock()
+    _started = _ready
+
+
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(after_in_child=_after_fork_in_child)
