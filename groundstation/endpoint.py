@@ -27,13 +27,16 @@ import math
 import threading
 import time
 from collections.abc import Callable, Sequence
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Protocol
 
 import zenoh
 
 from groundstation import protocol
-from groundstation.bus import Bus, Request
+from groundstation.bus import Bus, Declared, Request
 from groundstation.protocol import ProtocolError
+
+if TYPE_CHECKING:
+    from sim.control import Setpoint as FlightSetpoint
 
 log = logging.getLogger(__name__)
 
@@ -171,8 +174,8 @@ class VehicleEndpoint:
         self._on_sim_command = on_sim_command
         self._info = info
         self._lock = threading.Lock()
-        self._entities: list[Any] = []
-        self._token: Any = None
+        self._entities: list[Declared] = []
+        self._token: zenoh.LivelinessToken | None = None
         self.rejected = 0
         self.commands = 0
         self.last_cmd_from = ""
@@ -276,7 +279,7 @@ class VehicleEndpoint:
         req.reply(protocol.info_key(self.vid), self._info())
 
 
-def flight_setpoint(sp: protocol.Setpoint) -> Any:
+def flight_setpoint(sp: protocol.Setpoint) -> FlightSetpoint:
     """The flight software's `sim.control.Setpoint` for a wire setpoint (excitation_sigma > 0 turns on the
     closed-loop identification noise of roll_hold at that level)."""
     from sim.control import Setpoint as FlightSetpoint

@@ -20,12 +20,16 @@ import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from importlib import metadata
-from typing import Any
+from typing import TYPE_CHECKING
 
 from groundstation import protocol
 from groundstation.bus import Bus
 from groundstation.endpoint import ParamSpecLike, VehicleEndpoint
 from groundstation.protocol import Flags, ProtocolError
+
+if TYPE_CHECKING:
+    from sim.params import TankParams
+    from sim.vehicle import Vehicle, VehicleSnapshot
 
 log = logging.getLogger(__name__)
 
@@ -48,7 +52,7 @@ class Start:
 CIRCLE_SPEED_GUESS_M_S = 0.08  # cruise speed in a 30 deg banked turn (as sim.scenarios' loops)
 
 
-def circling_start(tank: Any, loop_rate: float = 0.3) -> Start:
+def circling_start(tank: TankParams, loop_rate: float = 0.3) -> Start:
     """The start of `boxfish ui`'s in-process simulator (docs/design.md "The first minute"): loops around
     the tank centre. The loops mode circles with radius ~ speed / LOOP_RATE, turning to starboard for a
     positive rate, so the fish starts that radius off the centre line, heading along the tank's long side,
@@ -93,7 +97,7 @@ def firmware_version() -> str:
 class SimNode:
     """sim.Vehicle on the bus as vehicle `vid` (see module docstring). start() / stop()."""
 
-    def __init__(self, bus: Bus, vid: str = protocol.DEFAULT_VID, vehicle: Any = None, *,
+    def __init__(self, bus: Bus, vid: str = protocol.DEFAULT_VID, vehicle: Vehicle | None = None, *,
                  speed: float = 1.0, failsafe_s: float | None = None, preset: str = "free_swimming",
                  seed: int | None = 0, tel_hz: float = TEL_HZ, tethered: bool = False,
                  start: Start | None = None) -> None:
@@ -120,7 +124,7 @@ class SimNode:
         if failsafe_s is not None:
             vehicle.set_param("FAILSAFE_S", float(failsafe_s))  # validated by the vehicle's range
         self.lock = threading.Lock()  # guards the vehicle
-        self._queue: collections.deque[tuple[str, Any]] = collections.deque(maxlen=1024)
+        self._queue: collections.deque[protocol.Setpoint | protocol.SimCommand] = collections.deque(maxlen=1024)
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self.endpoint = VehicleEndpoint(bus, vid, _VehicleParams(self), on_setpoint=self._queue_setpoint,
@@ -199,10 +203,10 @@ class SimNode:
 
     # -- inbound (zenoh threads): queued for the loop thread ------------------------------------------
     def _queue_setpoint(self, sp: protocol.Setpoint) -> None:
-        self._queue.append(("setpoint", sp))
+        self._queue.append(sp)
 
     def _queue_sim(self, cmd: protocol.SimCommand) -> None:
-        self._queue.append(("sim", cmd))
+        self._queue.append(cmd)
 
     # -- the loop thread ------------------------------------------------------------------------------------
     def _warm_up(self) -> None:
@@ -266,19 +270,21 @@ class SimNode:
         from groundstation.endpoint import flight_setpoint
 
         while self._queue:
-            kind, msg = self._queue.popleft()
+            msg = self._queue.popleft()
+            setpoint = msg if isinstance(msg, protocol.Setpoint) else None
+            kind = "setpoint" if setpoint is not None else "sim"
             try:
                 with self.lock:
-                    if kind == "setpoint":
-                        self.vehicle.set_setpoint(flight_setpoint(msg))
+                    if setpoint is not None:
+                        self.vehicle.set_setpoint(flight_setpoint(setpoint))
                         self._start_mode = None  # a ground station commands: no start behaviour
-                    else:
+                    elif isinstance(msg, protocol.SimCommand):
                         self._apply_sim(msg)
             except (ValueError, KeyError) as e:
                 self.endpoint.count_reject()
                 self.bus.rlog.log(logging.WARNING, f"cmd:{kind}", f"{kind} command refused: {e}")
                 continue
-            self.endpoint.accepted(msg if kind == "setpoint" else None)
+            self.endpoint.accepted(setpoint)
 
     def _apply_sim(self, cmd: protocol.SimCommand) -> None:
         a = cmd.action
@@ -304,7 +310,7 @@ class SimNode:
         if reason:
             log.warning("vehicle %s: failsafe: %s", self.vid, reason)
 
-    def _publish_state(self, snap: Any, link_lost: bool) -> None:
+    def _publish_state(self, snap: VehicleSnapshot, link_lost: bool) -> None:
         flags = Flags(0)
         for on, bit in ((snap.failsafe, Flags.FAILSAFE), (snap.calibrating, Flags.CALIBRATING),
                         (snap.in_contact, Flags.CONTACT), (self._paused, Flags.PAUSED),
@@ -332,7 +338,8 @@ class SimNode:
             return
         self.n["seq"] += 1
 
-    def _publish_imu(self, samples: list[Any], bias: tuple[float, float, float]) -> None:
+    def _publish_imu(self, samples: Sequence[tuple[float, Sequence[float], Sequence[float]]],
+                     bias: tuple[float, float, float]) -> None:
         dt = 1.0 / self._imu_hz
         for i in range(0, len(samples), protocol.MAX_IMU_SAMPLES):
             chunk = samples[i:i + protocol.MAX_IMU_SAMPLES]

@@ -22,13 +22,16 @@ import time
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
 
 from groundstation import protocol
 from groundstation.protocol import Flags, OwnerRecord, State
+
+if TYPE_CHECKING:
+    from groundstation.bus import Bus
 
 log = logging.getLogger(__name__)
 
@@ -304,7 +307,7 @@ class Fleet:
 class FleetFeed:
     """Keeps a `Fleet` current from a bus: every vehicle's State, liveliness and owner tokens."""
 
-    def __init__(self, bus: Any, fleet: Fleet | None = None) -> None:
+    def __init__(self, bus: Bus, fleet: Fleet | None = None) -> None:
         self.bus = bus
         self.fleet = fleet or Fleet()
         self._entities = [

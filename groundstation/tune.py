@@ -22,13 +22,12 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
-from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
 from groundstation import protocol
-from groundstation.bus import Bus, new_gs_id
+from groundstation.bus import Bus, Entity, Reply, new_gs_id
 from groundstation.protocol import Flags
 from sim.closed_loop_id import DEFAULT_BEAT_HZ, Identification, Proposal, fit_record, propose
 from sim.control import DEFAULT_DELAY_S
@@ -87,7 +86,7 @@ class Tuner:
         self._state: protocol.State | None = None
         self._state_wall = 0.0
         self._recording: list[protocol.State] | None = None
-        self._entities: list[Any] = []
+        self._entities: list[Entity] = []
         self._abort = threading.Event()
         self._seq = 0
         self.history: list[HistoryEntry] = []
@@ -151,7 +150,7 @@ class Tuner:
                                payload=protocol.ParamSet(value=float(value), gs_id=self.gs_id), timeout=timeout)
         return self._one(name, replies).value
 
-    def _one(self, name: str, replies: list[Any]) -> protocol.ParamValue:
+    def _one(self, name: str, replies: list[Reply]) -> protocol.ParamValue:
         ok = [r for r in replies if r.ok]
         if not ok:
             reason = "; ".join(str(r.error) for r in replies) or "no reply"
@@ -315,11 +314,11 @@ class Tuner:
                                          confirmed, current, action="undo"))
         return confirmed
 
-    def history_dicts(self) -> list[dict[str, Any]]:
+    def history_dicts(self) -> list[dict[str, object]]:
         return [asdict(h) for h in self.history]
 
 
-def msgspec_copy(sp: protocol.Setpoint, **changes: Any) -> protocol.Setpoint:
+def msgspec_copy(sp: protocol.Setpoint, **changes: object) -> protocol.Setpoint:
     """A fresh Setpoint with the same fields but `changes` (each send stamps its own seq)."""
     import msgspec
 

@@ -11,24 +11,28 @@ import logging
 from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, TypeVar
 
 from groundstation.telemetry import Fleet
 from groundstation.ui.gateway import VehicleLink
 from groundstation.ui.selection import Selection
 
 log = logging.getLogger(__name__)
+T = TypeVar("T")
+# viser.ViserServer, untyped here: viser defines its GUI handles' `value` setter apart from the getter, which
+# mypy reads as a read-only property, so every panel's `handle.value = ...` would be an error.
+ViserServer = Any
 
 
 @dataclass
 class UiContext:
-    server: Any  # viser.ViserServer
+    server: ViserServer
     link: VehicleLink
     fleet: Fleet
     selection: Selection
     executor: ThreadPoolExecutor = field(default_factory=lambda: ThreadPoolExecutor(4, thread_name_prefix="ui-io"))
 
-    def submit(self, fn: Callable[..., Any], *args: Any) -> Future[Any]:
+    def submit(self, fn: Callable[..., T], *args: object) -> Future[T]:
         fut = self.executor.submit(fn, *args)
         fut.add_done_callback(_log_failure)
         return fut
@@ -38,7 +42,7 @@ class UiContext:
         return self.selection.vid
 
 
-def _log_failure(fut: Future[Any]) -> None:
+def _log_failure(fut: Future[T]) -> None:
     exc = fut.exception()
     if exc is not None:
         log.error("background task failed", exc_info=exc)

@@ -22,7 +22,7 @@ import time
 import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, TypeVar
+from typing import TYPE_CHECKING, TypeVar
 
 from groundstation.bus import Bus
 from groundstation.protocol import State, VehicleInfo
@@ -40,9 +40,12 @@ from groundstation.ui.panels.view import RATE_LIGHT, ViewPanel
 from groundstation.ui.plots import WINDOW_S, Plots
 from groundstation.ui.scene import Pose, TankScene
 from groundstation.ui.selection import Selection
-from groundstation.ui.tankview import TankViews, fish_of
+from groundstation.ui.tankview import Fish, TankViews, fish_of
 from sim.frames import euler_to_quat
 from sim.params import TankParams
+
+if TYPE_CHECKING:
+    import viser
 
 log = logging.getLogger(__name__)
 # Camera updates for a browser that is just closing are harmless; do not spam the console with them.
@@ -148,7 +151,7 @@ class Dashboard:
         with tabs.add_tab("View"):
             self.view = ViewPanel(ctx, self.scene)
         self.tabs = tabs
-        self.extra: dict[str, Any] = {}
+        self.extra: dict[str, object] = {}  # label -> panel (each its own class)
         for label, module, cls in EXTRA_TABS:  # later issues' tabs, each in its own module
             if importlib.util.find_spec(module) is not None:
                 self.extra[label] = self.add_tab(label, getattr(importlib.import_module(module), cls))
@@ -158,12 +161,12 @@ class Dashboard:
         self.page_script = page_script.install(server, light_button=(self.view.rate, RATE_LIGHT))
 
         @server.on_client_connect
-        def _(client: Any) -> None:
+        def _(client: viser.ClientHandle) -> None:
             self.scene.attach(client)
             self.scene.apply_camera(client, "Follow fish")
 
         @server.on_client_disconnect
-        def _(client: Any) -> None:
+        def _(client: viser.ClientHandle) -> None:
             self.scene.forget_client(client.client_id)
 
     def add_tab(self, label: str, build: Callable[[UiContext], T]) -> T:
@@ -287,7 +290,7 @@ class Dashboard:
         if clients:
             self.scene.draw(tick, self.config.pose_hz, clients)  # per browser, at its own 3D rate
 
-    def _others(self, selected: str | None) -> list[Any]:
+    def _others(self, selected: str | None) -> list[Fish]:
         """The other live vehicles that report a position, for the tank overview."""
         out = []
         for vid in self.fleet.vids():

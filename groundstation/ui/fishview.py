@@ -12,13 +12,16 @@ not visibly change (a still fish makes its browser render nothing).
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
 
 from groundstation.ui import assets
 from groundstation.ui.geometry import Pose, Quat, fin_quats, quat_angle
+
+if TYPE_CHECKING:
+    import viser
 
 POSITION_EPS_M = 0.0003  # smaller moves are not sent
 ATTITUDE_EPS_RAD = math.radians(0.2)  # smaller rotations of the fish are not sent ...
@@ -42,7 +45,7 @@ def trail_segments(points: npt.NDArray[np.float32]) -> tuple[npt.NDArray[np.floa
 class FishView:
     """Scene nodes of the fish for one scene API (a client's `client.scene`); `draw` sends changes only."""
 
-    def __init__(self, scene: Any, position: tuple[float, float, float], *, show_ghost: bool = False,
+    def __init__(self, scene: viser.SceneApi, position: tuple[float, float, float], *, show_ghost: bool = False,
                  show_axes: bool = True, light: bool = False) -> None:
         self.light = light
         a = assets.boxfish_light()

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import json
 import struct
-from typing import Any
+from collections.abc import Mapping
 
 import numpy as np
 import numpy.typing as npt
@@ -29,7 +29,7 @@ I64 = npt.NDArray[np.int64]
 _JSON, _BIN = 0x4E4F534A, 0x004E4942
 
 
-def read_glb(data: bytes) -> tuple[dict[str, Any], F32, F32, I64]:
+def read_glb(data: bytes) -> tuple[dict[str, object], F32, F32, I64]:
     """(material, positions, RGBA colours, faces) of a single-mesh GLB."""
     magic, version, _total = struct.unpack_from("<4sII", data, 0)
     if magic != b"glTF" or version != 2:
@@ -40,9 +40,9 @@ def read_glb(data: bytes) -> tuple[dict[str, Any], F32, F32, I64]:
     binary = data[28 + jlen:28 + jlen + blen]
     views, acc = doc["bufferViews"], doc["accessors"]
 
-    def read(i: int, dtype: type, width: int) -> npt.NDArray[Any]:
+    def read(i: int, dtype: type[np.generic], width: int) -> npt.NDArray[np.generic]:
         v = views[acc[i]["bufferView"]]
-        arr: npt.NDArray[Any] = np.frombuffer(binary, dtype=dtype, count=acc[i]["count"] * width,
+        arr: npt.NDArray[np.generic] = np.frombuffer(binary, dtype=dtype, count=acc[i]["count"] * width,
                                               offset=v.get("byteOffset", 0))
         return arr.reshape(-1, width)
 
@@ -110,14 +110,14 @@ def decimate(v: F32, col: F32, f: I64, target_faces: int) -> tuple[F32, F32, I64
     return best
 
 
-def write_glb(material: dict[str, Any], v: F32, col: F32, f: I64) -> bytes:
+def write_glb(material: Mapping[str, object], v: F32, col: F32, f: I64) -> bytes:
     """One vertex-coloured mesh as GLB (the subset make_boxfish_mesh.py writes), normals recomputed."""
     pos = np.ascontiguousarray(v, dtype=np.float32)
     return pack_glb(material, pos, vertex_normals(pos, f), col, f, "boxfish groundstation.ui.lowpoly")
 
 
-def pack_glb(material: dict[str, Any], pos: npt.NDArray[Any], nrm: npt.NDArray[Any], rgba: npt.NDArray[Any],
-             f: npt.NDArray[Any], generator: str) -> bytes:
+def pack_glb(material: Mapping[str, object], pos: npt.NDArray[np.generic], nrm: npt.NDArray[np.generic],
+             rgba: npt.NDArray[np.generic], f: npt.NDArray[np.generic], generator: str) -> bytes:
     """The GLB container of one mesh: float32 POSITION / NORMAL / COLOR_0 (RGBA), uint32 indices, one
     material (web_assets/make_boxfish_mesh.py writes the shipped meshes with it too)."""
     blobs = [np.ascontiguousarray(a, dtype=np.float32).tobytes() for a in (pos, nrm, rgba)]
@@ -159,8 +159,13 @@ def opaque_glb(data: bytes) -> bytes:
     if material.get("alphaMode", "OPAQUE") == "OPAQUE":
         return data
     material = dict(material, alphaMode="OPAQUE")
-    pbr = dict(material.get("pbrMetallicRoughness", {}))
-    factor = list(pbr.get("baseColorFactor", [1.0, 1.0, 1.0, 1.0]))
+    pbr_in = material.get("pbrMetallicRoughness", {})
+    if not isinstance(pbr_in, dict):
+        raise ValueError("glTF material: pbrMetallicRoughness is not an object")
+    pbr = dict(pbr_in)
+    factor = pbr.get("baseColorFactor", [1.0, 1.0, 1.0, 1.0])
+    if not isinstance(factor, list):
+        raise ValueError("glTF material: baseColorFactor is not an array")
     pbr["baseColorFactor"] = [*factor[:3], 1.0]
     material["pbrMetallicRoughness"] = pbr
     return write_glb(material, v, col, f)

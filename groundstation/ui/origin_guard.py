@@ -23,11 +23,18 @@ import ipaddress
 import logging
 import threading
 import types
-from collections.abc import Callable
+from collections.abc import Awaitable, Callable, Mapping
 from dataclasses import dataclass, field
 from http import HTTPStatus
-from typing import Any
+from typing import TYPE_CHECKING, Any
 from urllib.parse import urlsplit
+
+if TYPE_CHECKING:
+    from websockets.asyncio.server import ServerConnection
+    from websockets.http11 import Request, Response
+
+    # websockets' process_request hook: an HTTP response refuses the handshake, None lets it go on
+    ProcessRequest = Callable[[ServerConnection, Request], Awaitable[Response | None] | Response | None]
 
 log = logging.getLogger(__name__)
 
@@ -55,7 +62,7 @@ def _split_host_port(netloc: str, default_port: int | None) -> tuple[str, int | 
     return host, port
 
 
-def _single(headers: Any, name: str) -> str | None:
+def _single(headers: Mapping[str, str], name: str) -> str | None:
     """The one value of a header, None if absent; a repeated header is refused (smuggling)."""
     get_all = getattr(headers, "get_all", None)
     values = list(get_all(name)) if get_all is not None else [v for v in [headers.get(name)] if v is not None]
@@ -103,7 +110,7 @@ class OriginGuard:
         # an attacker could rebind).
         return is_all_interfaces(self.bind_host) and _is_ip(host)
 
-    def refusal(self, headers: Any) -> str | None:
+    def refusal(self, headers: Mapping[str, str]) -> str | None:
         try:
             host_header = _single(headers, "Host")
             origin = _single(headers, "Origin")
@@ -144,8 +151,8 @@ _pending: OriginGuard | None = None
 _installed = False
 
 
-def _guarded_process_request(guard: OriginGuard, inner: Callable[..., Any] | None) -> Callable[..., Any]:
-    def check(connection: Any, request: Any) -> Any:
+def _guarded_process_request(guard: OriginGuard, inner: ProcessRequest | None) -> ProcessRequest:
+    def check(connection: ServerConnection, request: Request) -> Response | None:
         reason = guard.refusal(request.headers)
         is_ws = any(v.lower() == "websocket" for v in request.headers.get_all("Upgrade"))
         if reason is not None:
@@ -158,13 +165,13 @@ def _guarded_process_request(guard: OriginGuard, inner: Callable[..., Any] | Non
 
     if inner is not None and inspect.iscoroutinefunction(inner):
 
-        async def guarded_async(connection: Any, request: Any) -> Any:
+        async def guarded_async(connection: ServerConnection, request: Request) -> Response | None:
             response = check(connection, request)
             return response if response is not None else await inner(connection, request)
 
         return guarded_async
 
-    def guarded(connection: Any, request: Any) -> Any:
+    def guarded(connection: ServerConnection, request: Request) -> Awaitable[Response | None] | Response | None:
         response = check(connection, request)
         if response is not None or inner is None:
             return response
@@ -176,11 +183,11 @@ def _guarded_process_request(guard: OriginGuard, inner: Callable[..., Any] | Non
 class _Delegate(types.SimpleNamespace):
     """Attribute view of a module with a few names overridden."""
 
-    def __init__(self, real: Any, **overrides: Any) -> None:
+    def __init__(self, real: object, **overrides: object) -> None:
         super().__init__(**overrides)
         object.__setattr__(self, "_real", real)
 
-    def __getattr__(self, name: str) -> Any:
+    def __getattr__(self, name: str) -> Any:  # whatever the real module has: a dynamic view
         return getattr(object.__getattribute__(self, "_real"), name)
 
 
@@ -196,7 +203,8 @@ def install() -> None:
 
         real_serve = ws_server.serve
 
-        def serve(handler: Any, host: Any = None, port: Any = None, *args: Any, **kwargs: Any) -> Any:
+        def serve(handler: Callable[[ServerConnection], Awaitable[None]], host: str | None = None,
+                  port: int | None = None, *args: Any, **kwargs: Any) -> ws_server.serve:  # serve's own arguments
             guard = _pending if _pending is not None else OriginGuard(bind_host=str(host or ""))
             kwargs["process_request"] = _guarded_process_request(guard, kwargs.get("process_request"))
             return real_serve(handler, host, port, *args, **kwargs)

@@ -11,7 +11,7 @@ through +-180 deg, or a capsize, draws no vertical jumps.
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
@@ -19,14 +19,18 @@ import numpy.typing as npt
 from groundstation.telemetry import COL
 from groundstation.ui import assets
 
+if TYPE_CHECKING:
+    import viser
+    from viser import uplot
+
 WINDOW_S = 10.0
 POINTS_PER_S = 25.0  # decimation of the 50 Hz telemetry for display
 DEG = 180.0 / math.pi
 
 
 def _series(label: str, colour: str, *, dash: tuple[float, ...] | None = None, width: float = 1.8,
-            scale: str | None = None) -> dict[str, Any]:
-    s: dict[str, Any] = {"label": label, "stroke": colour, "width": width, "points": {"show": False}}
+            scale: str | None = None) -> uplot.Series:
+    s: uplot.Series = {"label": label, "stroke": colour, "width": width, "points": {"show": False}}
     if dash:
         s["dash"] = dash
     if scale:
@@ -34,15 +38,18 @@ def _series(label: str, colour: str, *, dash: tuple[float, ...] | None = None, w
     return s
 
 
-def _axes(left: str, right: str | None = None, right_scale: str | None = None) -> tuple[dict[str, Any], ...]:
-    axes: list[dict[str, Any]] = [
-        {"label": "vehicle time [s]", "size": 32, "labelSize": 16, "space": 60},
-        {"label": left, "size": 44, "labelSize": 16},
-    ]
+def _axes(left: str, right: str | None = None, right_scale: str | None = None) -> tuple[uplot.Axis, ...]:
+    time_axis: uplot.Axis = {"label": "vehicle time [s]", "size": 32, "labelSize": 16, "space": 60}
+    left_axis: uplot.Axis = {"label": left, "size": 44, "labelSize": 16}
     if right and right_scale:
-        axes.append({"label": right, "scale": right_scale, "side": 1, "size": 44, "labelSize": 16,
-                     "grid": {"show": False}})
-    return tuple(axes)
+        right_axis: uplot.Axis = {"label": right, "scale": right_scale, "side": 1, "size": 44, "labelSize": 16,
+                                  "grid": {"show": False}}
+        return time_axis, left_axis, right_axis
+    return time_axis, left_axis
+
+
+def _scales(**scales: uplot.Scale) -> dict[str, uplot.Scale]:
+    return scales
 
 
 # The yaw-rate axis spans at least +-20 deg/s (uPlot soft limits, mode 1: the range grows past them with
@@ -91,7 +98,7 @@ def decimate(rows: npt.NDArray[np.float64], points_per_s: float = POINTS_PER_S) 
 class Plots:
     """Owns the three uPlot handles; `update(rows)` pushes a new window (call inside server.atomic())."""
 
-    def __init__(self, gui: Any, height: int = 165) -> None:
+    def __init__(self, gui: viser.GuiApi, height: int = 165) -> None:
         c = assets.palette()["plot"]
         self.roll = gui.add_uplot(
             data=self.placeholder(6),
@@ -105,7 +112,7 @@ class Plots:
             ),
             title="Roll & pitch [deg]",
             axes=_axes("deg"),
-            scales={"x": {"time": False}, "y": {"auto": True}},
+            scales=_scales(x={"time": False}, y={"auto": True}),
             legend={"show": True, "live": True},
             cursor={"drag": {"x": True, "y": False}},
             height=height,
@@ -122,7 +129,7 @@ class Plots:
             ),
             title="Yaw [deg, unwrapped] and yaw rate [deg/s]",
             axes=_axes("yaw [deg]", "rate [deg/s]", "rate"),
-            scales={"x": {"time": False}, "y": {"auto": True}, "rate": {"auto": True, "range": RATE_RANGE}},
+            scales=_scales(x={"time": False}, y={"auto": True}, rate={"auto": True, "range": RATE_RANGE}),
             legend={"show": True, "live": True},
             cursor={"drag": {"x": True, "y": False}},
             height=height,
@@ -137,7 +144,7 @@ class Plots:
             ),
             title="Control u [-] and fin amplitudes [deg]",
             axes=_axes("u [-]", "amp [deg]", "amp"),
-            scales={"x": {"time": False}, "y": {"range": (-0.55, 0.55)}, "amp": {"range": (0.0, 75.0)}},
+            scales=_scales(x={"time": False}, y={"range": (-0.55, 0.55)}, amp={"range": (0.0, 75.0)}),
             legend={"show": True, "live": True},
             cursor={"drag": {"x": True, "y": False}},
             height=height,

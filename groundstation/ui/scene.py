@@ -22,8 +22,9 @@ import math
 import threading
 import time
 from collections import deque
+from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
@@ -32,6 +33,9 @@ from groundstation.ui import assets
 from groundstation.ui.fishview import FishView
 from groundstation.ui.geometry import Pose, Quat, add, axis_quat, fin_quats, quat_mul, rot_z
 from sim.params import TankParams
+
+if TYPE_CHECKING:
+    import viser
 
 # The pose arithmetic lives in geometry.py; these names stay importable from here (tests/unit/test_ui_mesh.py).
 __all__ = ["CAMERA_PRESETS", "LIGHT_HZ", "Pose", "TankScene", "axis_quat", "fin_quats", "floor_grid", "quat_mul"]
@@ -85,7 +89,7 @@ def floor_grid(L: float, W: float, D: float) -> tuple[npt.NDArray[np.float32], n
 class TankScene:
     """The shared static scene, the per-browser fish views and the cameras."""
 
-    def __init__(self, server: Any, tank: TankParams | None = None) -> None:
+    def __init__(self, server: viser.ViserServer, tank: TankParams | None = None) -> None:
         self.server = server
         self.tank = tank or TankParams()
         self._lock = threading.Lock()
@@ -143,7 +147,7 @@ class TankScene:
 
     # ---- per browser ---------------------------------------------------------------------------
 
-    def attach(self, client: Any, light: bool = False) -> None:
+    def attach(self, client: viser.ClientHandle, light: bool = False) -> None:
         """Build the fish view in a browser's own scene (call when it connects)."""
         with self._lock:
             pos = self._last_pos
@@ -201,7 +205,7 @@ class TankScene:
             self._last_pos = pose.position
             self._track_heading(pose.est_quat)
 
-    def draw(self, tick: int, pose_hz: float, clients: dict[int, Any]) -> int:
+    def draw(self, tick: int, pose_hz: float, clients: Mapping[int, viser.ClientHandle]) -> int:
         """UI-loop tick `tick` at `pose_hz`: send each connected browser what it is due, in one atomic
         batch per browser (pose every tick, or every pose_hz / LIGHT_HZ ticks when light; trail at
         TRAIL_HZ, or with every light update; follow camera at FOLLOW_HZ, or with every light update).
@@ -267,7 +271,7 @@ class TankScene:
         L, W, D = self.tank.length, self.tank.width, self.tank.depth
         return (L / 2 - 0.3, W + 1.4, -1.1), (L / 2, W / 2, D * 0.55)
 
-    def apply_camera(self, client: Any, preset: str) -> None:
+    def apply_camera(self, client: viser.ClientHandle, preset: str) -> None:
         with self._lock:
             fish, yaw = self._last_pos, self._last_yaw
         pos, look = self._camera_for(preset, fish, yaw)
@@ -282,13 +286,16 @@ class TankScene:
             first = cid not in self._watched
             self._watched.add(cid)
         if first:
-            client.camera.on_update(lambda cam, cid=cid: self._camera_reported(cid, cam))
+            def reported(cam: viser.CameraHandle) -> None:
+                self._camera_reported(cid, cam)
+
+            client.camera.on_update(reported)
         with client.atomic():
             client.camera.up_direction = (0.0, 0.0, -1.0)
             client.camera.position = pos  # (viser moves look_at along with the position ...)
             client.camera.look_at = look  # ... so aim afterwards
 
-    def _camera_reported(self, cid: int, cam: Any) -> None:
+    def _camera_reported(self, cid: int, cam: viser.CameraHandle) -> None:
         """The browser reported its camera: if it differs from what we last commanded by more than
         the fish's motion explains, the user orbited or zoomed; keep that offset from now on."""
         with self._lock:
@@ -314,7 +321,7 @@ class TankScene:
         with self._lock:
             return client_id in self._follow
 
-    def _follow_one(self, cid: int, client: Any) -> None:
+    def _follow_one(self, cid: int, client: viser.ClientHandle) -> None:
         """Keep a following camera at its offset in the fish's heading frame (call inside the client's
         atomic(); from `draw`, at FOLLOW_HZ or with each light update)."""
         with self._lock:

@@ -18,10 +18,15 @@ import threading
 from collections import deque
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING
 
 from groundstation.ui import assets
 from sim.params import TankParams
+
+if TYPE_CHECKING:
+    import viser
+
+    from groundstation.protocol import State
 
 TRAIL_S = 60.0  # s of trail shown (a loop of the loops mode takes ~21 s)
 TRAIL_SPACING_M = 0.01  # a trail point once the fish moved this far
@@ -147,7 +152,7 @@ def render(tank: TankParams, trail: Sequence[tuple[float, float, float]], fish: 
             f'</div>{key}</div>')
 
 
-def fish_of(s: Any, heading: bool = True) -> Fish | None:
+def fish_of(s: State | None, heading: bool = True) -> Fish | None:
     """A `Fish` from a protocol State that reports a position (None otherwise)."""
     if s is None or s.x is None or s.y is None or s.z is None:
         return None
@@ -160,7 +165,7 @@ class TankViews:
     """The overview element and the selected vehicle's trail. `push` from the UI loop at the pose rate
     (cheap: a distance check), `refresh` at a few Hz (re-renders only when something changed)."""
 
-    def __init__(self, gui: Any, tank: TankParams | None = None) -> None:
+    def __init__(self, gui: viser.GuiApi, tank: TankParams | None = None) -> None:
         self.tank = tank or TankParams()
         self._lock = threading.Lock()
         self._trail: deque[tuple[float, float, float]] = deque(maxlen=4096)

@@ -16,13 +16,18 @@ import html
 import logging
 import math
 import threading
-from typing import Any
+from typing import TYPE_CHECKING, TypedDict
 
 from groundstation.protocol import State
 from groundstation.telemetry import TelemetrySnapshot
 from groundstation.ui import assets
 from groundstation.ui.context import UiContext
 from sim.frames import euler_to_quat
+
+if TYPE_CHECKING:
+    import viser
+
+    from groundstation.ui.geometry import Quat
 
 log = logging.getLogger(__name__)
 
@@ -42,13 +47,28 @@ def _row_status(snap: TelemetrySnapshot) -> tuple[str, str]:
     return "OK", "#43a047"
 
 
+class FleetRow(TypedDict):
+    """One vehicle as the fleet table shows it."""
+
+    vid: str
+    source: str
+    rate_hz: float
+    link: str
+    mode: str
+    roll_deg: float  # NaN before its first State
+    yaw_deg: float
+    last_cmd_from: str
+    selected: bool
+    snap: TelemetrySnapshot
+
+
 class FleetPanel:
     def __init__(self, ctx: UiContext) -> None:
         self.ctx = ctx
         self._lock = threading.Lock()
         self._quiet = threading.local()
-        self.markers: dict[str, Any] = {}  # vid -> scene frame under /fleet/<vid>
-        self._sent: dict[str, Any] = {}  # vid -> (position, wxyz) last written
+        self.markers: dict[str, viser.FrameHandle] = {}  # vid -> scene frame under /fleet/<vid>
+        self._sent: dict[str, tuple[tuple[float, float, float], Quat]] = {}  # vid -> (position, wxyz) last written
         self._colour: dict[str, tuple[int, int, int]] = {}
         self._stop = threading.Event()
         gui = ctx.server.gui
@@ -98,9 +118,9 @@ class FleetPanel:
         self.picker.value = vid
 
     # -- table --------------------------------------------------------------------------------------------
-    def table_rows(self) -> list[dict[str, Any]]:
+    def table_rows(self) -> list[FleetRow]:
         """One dict per vehicle: what the table shows (also for tests and scripts)."""
-        rows = []
+        rows: list[FleetRow] = []
         selected = self.ctx.selection.vid
         for vid in self.ctx.fleet.vids():
             track = self.ctx.fleet.get(vid)
@@ -139,7 +159,7 @@ class FleetPanel:
                 '<th>roll/yaw&deg;</th><th style="text-align:left">last cmd</th></tr>' + "".join(out) + "</table>")
 
     # -- scene markers ------------------------------------------------------------------------------------
-    def _marker(self, vid: str) -> Any:
+    def _marker(self, vid: str) -> viser.FrameHandle:
         m = self.markers.get(vid)
         if m is None:
             scene = self.ctx.server.scene

@@ -19,15 +19,24 @@ import html
 import logging
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import Protocol
 
 from groundstation import protocol
+from groundstation.bus import TypedPublisher
 from groundstation.protocol import MAX_REPLAY_SPEED, ReplayCommand, ReplayStatus
 from groundstation.recording import Recorder
 from groundstation.recording.writer import CHUNK_BYTES
 from groundstation.ui import assets
 from groundstation.ui.context import UiContext
+
+
+class _Valued(Protocol):
+    """A GUI input whose value is set from the loop (a viser slider)."""
+
+    value: float
+
 
 log = logging.getLogger(__name__)
 
@@ -71,7 +80,7 @@ class RecordPanel:
         self._busy = False
         self._wake = threading.Event()
         self._closed = threading.Event()
-        self._publishers: dict[str, Any] = {}
+        self._publishers: dict[str, TypedPublisher[protocol.Message]] = {}
         self.sent_commands: list[tuple[str, ReplayCommand]] = []
         gui = ctx.server.gui
         with gui.add_folder("Record the bus (MCAP)", expand_by_default=True):
@@ -97,7 +106,7 @@ class RecordPanel:
         self.position.on_update(lambda _e: self._on_user(self.send_replay, "seek",
                                                          position_s=float(self.position.value)))
         ctx.selection.on_change(lambda _vid: self._wake.set())
-        self._shown: dict[str, Any] = {}
+        self._shown: dict[str, object] = {}  # what each element shows now (banner, info, ...): sent on change
         self._thread = threading.Thread(target=self._loop, name="ui-record", daemon=True)
         self._thread.start()
 
@@ -207,7 +216,7 @@ class RecordPanel:
         s = track.latest if track is not None else None
         return s is not None and s.source == "replay"
 
-    def _on_user(self, fn: Any, *args: Any, **kw: Any) -> None:
+    def _on_user(self, fn: Callable[..., object], *args: object, **kw: object) -> None:
         if not getattr(self._quiet, "on", False):
             fn(*args, **kw)
 
@@ -247,7 +256,7 @@ class RecordPanel:
                 'font-family:system-ui,sans-serif;font-size:0.9em;font-weight:700;letter-spacing:0.08em">'
                 f"&#9654; REPLAY &middot; {vid}{where}</div>")
 
-    def _set_quiet(self, handle: Any, value: float) -> None:
+    def _set_quiet(self, handle: _Valued, value: float) -> None:
         self._quiet.on = True
         try:
             handle.value = value

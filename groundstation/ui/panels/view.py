@@ -9,10 +9,13 @@ drawn, it is a translucent outline around the fish at the fish's own place, labe
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING
 
 from groundstation.ui.context import UiContext
 from groundstation.ui.scene import CAMERA_PRESETS, LIGHT_HZ, TankScene
+
+if TYPE_CHECKING:
+    import viser
 
 RATE_FULL = "Full"
 RATE_LIGHT = f"Light ({LIGHT_HZ:g} Hz)"
@@ -39,7 +42,7 @@ class ViewPanel:
         self.axes.on_update(lambda _e: scene.set_body_axes(bool(self.axes.value)))
         self.clear.on_click(lambda _e: scene.clear_trail())
 
-    def _on_rate(self, event: Any) -> None:
+    def _on_rate(self, event: viser.GuiEvent[viser.GuiButtonGroupHandle]) -> None:
         if event.client is None:
             return
         light = self.rate.value == RATE_LIGHT
@@ -52,6 +55,6 @@ class ViewPanel:
             except Exception:  # a page that is just closing
                 pass
 
-    def _on_camera(self, event: Any) -> None:
+    def _on_camera(self, event: viser.GuiEvent[viser.GuiButtonGroupHandle]) -> None:
         if event.client is not None:
             self.scene.apply_camera(event.client, self.camera.value)
