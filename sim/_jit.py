@@ -24,8 +24,9 @@ run as Python they give the same numbers to the bit, only slower (~2.5x real tim
   filter) call `load()` and never run the Python phase; sim.warmup calls it before it compiles.
 - `one_tier()`: hold it around a call from Python that must see one tier throughout (sim.loopstate: no
   compiled helper met half-way through a Python tick); `ready()`: the compiled kernels are installed;
-  `python_phase_ran(seconds)`: the step-by-step callers report their Python-phase calls and are paused so
-  that the loader, which needs the GIL, gets most of it (PYTHON_SHARE).
+  `python_phase_wanted()`: only the main thread running flat out (`boxfish run`) flies the Python phase,
+  a thread or a real-time caller waits for `load()` (PYTHON_SHARE says why); `python_phase_ran(seconds)`:
+  it reports its Python-phase calls and is paused so that the loader, which needs the GIL, gets most of it.
 
 Kernel modules call each other through module aliases (`fc.step_n`), never `from ... import` a kernel: an
 imported name would keep the Python function for good.
@@ -36,6 +37,7 @@ from __future__ import annotations
 import contextlib
 import logging
 import os
+import sys
 import threading
 import time
 from collections.abc import Callable
@@ -70,14 +72,19 @@ _built = False  # every registered kernel has its dispatcher: a kernel registere
 _ready = False
 _ready_at: float | None = None
 _started = False
-# While the loader runs, the Python phase takes at most this share of the wall time. numba's import and target
-# initialisation are Python (GIL-bound), so every second the Python phase holds the GIL delays the compiled
-# kernels by about as much, while one Python tick costs as much as ~100 compiled ones: flat out (a batch-like
-# `boxfish run`), the loader took 3-5x longer and the 200 s run 3x longer. At 0.15 a vehicle flies ~0.4x real
-# time until the load is done (~1.5 s, its start-up calibration) and a long run loses ~0.2 s.
+# Who flies the Python phase (python_phase_wanted): the main thread running flat out (its next call within
+# BUSY_GAP_S of the last one, as `boxfish run`). A worker thread (a sim node, the dashboard's simulator, a
+# pool) or a caller that paces itself (gaps between calls: a real-time vehicle) waits once for the compiled
+# kernels, as before this module: in the Python phase, sharing the GIL with the loader, a sim node fell from
+# 50 Hz to 33-40 Hz on a loaded machine. The flat-out caller is paused after each call so that it takes
+# PYTHON_SHARE of the wall time: numba's import and target initialisation are Python (GIL-bound), so every
+# second the Python phase holds the GIL delays the compiled kernels by about as much, while a Python tick
+# costs as much as ~100 compiled ones (unpaused, the loader took 3-5x longer and a 200 s run 3x longer).
 PYTHON_SHARE = 0.15
-_phase_t0: float | None = None
+BUSY_GAP_S = 0.001
+SWITCH_INTERVAL_S = 0.0005  # the GIL's switch interval while the loader thread runs (_load_in_background)
 _phase_busy = 0.0
+_last_end: float | None = None
 
 
 def kernels(namespace: dict[str, Any]) -> Njit:
@@ -134,18 +141,22 @@ def one_tier() -> contextlib.AbstractContextManager[Any]:
     return contextlib.nullcontext() if _ready else _SWITCH
 
 
+def python_phase_wanted() -> bool:
+    """Whether the caller should fly its next kernel call as Python; if not, it calls `load()` (the rule
+    above PYTHON_SHARE: the main thread, flat out)."""
+    if threading.current_thread() is not threading.main_thread():
+        return False
+    return _last_end is None or time.perf_counter() - _last_end < BUSY_GAP_S
+
+
 def python_phase_ran(seconds: float) -> None:
-    """A caller ran kernels as Python for `seconds`: sleep (the GIL free for the loader) while the Python
-    phase is over PYTHON_SHARE of the wall time since it began, at most in proportion to this call (a
-    real-time caller slows down evenly). Only while a load is under way."""
-    global _phase_t0, _phase_busy
-    now = time.perf_counter()
-    if _phase_t0 is None:
-        _phase_t0 = now - seconds
+    """The caller ran kernels as Python for `seconds`: pause it (the GIL free for the loader) so that it
+    takes PYTHON_SHARE of the wall time, while a load is under way."""
+    global _phase_busy, _last_end
     _phase_busy += seconds
-    rest = _phase_busy / PYTHON_SHARE - (now - _phase_t0)
-    if rest > 0.0 and _LOADING.locked() and not _ready:
-        time.sleep(min(rest, seconds * (1.0 / PYTHON_SHARE - 1.0)))
+    if _LOADING.locked() and not _ready:
+        time.sleep(seconds * (1.0 / PYTHON_SHARE - 1.0))
+    _last_end = time.perf_counter()
 
 
 def load() -> None:
@@ -188,20 +199,26 @@ def start_background_load() -> None:
 def uninstall() -> None:
     """Put the Python functions back, callers first (tests fly the Python phase in a process whose kernels
     are loaded; `load()` installs the dispatchers again)."""
-    global _ready, _ready_at, _phase_t0
+    global _ready, _ready_at, _last_end
     with _LOADING, _SWITCH:
         for k in reversed(_install_order(list(_KERNELS))):
             for name in k.names:
                 k.namespace[name] = k.py
-        _ready, _ready_at = False, None
-        _phase_t0 = None
+        _ready, _ready_at, _last_end = False, None, None
 
 
 def _load_in_background() -> None:
+    # Two threads want the GIL now, and each gives it up for every file read, C call or wait: at the default
+    # 5 ms switch interval each such release costs the releasing thread up to 5 ms to get it back (a
+    # real-time vehicle's tick, its publish and its sleep fell from 50 Hz to 40). 0.5 ms while loading.
+    interval = sys.getswitchinterval()
+    sys.setswitchinterval(min(interval, SWITCH_INTERVAL_S))
     try:
         load()
     except Exception:  # the Python phase goes on (same numbers); a blocking load() will raise it again
         log.warning("loading the compiled kernels failed; the kernels run as Python", exc_info=True)
+    finally:
+        sys.setswitchinterval(interval)
 
 
 def _build(todo: list[_Kernel]) -> int:

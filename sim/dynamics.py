@@ -442,7 +442,12 @@ class Plant:
         ext = np.asarray(self.external_wrench, dtype=float)
         if self.backend == "numba":
             b = self._buf
-            t0 = None if _jit.ready() else time.perf_counter()  # the Python phase (sim._jit)
+            t0 = None
+            if not _jit.ready():  # the Python phase (sim._jit): the main thread flat out, else wait
+                if _jit.python_phase_wanted():
+                    t0 = time.perf_counter()
+                else:
+                    _jit.load()
             self._phase, self.u_applied, self.collective_applied = fc.step_n(
                 self._x, self._phase, u, self.u_applied, col, self.collective_applied, int(n), self.dt, self._P,
                 ext, self._u_int, b[0], b[1], b[2], b[3], b[4])

@@ -13,7 +13,8 @@ Random numbers: each stream is drawn from the readable object's own seeded Gener
 bias draws, the pressure sensor's after its offset draw, the controller's) in blocks, when the kernel reports
 one exhausted: the very sequence the readable loop draws one sample at a time.
 
-Start-up (sim._jit): until the compiled kernels are loaded, `advance` flies the same kernels as Python
+Start-up (sim._jit): until the compiled kernels are loaded, `advance` on the main thread running flat out
+(`boxfish run`; a thread or a real-time caller waits for the load instead) flies the same kernels as Python
 functions on the same arrays, PYTHON_CHUNK ticks per call, holding `sim._jit.one_tier()` so the loader swaps
 the kernels between two calls (the next call is compiled), and pausing between calls so that the loader gets
 most of the GIL (sim._jit.PYTHON_SHARE). Nothing is handed over (both tiers work on W, ZI,
@@ -151,6 +152,8 @@ class LoopState:
     def advance(self, ticks: int) -> None:
         left = int(ticks)
         while True:
+            if not _jit.ready() and not _jit.python_phase_wanted():
+                _jit.load()  # a thread or a real-time caller: compiled only (sim._jit.PYTHON_SHARE)
             t0 = time.perf_counter()
             with _jit.one_tier():  # the Python phase: the loader installs between two calls (docstring)
                 compiled = _jit.ready()

@@ -138,3 +138,21 @@ def test_kernels_are_installed_after_their_callees() -> None:
     names = [k.names[0] for k in order]
     assert names.index("_imu_sample") < names.index("run_ticks") < names.index("run_batch")
     assert names.index("step_n") < names.index("run_ticks")
+
+
+def test_a_thread_and_a_paced_caller_wait_for_the_compiled_kernels() -> None:
+    # a worker thread (a sim node, the dashboard's simulator): compiled from its first tick
+    _jit.uninstall()
+    v = Vehicle()
+    worker = threading.Thread(target=v.advance, args=(0.05,))
+    worker.start()
+    worker.join(timeout=10)
+    assert _jit.ready() and v._fast is not None and v._fast.python_ticks == 0
+    # the main thread pacing itself (a gap between its calls): the first call as Python, then it waits
+    _jit.uninstall()
+    paced = Vehicle()
+    paced.advance(0.02)
+    time.sleep(5 * _jit.BUSY_GAP_S)
+    assert not _jit.ready()
+    paced.advance(0.02)
+    assert _jit.ready() and paced._fast is not None and paced._fast.python_ticks == 4
