@@ -10,7 +10,7 @@ run as Python they give the same numbers to the bit, only slower (~2.5x real tim
   (its module, the name it gets there, the options) and returns it unchanged, so importing sim.vehicle does
   not import numba and a vehicle's first ticks run the Python functions (the "Python phase").
 - `load()` (blocking, idempotent, thread-safe) imports numba, builds every dispatcher, loads the machine code
-  of the public ones (what Python calls) from numba's on-disk cache, and only then installs the dispatchers into
+  of those Python calls (`want`) from numba's on-disk cache, and only then installs the dispatchers into
   the kernel modules' globals, so compiled kernels call compiled kernels and a caller flying the Python
   phase waits at most for the assignments. A cache hit needs no callee installed; typing a kernel (a cache
   miss) resolves its callees in those globals, so the install goes callees first: any dispatcher that can
@@ -65,6 +65,7 @@ class _Kernel:
 
 
 _KERNELS: list[_Kernel] = []
+_WANTED: set[Callable[..., Any]] = set()  # want(): loaded before the install
 _REGISTRY = threading.Lock()  # _KERNELS and _built
 _LOADING = threading.Lock()  # one load at a time
 _SWITCH = threading.Lock()  # held while the dispatchers are swapped in (or out), and by one_tier's callers
@@ -80,7 +81,7 @@ _started = False
 # PYTHON_SHARE of the wall time: numba's import and target initialisation are Python (GIL-bound), so every
 # second the Python phase holds the GIL delays the compiled kernels by about as much, while a Python tick
 # costs as much as ~100 compiled ones (unpaused, the loader took 3-5x longer and a 200 s run 3x longer).
-PYTHON_SHARE = 0.15
+PYTHON_SHARE = 0.1
 BUSY_GAP_S = 0.001
 SWITCH_INTERVAL_S = 0.0005  # the GIL's switch interval while the loader thread runs (_load_in_background)
 _phase_busy = 0.0
@@ -118,6 +119,13 @@ class Njit:
         import numba  # loaded already: a kernel module imported late is compiled as numba.njit would
 
         return numba.njit(**options)(fn)
+
+
+def want(*fns: Callable[..., Any]) -> None:
+    """The kernels a Python-phase caller calls from Python (sim.loopstate, sim.dynamics): the loader loads
+    these from the cache before it installs, so the caller's first compiled call does not wait for a disk
+    read; the others load at their first call."""
+    _WANTED.update(fns)
 
 
 def ready() -> bool:
@@ -228,10 +236,9 @@ def _build(todo: list[_Kernel]) -> int:
     for k in todo:
         k.names = tuple(n for n, v in k.namespace.items() if v is k.py and n not in k.taken)
         k.dispatcher = numba.njit(**k.options)(k.py)
-    # the public kernels are the ones Python calls (a helper's own cache entry is loaded if Python ever
-    # calls it, at that call): ~15 ms each, 40 helpers fewer to load
-    return sum(_preload(k.dispatcher) for k in todo
-               if k.options.get("cache") and any(not n.startswith("_") for n in k.names))
+    # only what the Python-phase callers named (want): ~15 ms each, on the GIL; any other kernel loads from
+    # the cache at its first call
+    return sum(_preload(k.dispatcher) for k in todo if k.options.get("cache") and k.py in _WANTED)
 
 
 def _preload(disp: Any) -> int:

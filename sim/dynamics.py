@@ -55,6 +55,7 @@ from sim.params import BoxfishParams
 FloatArray = npt.NDArray[np.float64]
 
 FIN_MODES = ("flapping", "averaged")
+_jit.want(fc.step_n)  # the kernel Plant.step calls (sim._jit)
 COLLECTIVE_MAX = 1.6  # the largest collective amplitude factor: beat amplitude alpha c <= 72 deg (sim/depth.py)
 BACKENDS = ("numba", "reference")
 

@@ -41,6 +41,7 @@ PRESSURE_BLOCK = 256
 CONTROL_BLOCK = 256
 LOG_CAPACITY = 4097  # the readable loop's list: at most 4096 samples, then the oldest 2048 dropped
 PYTHON_CHUNK = 5  # IMU ticks per call in the Python phase (~10 ms): how long the switch may wait
+_jit.want(fl.run_ticks, fl.outputs, fcl.ctl_setpoint)  # what this module calls
 
 FloatArray = npt.NDArray[np.float64]
 ImuSample = tuple[float, tuple[float, float, float], tuple[float, float, float]]
