@@ -75,9 +75,10 @@ _ready_at: float | None = None
 _started = False
 # Who flies the Python phase (python_phase_wanted): the main thread running flat out (its next call within
 # BUSY_GAP_S of the last one, as `boxfish run`). A worker thread (a sim node, the dashboard's simulator, a
-# pool) or a caller that paces itself (gaps between calls: a real-time vehicle) waits once for the compiled
-# kernels, as before this module: in the Python phase, sharing the GIL with the loader, a sim node fell from
-# 50 Hz to 33-40 Hz on a loaded machine. The flat-out caller is paused after each call so that it takes
+# pool) or a caller that paces itself (gaps between calls: a real-time vehicle; it is known at its second
+# call, so a real-time service on the main thread calls load() first) waits once for the compiled kernels:
+# in the Python phase, sharing the GIL with the loader, a sim node fell from 50 Hz to 33-40 Hz on a loaded
+# machine. The flat-out caller is paused after each call so that it takes
 # PYTHON_SHARE of the wall time: numba's import and target initialisation are Python (GIL-bound), so every
 # second the Python phase holds the GIL delays the compiled kernels by about as much, while a Python tick
 # costs as much as ~100 compiled ones (unpaused, the loader took 3-5x longer and a 200 s run 3x longer).
