@@ -24,9 +24,10 @@ run as Python they give the same numbers to the bit, only slower (~2.5x real tim
   filter) call `load()` and never run the Python phase; sim.warmup calls it before it compiles.
 - `one_tier()`: hold it around a call from Python that must see one tier throughout (sim.loopstate: no
   compiled helper met half-way through a Python tick); `ready()`: the compiled kernels are installed;
-  `python_phase_wanted()`: only the main thread running flat out (`boxfish run`) flies the Python phase,
-  a thread or a real-time caller waits for `load()` (PYTHON_SHARE says why); `python_phase_ran(seconds)`:
-  it reports its Python-phase calls and is paused so that the loader, which needs the GIL, gets most of it.
+  `allow_python_phase()`: a command that runs flat out and shows nothing before it ends (`boxfish run`)
+  opts in; `python_phase_wanted()`: only then, and only on the main thread, does a caller fly the Python
+  phase, everyone else waits for `load()` (PYTHON_SHARE says why); `python_phase_ran(seconds)`: it reports
+  its Python-phase calls and is paused so that the loader, which needs the GIL, gets most of it.
 
 Kernel modules call each other through module aliases (`fc.step_n`), never `from ... import` a kernel: an
 imported name would keep the Python function for good.
@@ -73,20 +74,18 @@ _built = False  # every registered kernel has its dispatcher: a kernel registere
 _ready = False
 _ready_at: float | None = None
 _started = False
-# Who flies the Python phase (python_phase_wanted): the main thread running flat out (its next call within
-# BUSY_GAP_S of the last one, as `boxfish run`). A worker thread (a sim node, the dashboard's simulator, a
-# pool) or a caller that paces itself (gaps between calls: a real-time vehicle; it is known at its second
-# call, so a real-time service on the main thread calls load() first) waits once for the compiled kernels:
-# in the Python phase, sharing the GIL with the loader, a sim node fell from 50 Hz to 33-40 Hz on a loaded
-# machine. The flat-out caller is paused after each call so that it takes
-# PYTHON_SHARE of the wall time: numba's import and target initialisation are Python (GIL-bound), so every
-# second the Python phase holds the GIL delays the compiled kernels by about as much, while a Python tick
-# costs as much as ~100 compiled ones (unpaused, the loader took 3-5x longer and a 200 s run 3x longer).
+# Who flies the Python phase (python_phase_wanted): the main thread of a process that opted in
+# (allow_python_phase: `boxfish run`, a run as fast as possible whose result comes at its end). Everyone else
+# (a sim node, the SITL, the dashboard's simulator, a pool; they pace themselves at real time) waits once for
+# the compiled kernels, as before the Python phase existed: sharing the GIL with the loader, a sim node fell
+# from 50 Hz to 33-40 Hz on a loaded machine and the SITL's telemetry to 21-29 Hz, and a service that has
+# started to answer must not then run below its rate. Opting in is explicit because guessing it (from the
+# thread, from gaps between calls) misjudged the SITL, whose catch-up ticks look like a flat-out run.
+# The flat-out caller is paused after each call so that it takes
 PYTHON_SHARE = 0.1
-BUSY_GAP_S = 0.001
 SWITCH_INTERVAL_S = 0.0005  # the GIL's switch interval while the loader thread runs (_load_in_background)
 _phase_busy = 0.0
-_last_end: float | None = None
+_python_phase_allowed = False
 
 
 def kernels(namespace: dict[str, Any]) -> Njit:
@@ -150,22 +149,25 @@ def one_tier() -> contextlib.AbstractContextManager[Any]:
     return contextlib.nullcontext() if _ready else _SWITCH
 
 
+def allow_python_phase(allowed: bool = True) -> None:
+    """Let this process's main thread fly the Python phase (the rule above PYTHON_SHARE): for a command
+    that runs flat out and has nothing to show before it ends (`boxfish run`). Off by default."""
+    global _python_phase_allowed
+    _python_phase_allowed = allowed
+
+
 def python_phase_wanted() -> bool:
-    """Whether the caller should fly its next kernel call as Python; if not, it calls `load()` (the rule
-    above PYTHON_SHARE: the main thread, flat out)."""
-    if threading.current_thread() is not threading.main_thread():
-        return False
-    return _last_end is None or time.perf_counter() - _last_end < BUSY_GAP_S
+    """Whether the caller should fly its next kernel call as Python; if not, it calls `load()`."""
+    return _python_phase_allowed and threading.current_thread() is threading.main_thread()
 
 
 def python_phase_ran(seconds: float) -> None:
     """The caller ran kernels as Python for `seconds`: pause it (the GIL free for the loader) so that it
     takes PYTHON_SHARE of the wall time, while a load is under way."""
-    global _phase_busy, _last_end
+    global _phase_busy
     _phase_busy += seconds
     if _LOADING.locked() and not _ready:
         time.sleep(seconds * (1.0 / PYTHON_SHARE - 1.0))
-    _last_end = time.perf_counter()
 
 
 def load() -> None:
@@ -208,12 +210,12 @@ def start_background_load() -> None:
 def uninstall() -> None:
     """Put the Python functions back, callers first (tests fly the Python phase in a process whose kernels
     are loaded; `load()` installs the dispatchers again)."""
-    global _ready, _ready_at, _last_end
+    global _ready, _ready_at
     with _LOADING, _SWITCH:
         for k in reversed(_install_order(list(_KERNELS))):
             for name in k.names:
                 k.namespace[name] = k.py
-        _ready, _ready_at, _last_end = False, None, None
+        _ready, _ready_at = False, None
 
 
 def _load_in_background() -> None:

@@ -444,7 +444,7 @@ class Plant:
         if self.backend == "numba":
             b = self._buf
             t0 = None
-            if not _jit.ready():  # the Python phase (sim._jit): the main thread flat out, else wait
+            if not _jit.ready():  # the Python phase (sim._jit): when opted in, else wait
                 if _jit.python_phase_wanted():
                     t0 = time.perf_counter()
                 else:

@@ -13,12 +13,13 @@ Random numbers: each stream is drawn from the readable object's own seeded Gener
 bias draws, the pressure sensor's after its offset draw, the controller's) in blocks, when the kernel reports
 one exhausted: the very sequence the readable loop draws one sample at a time.
 
-Start-up (sim._jit): until the compiled kernels are loaded, `advance` on the main thread running flat out
-(`boxfish run`; a thread or a real-time caller waits for the load instead) flies the same kernels as Python
-functions on the same arrays, PYTHON_CHUNK ticks per call, holding `sim._jit.one_tier()` so the loader swaps
-the kernels between two calls (the next call is compiled), and pausing between calls so that the loader gets
-most of the GIL (sim._jit.PYTHON_SHARE). Nothing is handed over (both tiers work on W, ZI,
-ZP, ZC, LOG) and the results are the same to the bit (tests/unit/test_tiered_start.py).
+Start-up (sim._jit): until the compiled kernels are loaded, `advance` on the main thread of a command that
+opted in (`boxfish run`, sim._jit.allow_python_phase; the services wait for the load instead) flies the
+same kernels as Python functions on the same arrays, PYTHON_CHUNK ticks per call, holding
+`sim._jit.one_tier()` so the loader swaps the kernels between two calls (the next call is compiled), and
+pausing between calls so that the loader gets most of the GIL (sim._jit.PYTHON_SHARE). Nothing is handed
+over (both tiers work on W, ZI, ZP, ZC, LOG) and the results are the same to the bit
+(tests/unit/test_tiered_start.py).
 """
 
 from __future__ import annotations

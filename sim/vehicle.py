@@ -10,9 +10,10 @@ initial attitude while u = 0.
 Two loops fly the same vehicle (VehicleConfig.backend):
 - "numba" (the default): the whole loop of `advance` in one compiled call (sim._fastloop, state in
   sim.loopstate), no Python per tick. Until numba is loaded (sim._jit, in a background thread that the first
-  vehicle starts; ~1.3 s) the main thread running flat out (`boxfish run`) flies the same kernels as Python
-  functions, so it starts at once, with the same numbers to the bit; a thread or a real-time caller waits for
-  the load (sim._jit.PYTHON_SHARE says why). The next advance after the load is compiled.
+  vehicle starts; ~1.3 s) the main thread of a command that opted in (`boxfish run`:
+  sim._jit.allow_python_phase) flies the same kernels as Python functions, so it starts at once, with the
+  same numbers to the bit; everyone else (the services, threads) waits for the load (sim._jit says why).
+  The next advance after the load is compiled.
   Importing this module does not import numba. The readable objects (Plant, Imu, PressureSensor,
   FlightComputer) still define the vehicle (parameters, presets, noise, the estimator's filter) and are packed
   into it; every live change (set_setpoint, set_param, set_preset, kick, set_noise_scale, reset,

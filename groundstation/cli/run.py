@@ -17,6 +17,9 @@ FIN_MODES = ("flapping", "averaged")
 def run(args: argparse.Namespace) -> int:
     from groundstation.batch import RunSpec, parse_sets, run_closed_loop, run_open_loop
     from groundstation.tables import write_table
+    from sim import _jit
+
+    _jit.allow_python_phase()  # flat out, the result at the end: fly as Python while numba loads (sim._jit)
 
     if args.out and args.out != "-":
         output_file(args.out, "--out")

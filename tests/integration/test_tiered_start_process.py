@@ -1,6 +1,7 @@
 """The start-up Python phase (sim._jit) in fresh interpreters: importing the vehicle and the CLI does not import
-numba, a vehicle's first ticks fly as Python, and a run that starts as Python gives the same bytes as one
-compiled from its first tick (the loader made to finish first)."""
+numba, a vehicle's first ticks fly as Python when the process opted in (as `boxfish run` does), and a run that
+starts as Python gives the same bytes as one compiled from its first tick (the loader made to finish first);
+a service (`boxfish sitl`) does not fly the Python phase."""
 
 from __future__ import annotations
 
@@ -16,6 +17,8 @@ numba_at_import = "numba" in sys.modules
 from sim import _jit
 if sys.argv[1] == "compiled":
     _jit.load()
+elif sys.argv[1] == "tiered":
+    _jit.allow_python_phase()  # as `boxfish run` does (a "service" does not)
 from sim.vehicle import Vehicle
 v = Vehicle()
 v.advance(0.05)
@@ -50,6 +53,8 @@ def test_no_numba_at_import_first_ticks_as_python_same_state_as_compiled(subproc
     assert tiered["first"] == {"ready": False, "python_ticks": 10}  # the loader takes > 0.05 s of anyone's time
     assert compiled["first"] == {"ready": True, "python_ticks": 0} and compiled["python_ticks"] == 0
     assert tiered["W"] == compiled["W"]
+    service = json.loads(_child(_VEHICLE, "service", env=subprocess_env).stdout)
+    assert service["first"] == {"ready": True, "python_ticks": 0} and service["W"] == compiled["W"]
 
 
 def test_boxfish_run_starting_as_python_writes_the_bytes_of_a_compiled_run(tmp_path: Path, subprocess_env) -> None:

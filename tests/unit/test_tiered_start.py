@@ -27,8 +27,12 @@ ROLL = Setpoint(mode="roll_hold", roll_ref=0.6)
 
 @pytest.fixture(autouse=True)
 def _loaded_after() -> Iterator[None]:
+    """Each test may fly the Python phase (as `boxfish run` opts in); it ends with the kernels loaded and the
+    process's default (no Python phase) restored."""
     _jit.load()
+    _jit.allow_python_phase()
     yield
+    _jit.allow_python_phase(False)
     _jit.load()
 
 
@@ -140,19 +144,23 @@ def test_kernels_are_installed_after_their_callees() -> None:
     assert names.index("step_n") < names.index("run_ticks")
 
 
-def test_a_thread_and_a_paced_caller_wait_for_the_compiled_kernels() -> None:
-    # a worker thread (a sim node, the dashboard's simulator): compiled from its first tick
+def test_a_thread_and_a_process_that_did_not_opt_in_wait_for_the_compiled_kernels() -> None:
+    # a worker thread (a sim node, the dashboard's simulator), even in a process that opted in
     _jit.uninstall()
     v = Vehicle()
     worker = threading.Thread(target=v.advance, args=(0.05,))
     worker.start()
     worker.join(timeout=10)
     assert _jit.ready() and v._fast is not None and v._fast.python_ticks == 0
-    # the main thread pacing itself (a gap between its calls): the first call as Python, then it waits
+    # the main thread of a process that did not opt in (boxfish sim, sitl, ui): compiled from its first tick
+    _jit.allow_python_phase(False)
     _jit.uninstall()
-    paced = Vehicle()
-    paced.advance(0.02)
-    time.sleep(5 * _jit.BUSY_GAP_S)
-    assert not _jit.ready()
-    paced.advance(0.02)
-    assert _jit.ready() and paced._fast is not None and paced._fast.python_ticks == 4
+    service = Vehicle()
+    service.advance(0.02)
+    assert _jit.ready() and service._fast is not None and service._fast.python_ticks == 0
+    # opted in, the main thread flies the Python phase until the load
+    _jit.allow_python_phase()
+    _jit.uninstall()
+    run = Vehicle()
+    run.advance(0.02)
+    assert run._fast is not None and run._fast.python_ticks == 4
