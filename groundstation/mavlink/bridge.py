@@ -36,7 +36,7 @@ import math
 import threading
 import time
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, TypedDict
+from typing import TYPE_CHECKING
 
 from groundstation import protocol
 from groundstation.bus import Bus, BusConfig, open_session
@@ -56,20 +56,6 @@ COMMAND_RETRY_S = 0.3
 COMMAND_TRIES = 4
 SIM_STATE_FRESH_S = 0.5  # truth older than this is not reported
 STOPPING = "bridge stopping"
-
-
-class _StateExtras(TypedDict, total=False):
-    """The optional State fields the vehicle's telemetry fills when it sends them: sim truth, position."""
-
-    true_roll: float
-    true_pitch: float
-    true_yaw: float
-    true_p: float
-    true_q: float
-    true_r: float
-    x: float
-    y: float
-    z: float
 
 
 @dataclass
@@ -350,15 +336,14 @@ class Bridge:
             if on:
                 flags |= bit
         roll, pitch, yaw, p, q, r = est
-        kw: _StateExtras = {}
+        truth: tuple[float | None, ...] = (None,) * 6  # roll, pitch, yaw, p, q, r: sim truth when fresh
         if self._sim is not None and now - self._sim_t < SIM_STATE_FRESH_S:
             s = self._sim
-            kw.update(_StateExtras(true_roll=s.roll, true_pitch=s.pitch, true_yaw=s.yaw, true_p=s.xgyro,
-                                   true_q=s.ygyro, true_r=s.zgyro))
-        speed = 0.0
+            truth = (s.roll, s.pitch, s.yaw, s.xgyro, s.ygyro, s.zgyro)
+        speed, xyz = 0.0, (None, None, None)
         if self._pos is not None:
             pos = self._pos
-            kw.update(_StateExtras(x=pos.x, y=pos.y, z=pos.z))
+            xyz = (pos.x, pos.y, pos.z)
             cp = math.cos(pitch)
             speed = pos.vx * math.cos(yaw) * cp + pos.vy * math.sin(yaw) * cp - pos.vz * math.sin(pitch)
         rejected, commands, last_from = self.endpoint.counters()
@@ -367,7 +352,9 @@ class Bridge:
             flags=int(flags), roll=roll, pitch=pitch, yaw=yaw, p=p, q=q, r=r, roll_ref=roll_ref, yaw_ref=yaw_ref,
             u=u, u_exc=u_exc, beta_l=act[v.ACT_BETA_L], beta_r=act[v.ACT_BETA_R], amp_l=act[v.ACT_AMP_L],
             amp_r=act[v.ACT_AMP_R], speed=speed, rejected=rejected, commands=commands, last_cmd_from=last_from,
-            u_applied=u_applied, collective=collective, depth=self._depth, **kw)
+            u_applied=u_applied, collective=collective, depth=self._depth, true_roll=truth[0],
+            true_pitch=truth[1], true_yaw=truth[2], true_p=truth[3], true_q=truth[4], true_r=truth[5],
+            x=xyz[0], y=xyz[1], z=xyz[2])
         try:
             self._state_pub.put(msg)
         except ProtocolError as e:  # e.g. a NaN from the vehicle: never published
