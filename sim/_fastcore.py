@@ -6,6 +6,13 @@ both give the same trajectories. Parameters travel as one flat float64 vector `P
 index constants below (`sim.dynamics.pack_constants` fills it); the state is
 x = (x, y, z world; q_w, q_x, q_y, q_z body->world; u, v, w; p, q, r body).
 
+Speed (issue #13): each kernel's body is a plain function (`*_py`) compiled with `inline="always"`, and the
+public dispatchers are thin wrappers around it. Why: a call from one compiled function to another that numba
+does not inline increments and decrements the reference count of every array argument on entry and exit,
+atomic operations that cost more than a derivative's arithmetic (RK4 calls it four times per 1 ms step);
+inlined, the arrays are the caller's and those pairs go. sim._fastloop inlines `inline_step_n` and
+`inline_specific_force` into the vehicle loop the same way.
+
 The first call compiles (a few seconds); `cache=True` keeps the machine code in __pycache__.
 """
 
@@ -56,6 +63,20 @@ def _wall(pos: float, vel: float, radius: float, length: float, k: float, c: flo
 @njit(cache=True)
 def derivative(x, phase, u, col, P, ext, out):  # noqa: ANN001 - numba kernel, arrays documented above
     """dx/dt at state x, fin phase `phase`, control u and collective amplitude factor col, into out (13)."""
+    _derivative(x, _fin_factor(phase, P), u, col, P, ext, out)
+
+
+def _fin_factor_py(phase, P):  # noqa: ANN001
+    """The fins' phase factor cos^2(phase) of Eq. 9 (0.5 when fin-beat averaged)."""
+    if P[AVERAGED] != 0.0:
+        return 0.5
+    cph = math.cos(phase)
+    return cph * cph
+
+
+def _derivative_py(x, cc, u, col, P, ext, out):  # noqa: ANN001 - numba kernel, arrays documented above
+    """dx/dt into out (13), the fins' phase factor cc = _fin_factor_py(phase) given: RK4's two middle stages
+    share their phase, so its cosine is taken once for both."""
     qw, qx, qy, qz = x[3], x[4], x[5], x[6]
     vu, vv, vw = x[7], x[8], x[9]
     p, q, r = x[10], x[11], x[12]
@@ -72,9 +93,9 @@ def derivative(x, phase, u, col, P, ext, out):  # noqa: ANN001 - numba kernel, a
     r22 = 1.0 - 2.0 * (qx * qx + qy * qy)
 
     # kinematics
-    out[0] = r00 * vu + r01 * vv + r02 * vw
-    out[1] = r10 * vu + r11 * vv + r12 * vw
-    out[2] = r20 * vu + r21 * vv + r22 * vw
+    px, py, pz = x[0], x[1], x[2]
+    xd, yd, zd = r00 * vu + r01 * vv + r02 * vw, r10 * vu + r11 * vv + r12 * vw, r20 * vu + r21 * vv + r22 * vw
+    out[0], out[1], out[2] = xd, yd, zd
     out[3] = 0.5 * (-qx * p - qy * q - qz * r)
     out[4] = 0.5 * (qw * p + qy * r - qz * q)
     out[5] = 0.5 * (qw * q - qx * r + qz * p)
@@ -128,11 +149,6 @@ def derivative(x, phase, u, col, P, ext, out):  # noqa: ANN001 - numba kernel, a
 
     if P[FINS_ON] != 0.0:
         k = P[FIN_K] * col * col
-        if P[AVERAGED] != 0.0:
-            cc = 0.5
-        else:
-            cph = math.cos(phase)
-            cc = cph * cph
         fl = k * (0.5 + u) * (0.5 + u) * cc
         fr = k * (0.5 - u) * (0.5 - u) * cc
         tot, dif = fl + fr, fl - fr
@@ -143,11 +159,16 @@ def derivative(x, phase, u, col, P, ext, out):  # noqa: ANN001 - numba kernel, a
         t4 += P[FIN_XCP] * sa * tot
         t5 += P[FIN_D] * ca * dif
 
-    if P[CONTACT_ON] != 0.0:
-        rad, kk, cd = P[HULL_R], P[TANK_K], P[TANK_C]
-        fx = _wall(x[0], out[0], rad, P[TANK_L], kk, cd)
-        fyw = _wall(x[1], out[1], rad, P[TANK_W], kk, cd)
-        fz = _wall(x[2], out[2], rad, P[TANK_D], kk, cd)
+    rad = P[HULL_R]
+    # the walls push only when the hull sphere reaches one: the same tests as _wall's (radius - pos > 0 is
+    # radius > pos exactly, pos + radius - length > 0 is fl(pos + radius) > length), made first because they
+    # are rarely true, with the position and velocity still in registers (out may alias x for the compiler)
+    if P[CONTACT_ON] != 0.0 and (px < rad or py < rad or pz < rad or px + rad > P[TANK_L]
+                                 or py + rad > P[TANK_W] or pz + rad > P[TANK_D]):
+        kk, cd = P[TANK_K], P[TANK_C]
+        fx = _wall(px, xd, rad, P[TANK_L], kk, cd)
+        fyw = _wall(py, yd, rad, P[TANK_W], kk, cd)
+        fz = _wall(pz, zd, rad, P[TANK_D], kk, cd)
         if fx != 0.0 or fyw != 0.0 or fz != 0.0:
             t0 += r00 * fx + r10 * fyw + r20 * fz
             t1 += r01 * fx + r11 * fyw + r21 * fz
@@ -165,7 +186,12 @@ def specific_force(x, phase, u, col, P, ext, dx, out):  # noqa: ANN001
 
     The same operations, in the same order, as `sim.dynamics.Plant.specific_force_body`'s numpy reference.
     """
-    derivative(x, phase, u, col, P, ext, dx)
+    inline_specific_force(x, phase, u, col, P, ext, dx, out)
+
+
+def _specific_force_py(x, phase, u, col, P, ext, dx, out):  # noqa: ANN001
+    """specific_force's body."""
+    _derivative(x, _fin_factor(phase, P), u, col, P, ext, dx)
     qw, qx, qy, qz = x[3], x[4], x[5], x[6]
     vu, vv, vw = x[7], x[8], x[9]
     p, q, r = x[10], x[11], x[12]
@@ -183,17 +209,39 @@ def holder(x, P):  # noqa: ANN001
     Attitude: (phi, psi) kept, theta set to 0. Body rates: p kept, the yaw rate psi_dot = q sin(phi)
     + r cos(phi) kept, the pitch rate removed (projection onto the holder's two axes).
     """
+    _holder(x, P)
+
+
+def _unit_angle_py(s, c):  # noqa: ANN001
+    """(sin a, cos a, sin a/2, cos a/2) of a = atan2(s, c) in (-pi, pi], without trigonometry: the holder
+    runs at 1 kHz and its eight atan2/sin/cos cost more than the rest of its step. The half angle comes
+    from whichever of 1 +- cos a does not cancel, the other half-angle component from sin a = 2 sin(a/2)
+    cos(a/2); a few ulps from the trigonometric form (tests/unit/test_dynamics.py compares the two)."""
+    h = math.sqrt(s * s + c * c)
+    if h == 0.0:  # atan2(0, 0) = 0
+        return 0.0, 1.0, 0.0, 1.0
+    s, c = s / h, c / h
+    if c >= 0.0:
+        ch = math.sqrt(0.5 * (1.0 + c))
+        sh = s / (2.0 * ch)
+    else:
+        sh = math.copysign(math.sqrt(0.5 * (1.0 - c)), s)
+        ch = s / (2.0 * sh)
+    return s, c, sh, ch
+
+
+def _holder_py(x, P):  # noqa: ANN001
+    """holder's body: phi and psi are the Z-Y-X Euler angles of the quaternion (sim.dynamics.holder_constrain,
+    the readable copy, takes them with atan2); only their sines and cosines and those of their halves are
+    needed (_unit_angle_py)."""
     x[0], x[1], x[2] = P[HOLDER_X], P[HOLDER_Y], P[HOLDER_Z]
     x[7] = 0.0
     x[8] = 0.0
     x[9] = 0.0
     qw, qx, qy, qz = x[3], x[4], x[5], x[6]
-    phi = math.atan2(2.0 * (qw * qx + qy * qz), 1.0 - 2.0 * (qx * qx + qy * qy))
-    psi = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
-    cf, sf = math.cos(0.5 * phi), math.sin(0.5 * phi)
-    cy, sy = math.cos(0.5 * psi), math.sin(0.5 * psi)
+    s, c, sf, cf = _unit_angle(2.0 * (qw * qx + qy * qz), 1.0 - 2.0 * (qx * qx + qy * qy))
+    sy, cy = _unit_angle(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))[2:]
     x[3], x[4], x[5], x[6] = cy * cf, cy * sf, sy * sf, sy * cf  # q_z(psi) (x) q_x(phi)
-    s, c = math.sin(phi), math.cos(phi)
     psi_dot = x[11] * s + x[12] * c
     x[11] = psi_dot * s
     x[12] = psi_dot * c
@@ -202,18 +250,35 @@ def holder(x, P):  # noqa: ANN001
 @njit(cache=True)
 def _rk4(x, phase, u, col, h, P, ext, k1, k2, k3, k4, xt):  # noqa: ANN001
     """One classical RK4 step of length h in place (fin phase advancing with time, u and col held)."""
+    _rk4_inline(x, phase, u, col, h, P, ext, k1, k2, k3, k4, xt)
+
+
+def _rk4_py(x, phase, u, col, h, P, ext, k1, k2, k3, k4, xt):  # noqa: ANN001
+    """_rk4's body. The four stages go through one call site of the inlined derivative (into k4, then
+    copied to its stage's buffer): four inlined copies made the vehicle loop take minutes to compile. The
+    two middle stages share one fin factor (one cosine). The same operations on the same values as four
+    separate calls, so the same bits."""
     w = P[FIN_OMEGA]
     h2 = 0.5 * h
-    derivative(x, phase, u, col, P, ext, k1)
     for i in range(N_STATE):
-        xt[i] = x[i] + h2 * k1[i]
-    derivative(xt, phase + w * h2, u, col, P, ext, k2)
-    for i in range(N_STATE):
-        xt[i] = x[i] + h2 * k2[i]
-    derivative(xt, phase + w * h2, u, col, P, ext, k3)
-    for i in range(N_STATE):
-        xt[i] = x[i] + h * k3[i]
-    derivative(xt, phase + w * h, u, col, P, ext, k4)
+        xt[i] = x[i]
+    cc = _fin_factor(phase, P)
+    for stage in range(4):
+        _derivative(xt, cc, u, col, P, ext, k4)
+        if stage == 0:
+            for i in range(N_STATE):
+                k1[i] = k4[i]
+                xt[i] = x[i] + h2 * k1[i]
+            cc = _fin_factor(phase + w * h2, P)
+        elif stage == 1:
+            for i in range(N_STATE):
+                k2[i] = k4[i]
+                xt[i] = x[i] + h2 * k2[i]
+        elif stage == 2:
+            for i in range(N_STATE):
+                k3[i] = k4[i]
+                xt[i] = x[i] + h * k3[i]
+            cc = _fin_factor(phase + w * h, P)
     for i in range(N_STATE):
         x[i] += h / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
 
@@ -230,41 +295,56 @@ def step_n(x, phase, u_cmd, u_lat, c_cmd, c_lat, n, dt, P, ext, acc, k1, k2, k3,
     into two RK4 sub-steps, so the latch happens exactly at beta = 0 (a phase sitting on a reversal at
     the start of a step was latched by the step that ended there). Averaged mode: u_applied = u_cmd.
     """
+    return inline_step_n(x, phase, u_cmd, u_lat, c_cmd, c_lat, n, dt, P, ext, acc, k1, k2, k3, k4, xt)
+
+
+def _step_n_py(x, phase, u_cmd, u_lat, c_cmd, c_lat, n, dt, P, ext, acc, k1, k2, k3, k4, xt):  # noqa: ANN001
+    """step_n's body (its docstring says what it does): one call site of the inlined RK4 step for both
+    sub-steps of a step with a stroke reversal (compile time, as in _rk4_py)."""
     w = P[FIN_OMEGA]
     two_pi = 2.0 * math.pi
     averaged = P[AVERAGED] != 0.0
     for _ in range(n):
+        target, latch, h_a, h_b = 0.0, False, dt, 0.0
         if averaged or w <= 0.0:
             u_lat, c_lat = u_cmd, c_cmd
-            _rk4(x, phase, u_lat, c_lat, dt, P, ext, k1, k2, k3, k4, xt)
-            acc[0] += u_lat * dt
-            phase += w * dt
         else:
             target = math.pi if phase < math.pi else two_pi
             h1 = (target - phase) / w
             if h1 <= dt * (1.0 + 1e-9):  # the reversal falls in this step (rounding: at its end)
-                h1 = min(h1, dt)
-                _rk4(x, phase, u_lat, c_lat, h1, P, ext, k1, k2, k3, k4, xt)
-                acc[0] += u_lat * h1
+                latch = True
+                h_a = min(h1, dt)
+                h_b = dt - h_a
+        for sub in range(2):
+            if sub == 1 and not (latch and h_b > 1e-12 * dt):
+                break
+            h = h_a if sub == 0 else h_b
+            _rk4_inline(x, phase, u_lat, c_lat, h, P, ext, k1, k2, k3, k4, xt)
+            acc[0] += u_lat * h
+            if sub == 0 and latch:
                 phase = math.pi if target == math.pi else 0.0
                 u_lat, c_lat = u_cmd, c_cmd
-                h2 = dt - h1
-                if h2 > 1e-12 * dt:
-                    _rk4(x, phase, u_lat, c_lat, h2, P, ext, k1, k2, k3, k4, xt)
-                    acc[0] += u_lat * h2
-                    phase += w * h2
             else:
-                _rk4(x, phase, u_lat, c_lat, dt, P, ext, k1, k2, k3, k4, xt)
-                acc[0] += u_lat * dt
-                phase += w * dt
+                phase += w * h
         if phase >= two_pi:
             phase -= two_pi
         nq = math.sqrt(x[3] * x[3] + x[4] * x[4] + x[5] * x[5] + x[6] * x[6])
         for i in range(3, 7):
             x[i] /= nq
         if P[HOLDER_ON] != 0.0:
-            holder(x, P)
+            _holder(x, P)
     return phase, u_lat, c_lat
+
+
+# the bodies, compiled to be inlined where they are called (module docstring)
+_inline = njit(inline="always")
+_fin_factor = _inline(_fin_factor_py)
+_derivative = _inline(_derivative_py)
+inline_specific_force = _inline(_specific_force_py)
+_unit_angle = _inline(_unit_angle_py)
+_holder = _inline(_holder_py)
+_rk4_inline = _inline(_rk4_py)
+inline_step_n = _inline(_step_n_py)  # for sim._fastloop (module docstring)
 
 
 def warm_up() -> None:
