@@ -212,15 +212,15 @@ def run_ticks(W, ZI, ZP, ZC, LOG, n):  # noqa: ANN001 - the whole loop, n IMU ti
         if W[AT_START] != 0.0 or averaged:
             W[U_APP], W[C_APP] = u, c
             W[AT_START] = 1.0 if (not averaged and n_phys == 0) else 0.0
-        W[PHASE], W[U_APP], W[C_APP] = fc.step_n(x, W[PHASE], u, W[U_APP], c, W[C_APP], n_phys, dt, Pc, ext, acc,
-                                                 k1, k2, k3, k4, xt)
+        W[PHASE], W[U_APP], W[C_APP] = fc.inline_step_n(x, W[PHASE], u, W[U_APP], c, W[C_APP], n_phys, dt, Pc,
+                                                        ext, acc, k1, k2, k3, k4, xt)
         W[T] += n_phys * dt
         t = W[T]
         if W[KICK_UNTIL] >= 0.0 and t >= W[KICK_UNTIL]:
             for i in range(6):
                 ext[i] = 0.0
             W[KICK_UNTIL] = -1.0
-        fc.specific_force(x, W[PHASE], W[U_APP], W[C_APP], Pc, ext, dx, sf)
+        fc.inline_specific_force(x, W[PHASE], W[U_APP], W[C_APP], Pc, ext, dx, sf)
         gx, gy, gz, ax, ay, az = _imu_sample(W, ZI, x, sf)
         if W[LOG_ON] != 0.0:  # the readable loop's list: append; past 4096 drop the oldest 2048
             head, count = int(W[LOG_HEAD]), int(W[LOG_COUNT])
@@ -252,8 +252,13 @@ def run_ticks(W, ZI, ZP, ZC, LOG, n):  # noqa: ANN001 - the whole loop, n IMU ti
 
 @_jit
 def run_batch(W, ZI, ZP, ZC, LOG, todo):  # noqa: ANN001
-    """run_ticks on every row (vehicle) of the stacked arrays; todo[i] is lowered by the ticks done."""
+    """run_ticks on every row (vehicle) of the stacked arrays; todo[i] is lowered by the ticks done. Returns
+    how many rows have ticks left (a block of normals ran out: W[i, NEED] says which)."""
+    left = 0
     for i in range(W.shape[0]):
         if todo[i] > 0:
             todo[i] -= run_ticks(W[i], ZI[i], ZP[i], ZC[i], LOG[i], todo[i])
+            if todo[i] > 0:
+                left += 1
+    return left
 

@@ -62,13 +62,13 @@ class VehicleBatch:
         """Advance every vehicle (or those where `active`) by `seconds` of simulated time (whole IMU ticks)."""
         ticks = int(round(seconds * self.imu_hz))
         todo = self._todo
-        todo[:] = ticks if active is None else np.where(active, ticks, 0)
-        while True:
-            fl.run_batch(self.W, self.ZI, self.ZP, self.ZC, self.LOG, todo)
-            left = np.flatnonzero(todo).tolist()
-            if not left:
-                return
-            for i in left:  # a stream ran out: its next block, from that vehicle's own Generator
+        if active is None:
+            todo.fill(ticks)
+        else:
+            np.multiply(active, ticks, out=todo)
+        # run_batch returns how many vehicles stopped short: a stream of normals ran out (rare: per block)
+        while fl.run_batch(self.W, self.ZI, self.ZP, self.ZC, self.LOG, todo):
+            for i in np.flatnonzero(todo).tolist():  # its next block, from that vehicle's own Generator
                 self._states[i].refill()
 
     @property
@@ -77,22 +77,27 @@ class VehicleBatch:
 
     def outputs(self) -> npt.NDArray[np.float64]:
         """(N, len(OUT_NAMES)) copy of every vehicle's output block (sim._fastloop.OUT_NAMES)."""
-        return self.W[:, fl.OUT:fl.OUT + len(fl.OUT_NAMES)].copy()
+        return self.output_view().copy()
+
+    def output_view(self) -> npt.NDArray[np.float64]:
+        """(N, len(OUT_NAMES)) view of every vehicle's output block: live, rewritten by each advance."""
+        return self.W[:, fl.OUT:fl.OUT + len(fl.OUT_NAMES)]
+
+
+_MODE_OF = {float(i): m for i, m in enumerate(MODES)}  # the output block's mode index -> its name
+_FLAG_COLUMNS = frozenset(SNAPSHOT_COLUMNS.index(f) for f in FLAGS)
+_MODE_COLUMN = SNAPSHOT_COLUMNS.index("mode")
 
 
 def columns_of(rows: npt.NDArray[np.float64]) -> dict[str, list[Any]]:
     """ScenarioResult columns from recorded output blocks (steps, OUT_NAMES): as a snapshot per step would
-    give them (flags as bools, the mode by name)."""
-    cols: dict[str, list[Any]] = {}
-    for k, name in enumerate(SNAPSHOT_COLUMNS):
-        col = rows[:, k]
-        if name == "mode":
-            cols[name] = [MODES[int(m)] for m in col]
-        elif name in FLAGS:
-            cols[name] = (col != 0.0).tolist()
-        else:
-            cols[name] = col.tolist()
-    return cols
+    give them (flags as bools, the mode by name). One tolist of the transposed block, then per column only
+    what differs from a float (the per-column numpy calls were a tenth of a batched run)."""
+    lists = rows[:, :len(SNAPSHOT_COLUMNS)].T.tolist()
+    lists[_MODE_COLUMN] = list(map(_MODE_OF.__getitem__, lists[_MODE_COLUMN]))
+    for k in _FLAG_COLUMNS:
+        lists[k] = [v != 0.0 for v in lists[k]]
+    return dict(zip(SNAPSHOT_COLUMNS, lists, strict=True))
 
 
 def run_plans(plans: Sequence[Plan], progress: Callable[[float], None] | None = None) -> list[ScenarioResult]:
@@ -117,24 +122,29 @@ def _fly_together(plans: Sequence[Plan], progress: Callable[[float], None] | Non
     batch = VehicleBatch([p.vehicle for p in plans], imu_log=any(p.keep_imu for p in plans))
     steps = np.array([p.steps for p in plans])
     n = int(steps.max(initial=0))
-    rec = np.empty((len(plans), n, len(fl.OUT_NAMES)))
+    rec = np.empty((n, len(plans), len(fl.OUT_NAMES)))  # step-major: each step's block is one contiguous copy
     results = [ScenarioResult(p.name) for p in plans]
     report_every = max(1, n // 100)
+    out, t_now = batch.output_view(), batch.W[:, fl.T]
+    running, active = list(range(len(plans))), None  # None: all of them (no mask to build)
+    ends = set(steps.tolist())
     for k in range(n):
-        active = k < steps
-        running = np.flatnonzero(active).tolist()
+        if k in ends:  # a plan is over: from now on its vehicle rests
+            mask = k < steps
+            running, active = np.flatnonzero(mask).tolist(), mask
+        ts = t_now.tolist()  # each vehicle's t (Vehicle.t), read at once
         for i in running:
-            veh = plans[i].vehicle
-            sp = plans[i].sp_at(veh.t)
+            sp = plans[i].sp_at(ts[i])
             if sp is not None:
-                veh.set_setpoint(sp)
+                plans[i].vehicle.set_setpoint(sp)
         batch.advance(dt, active)
-        rec[:, k] = batch.outputs()
+        rec[k] = out
         for i in running:
             if plans[i].keep_imu:
                 results[i].imu.extend(plans[i].vehicle.drain_imu())
         if progress is not None and k % report_every == 0:
             progress(k / n)
+    rec = rec.transpose(1, 0, 2)
     for row, p, res in zip(rec, plans, results, strict=True):
         res.columns = columns_of(row[:p.steps])
         res.metrics = p.metrics(res, p.vehicle)
