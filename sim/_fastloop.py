@@ -27,6 +27,8 @@ file of the top-level function).
 from __future__ import annotations
 
 import math
+import types
+from typing import Any
 
 from numba import njit
 
@@ -49,6 +51,25 @@ _quantise = _inline(quantise)
 _pressure_depth = _inline(pressure_depth)
 _fin_angles = _inline(fin_angles)
 _quat_to_euler = _inline(quat_to_euler)
+
+
+def _inlined(module: Any, names: tuple[str, ...]) -> dict[str, Any]:
+    """Copies of `module`'s compiled functions `names` that numba inlines where they are called, each calling
+    the others' copies (their globals rebound to one shared namespace). Why: a call to a compiled function
+    that numba does not inline increfs and decrefs each array argument on entry and exit (atomic operations);
+    the filter's step makes some twenty such calls on S and C per IMU sample. The copies are the same
+    functions, compiled with the same error model, so they give the same bits."""
+    ns = dict(vars(module))
+    for name in names:
+        f = getattr(module, name).py_func
+        ns[name] = _inline(types.FunctionType(f.__code__, ns, name, f.__defaults__, f.__closure__))
+    return ns
+
+
+_FE = _inlined(fe, ("cf_step", "_initialise", "_calibration_sample", "_rest_detect", "_gyro_step", "effective_kp",
+                    "_schedule", "_coefficients", "_cascade", "_lp_step", "_bias_update", "_set_quat",
+                    "_restart_lowpasses", "_rot_rows"))
+_cf_step = _FE["cf_step"]
 
 
 class _Layout:
@@ -157,6 +178,9 @@ def _imu_sample(W, ZI, x, sf):  # noqa: ANN001
     return gx, gy, gz, ax, ay, az
 
 
+_imu_sample_inline = _inline(_imu_sample.py_func)  # run_ticks' copy, four arrays (_inlined says why)
+
+
 @_jit
 def _control_step(W, S, C, CGv, CSv, DGv, DSv, ZC, t):  # noqa: ANN001
     """FlightComputer._control_step: failsafe hold's end, start-up hold, depth keeper, controller, u / c^2."""
@@ -221,7 +245,7 @@ def run_ticks(W, ZI, ZP, ZC, LOG, n):  # noqa: ANN001 - the whole loop, n IMU ti
                 ext[i] = 0.0
             W[KICK_UNTIL] = -1.0
         fc.inline_specific_force(x, W[PHASE], W[U_APP], W[C_APP], Pc, ext, dx, sf)
-        gx, gy, gz, ax, ay, az = _imu_sample(W, ZI, x, sf)
+        gx, gy, gz, ax, ay, az = _imu_sample_inline(W, ZI, x, sf)
         if W[LOG_ON] != 0.0:  # the readable loop's list: append; past 4096 drop the oldest 2048
             head, count = int(W[LOG_HEAD]), int(W[LOG_COUNT])
             j = (head + count) % cap
@@ -241,7 +265,7 @@ def run_ticks(W, ZI, ZP, ZC, LOG, n):  # noqa: ANN001 - the whole loop, n IMU ti
         # the flight computer (FlightComputer.imu_sample)
         if not (W[F_T] == W[F_T] and t <= W[F_T]):
             W[F_T] = t
-            fe.cf_step(S, C, gx, gy, gz, ax, ay, az)
+            _cf_step(S, C, gx, gy, gz, ax, ay, az)
             W[F_COUNT] += 1.0
             if int(W[F_COUNT]) % per_control == 0:
                 _control_step(W, S, C, CGv, CSv, DGv, DSv, ZC, t)
