@@ -30,11 +30,14 @@ it once after installing), and `sim._jitcache` drops it when any source the kern
 from __future__ import annotations
 
 import math
+import types
+from collections.abc import Callable
+from typing import Any
 
 from sim import _fastcontrol as fcl
 from sim import _fastcore as fc
 from sim import _fastestimator as fe
-from sim._jit import kernels
+from sim._jit import kernels, names_used, python_kernels
 from sim._jitcache import drop_stale_caches
 from sim.depth import pressure_depth
 from sim.dynamics import COLLECTIVE_MAX
@@ -52,6 +55,36 @@ _quantise = _inline(quantise)
 _pressure_depth = _inline(pressure_depth)
 _fin_angles = _inline(fin_angles)
 _quat_to_euler = _inline(quat_to_euler)
+
+
+def _inlined(module: Any, root: str) -> Callable[..., Any]:
+    """A copy of `module`'s kernel `root` (as a Python function: the caller compiles it, inlined, under its own
+    name) that calls copies of every kernel of `module` it reaches, which numba inlines where they are called
+    (their globals rebound to one shared namespace, whose kernels sim._jit installs like any module's). Why: a
+    call to a compiled function that numba does not inline increfs and decrefs each array argument on entry
+    and exit (atomic operations); the filter's step makes some twenty such calls on S and C per IMU sample.
+    The copies are the same functions, compiled with the same error model, so they give the same bits."""
+    found = python_kernels(vars(module))
+    names: list[str] = []
+    todo = sorted(names_used(found[root].__code__) & found.keys())
+    while todo:
+        name = todo.pop()
+        if name not in names and name != root:
+            names.append(name)
+            todo.extend(sorted(names_used(found[name].__code__) & found.keys()))
+    ns = dict(vars(module))
+    inline = kernels(ns)(error_model="numpy", inline="always")
+
+    def copy(name: str) -> Callable[..., Any]:
+        f = found[name]
+        return types.FunctionType(f.__code__, ns, name, f.__defaults__, f.__closure__)
+
+    for name in names:
+        ns[name] = inline(copy(name))
+    return copy(root)
+
+
+_cf_step = _inline(_inlined(fe, "cf_step"))
 
 
 class _Layout:
@@ -160,6 +193,10 @@ def _imu_sample(W, ZI, x, sf):  # noqa: ANN001
     return gx, gy, gz, ax, ay, az
 
 
+_py_imu_sample = python_kernels(globals())["_imu_sample"]  # run_ticks' inlined copy (_inlined says why)
+_imu_sample_inline = _inline(types.FunctionType(_py_imu_sample.__code__, globals(), "_imu_sample_inline"))
+
+
 @_jit
 def _control_step(W, S, C, CGv, CSv, DGv, DSv, ZC, t):  # noqa: ANN001
     """FlightComputer._control_step: failsafe hold's end, start-up hold, depth keeper, controller, u / c^2."""
@@ -215,16 +252,16 @@ def run_ticks(W, ZI, ZP, ZC, LOG, n):  # noqa: ANN001 - the whole loop, n IMU ti
         if W[AT_START] != 0.0 or averaged:
             W[U_APP], W[C_APP] = u, c
             W[AT_START] = 1.0 if (not averaged and n_phys == 0) else 0.0
-        W[PHASE], W[U_APP], W[C_APP] = fc.step_n(x, W[PHASE], u, W[U_APP], c, W[C_APP], n_phys, dt, Pc, ext, acc,
-                                                 k1, k2, k3, k4, xt)
+        W[PHASE], W[U_APP], W[C_APP] = fc.inline_step_n(x, W[PHASE], u, W[U_APP], c, W[C_APP], n_phys, dt, Pc,
+                                                        ext, acc, k1, k2, k3, k4, xt)
         W[T] += n_phys * dt
         t = W[T]
         if W[KICK_UNTIL] >= 0.0 and t >= W[KICK_UNTIL]:
             for i in range(6):
                 ext[i] = 0.0
             W[KICK_UNTIL] = -1.0
-        fc.specific_force(x, W[PHASE], W[U_APP], W[C_APP], Pc, ext, dx, sf)
-        gx, gy, gz, ax, ay, az = _imu_sample(W, ZI, x, sf)
+        fc.inline_specific_force(x, W[PHASE], W[U_APP], W[C_APP], Pc, ext, dx, sf)
+        gx, gy, gz, ax, ay, az = _imu_sample_inline(W, ZI, x, sf)
         if W[LOG_ON] != 0.0:  # the readable loop's list: append; past 4096 drop the oldest 2048
             head, count = int(W[LOG_HEAD]), int(W[LOG_COUNT])
             j = (head + count) % cap
@@ -244,7 +281,7 @@ def run_ticks(W, ZI, ZP, ZC, LOG, n):  # noqa: ANN001 - the whole loop, n IMU ti
         # the flight computer (FlightComputer.imu_sample)
         if not (W[F_T] == W[F_T] and t <= W[F_T]):
             W[F_T] = t
-            fe.cf_step(S, C, gx, gy, gz, ax, ay, az)
+            _cf_step(S, C, gx, gy, gz, ax, ay, az)
             W[F_COUNT] += 1.0
             if int(W[F_COUNT]) % per_control == 0:
                 _control_step(W, S, C, CGv, CSv, DGv, DSv, ZC, t)
@@ -255,8 +292,13 @@ def run_ticks(W, ZI, ZP, ZC, LOG, n):  # noqa: ANN001 - the whole loop, n IMU ti
 
 @_jit
 def run_batch(W, ZI, ZP, ZC, LOG, todo):  # noqa: ANN001
-    """run_ticks on every row (vehicle) of the stacked arrays; todo[i] is lowered by the ticks done."""
+    """run_ticks on every row (vehicle) of the stacked arrays; todo[i] is lowered by the ticks done. Returns
+    how many rows have ticks left (a block of normals ran out: W[i, NEED] says which)."""
+    left = 0
     for i in range(W.shape[0]):
         if todo[i] > 0:
             todo[i] -= run_ticks(W[i], ZI[i], ZP[i], ZC[i], LOG[i], todo[i])
+            if todo[i] > 0:
+                left += 1
+    return left
 

@@ -138,6 +138,16 @@ def ready_at() -> float | None:
     return _ready_at
 
 
+def python_kernels(namespace: dict[str, Any]) -> dict[str, Callable[..., Any]]:
+    """The kernels registered in a kernel module's globals, by the name each is installed under, as Python
+    functions (before or after the load): for a module that compiles inlined copies of another's kernels
+    (sim._fastloop)."""
+    with _REGISTRY:
+        ks = [k for k in _KERNELS if k.namespace is namespace]
+    return {n: k.py for k in ks for n, v in namespace.items()
+            if n not in k.taken and (v is k.py or (k.dispatcher is not None and v is k.dispatcher))}
+
+
 def python_phase_s() -> float:
     """Seconds this process has run kernels as Python (accounted by python_phase_ran): start-up figures."""
     return _phase_busy
@@ -266,11 +276,12 @@ def _preload(disp: Any) -> int:
     return n
 
 
-def _names_used(code: CodeType) -> set[str]:
+def names_used(code: CodeType) -> set[str]:
+    """The global names a function's code (and the code nested in it) looks up."""
     names = set(code.co_names)
     for const in code.co_consts:
         if isinstance(const, CodeType):
-            names |= _names_used(const)
+            names |= names_used(const)
     return names
 
 
@@ -287,7 +298,7 @@ def _install_order(ks: list[_Kernel]) -> list[_Kernel]:
         if id(k) in seen:
             return
         seen.add(id(k))  # before its callees: a cycle (only a recursive kernel) ends here
-        for name in sorted(_names_used(k.py.__code__)):
+        for name in sorted(names_used(k.py.__code__)):
             for callee in by_name.get(name, ()):
                 if callee is not k:
                     visit(callee)

@@ -136,7 +136,7 @@ def test_kernels_are_installed_after_their_callees() -> None:
     by_name = {n: k for k in order for n in k.names}
     assert all(k.names for k in order)  # every kernel found its name in its module
     for k in order:
-        for name in _jit._names_used(k.py.__code__) & by_name.keys():
+        for name in _jit.names_used(k.py.__code__) & by_name.keys():
             callee = by_name[name]
             assert callee is k or at[id(callee)] < at[id(k)], (k.names, name)
     names = [k.names[0] for k in order]
