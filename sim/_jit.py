@@ -144,8 +144,13 @@ def python_kernels(namespace: dict[str, Any]) -> dict[str, Callable[..., Any]]:
     (sim._fastloop)."""
     with _REGISTRY:
         ks = [k for k in _KERNELS if k.namespace is namespace]
-    return {n: k.py for k in ks for n, v in namespace.items()
-            if n not in k.taken and (v is k.py or (k.dispatcher is not None and v is k.dispatcher))}
+    found = {n: k.py for k in ks for n, v in namespace.items()
+             if n not in k.taken and (v is k.py or (k.dispatcher is not None and v is k.dispatcher))}
+    for n, v in namespace.items():  # a module imported after the load got numba's dispatchers directly
+        py = getattr(v, "py_func", None)
+        if n not in found and callable(py) and type(v).__module__.startswith("numba"):
+            found[n] = py
+    return found
 
 
 def python_phase_s() -> float:
