@@ -14,7 +14,7 @@ $(STAMP): pyproject.toml
 	# MAVProxy is an independent ground station for the MAVLink tests; its own
 	# dependency list pulls a GUI stack we do not need, hence --no-deps.
 	$(PY) -m pip install -q --no-deps 'MAVProxy>=1.8.70,<1.9'
-	# Compile the numba kernels once now (~45 s), not in the first dashboard's start-up.
+	# Compile the numba kernels once now (about a minute), not in the first dashboard's start-up.
 	$(PY) -m sim.warmup
 	touch $(STAMP)
 
