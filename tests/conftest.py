@@ -20,7 +20,7 @@ _TIERS = {"unit": "unit", "integration": "integration"}
 
 def pytest_sessionstart(session: pytest.Session) -> None:
     """Compile the numba kernels before the first test (sim.warmup.warm): on a fresh clone the first
-    `boxfish` child would otherwise spend its start-up timeout compiling them (~45 s on this machine)."""
+    `boxfish` child would otherwise spend its start-up timeout compiling them (about a minute on this machine)."""
     from sim.warmup import warm
 
     warm()
