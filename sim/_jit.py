@@ -41,7 +41,7 @@ import os
 import sys
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from types import CodeType
 from typing import Any, Protocol, TypeVar, overload
@@ -162,6 +162,24 @@ def one_tier() -> contextlib.AbstractContextManager[Any]:
     """Hold around a call from Python that must run one tier throughout: the install waits for it (the
     Python phase only; a no-op once the compiled kernels are in place)."""
     return contextlib.nullcontext() if _ready else _SWITCH
+
+
+@contextlib.contextmanager
+def kernel_call() -> Iterator[bool]:
+    """Around one kernel call from Python step by step (sim.loopstate, sim.dynamics): waits for the compiled
+    kernels unless this caller flies the Python phase (python_phase_wanted), holds one_tier() for the call and
+    yields whether it runs compiled; after a Python-phase call, with the switch free again, python_phase_ran."""
+    if _ready:
+        yield True
+        return
+    if not python_phase_wanted():
+        load()
+    t0 = time.perf_counter()
+    with one_tier():
+        compiled = _ready
+        yield compiled
+    if not compiled:
+        python_phase_ran(time.perf_counter() - t0)  # may sleep: the loader needs the GIL
 
 
 def allow_python_phase(allowed: bool = True) -> None:

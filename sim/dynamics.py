@@ -39,7 +39,6 @@ kernels run as Python, the same numbers, until sim._jit has loaded them: a Plant
 from __future__ import annotations
 
 import math
-import time
 from dataclasses import dataclass
 from typing import Literal
 
@@ -443,17 +442,10 @@ class Plant:
         ext = np.asarray(self.external_wrench, dtype=float)
         if self.backend == "numba":
             b = self._buf
-            t0 = None
-            if not _jit.ready():  # the Python phase (sim._jit): when opted in, else wait
-                if _jit.python_phase_wanted():
-                    t0 = time.perf_counter()
-                else:
-                    _jit.load()
-            self._phase, self.u_applied, self.collective_applied = fc.step_n(
-                self._x, self._phase, u, self.u_applied, col, self.collective_applied, int(n), self.dt, self._P,
-                ext, self._u_int, b[0], b[1], b[2], b[3], b[4])
-            if t0 is not None:
-                _jit.python_phase_ran(time.perf_counter() - t0)  # may sleep: the loader needs the GIL
+            with _jit.kernel_call():  # the Python phase (sim._jit) when opted in, else the compiled kernel
+                self._phase, self.u_applied, self.collective_applied = fc.step_n(
+                    self._x, self._phase, u, self.u_applied, col, self.collective_applied, int(n), self.dt,
+                    self._P, ext, self._u_int, b[0], b[1], b[2], b[3], b[4])
         else:
             applied = (self.u_applied, self.collective_applied)
             for _ in range(int(n)):

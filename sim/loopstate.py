@@ -25,7 +25,6 @@ over (both tiers work on W, ZI, ZP, ZC, LOG) and the results are the same to the
 from __future__ import annotations
 
 import math
-import time
 from typing import Any
 
 import numpy as np
@@ -154,16 +153,11 @@ class LoopState:
     def advance(self, ticks: int) -> None:
         left = int(ticks)
         while True:
-            if not _jit.ready() and not _jit.python_phase_wanted():
-                _jit.load()  # a thread or a real-time caller: compiled only (sim._jit.PYTHON_SHARE)
-            t0 = time.perf_counter()
-            with _jit.one_tier():  # the Python phase: the loader installs between two calls (docstring)
-                compiled = _jit.ready()
+            with _jit.kernel_call() as compiled:  # the Python phase: the loader installs between two calls
                 done = fl.run_ticks(self.W, self.ZI, self.ZP, self.ZC, self.LOG,
                                     left if compiled else min(left, PYTHON_CHUNK))
             if not compiled:
                 self.python_ticks += done
-                _jit.python_phase_ran(time.perf_counter() - t0)  # may sleep: the loader needs the GIL
             left -= done
             if left <= 0:
                 return
