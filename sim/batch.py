@@ -9,7 +9,8 @@ the full loop of Eq. 1-12 for every vehicle, no Python per vehicle per tick). Ea
 `run_plans` flies scenario plans (sim.scenarios.Plan: a vehicle, its setpoints over time, its metrics) side by
 side: every control period it gives each vehicle the setpoint its plan asks for, advances the batch and keeps
 the output block (sim._fastloop.OUT_NAMES, VehicleSnapshot's numbers) in one array; at the end each plan's
-columns and metrics are made from its rows. A vehicle is advanced only while its plan runs.
+columns (sim.recorded.RecordedColumns: lists made only when read) and metrics are made from its rows. A vehicle is
+advanced only while its plan runs.
 
 Results: the same, to the bit, as the same plans run one by one (tests/unit/test_batch.py): every vehicle
 draws from its own Generators and nothing is shared between rows.
@@ -18,22 +19,16 @@ draws from its own Generators and nothing is shared between rows.
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
 from sim import _fastloop as fl
 from sim import _jit
-from sim.control import MODES
 from sim.loopstate import LoopState, new_arrays
+from sim.recorded import RecordedColumns
 from sim.scenarios import Plan, ScenarioResult, run_plan
-from sim.vehicle import Vehicle, VehicleSnapshot
-
-FLAGS = ("failsafe", "calibrating", "in_contact", "saturated")
-# the columns ScenarioResult.add makes of a snapshot: its fields but the tuples, in order
-SNAPSHOT_COLUMNS = tuple(n for n in VehicleSnapshot.__dataclass_fields__ if n in fl.OUT_NAMES)
-assert fl.OUT_NAMES[:len(SNAPSHOT_COLUMNS)] == SNAPSHOT_COLUMNS
+from sim.vehicle import Vehicle
 
 
 class VehicleBatch:
@@ -86,22 +81,6 @@ class VehicleBatch:
         return self.W[:, fl.OUT:fl.OUT + len(fl.OUT_NAMES)]
 
 
-_MODE_OF = {float(i): m for i, m in enumerate(MODES)}  # the output block's mode index -> its name
-_FLAG_COLUMNS = frozenset(SNAPSHOT_COLUMNS.index(f) for f in FLAGS)
-_MODE_COLUMN = SNAPSHOT_COLUMNS.index("mode")
-
-
-def columns_of(rows: npt.NDArray[np.float64]) -> dict[str, list[Any]]:
-    """ScenarioResult columns from recorded output blocks (steps, OUT_NAMES): as a snapshot per step would
-    give them (flags as bools, the mode by name). One tolist of the transposed block, then per column only
-    what differs from a float (the per-column numpy calls were a tenth of a batched run)."""
-    lists = rows[:, :len(SNAPSHOT_COLUMNS)].T.tolist()
-    lists[_MODE_COLUMN] = list(map(_MODE_OF.__getitem__, lists[_MODE_COLUMN]))
-    for k in _FLAG_COLUMNS:
-        lists[k] = [v != 0.0 for v in lists[k]]
-    return dict(zip(SNAPSHOT_COLUMNS, lists, strict=True))
-
-
 def run_plans(plans: Sequence[Plan], progress: Callable[[float], None] | None = None) -> list[ScenarioResult]:
     """Every plan's ScenarioResult, the compiled ones flown side by side in one batch (module docstring)."""
     results: list[ScenarioResult | None] = [None] * len(plans)
@@ -128,27 +107,30 @@ def _fly_together(plans: Sequence[Plan], progress: Callable[[float], None] | Non
     results = [ScenarioResult(p.name) for p in plans]
     report_every = max(1, n // 100)
     out, t_now = batch.output_view(), batch.W[:, fl.T]
-    running, active = list(range(len(plans))), None  # None: all of them (no mask to build)
+    # per running vehicle: its index, its plan's sp_at and its set_setpoint (no attribute look-ups per step)
+    every = [(i, p.sp_at, p.vehicle.set_setpoint) for i, p in enumerate(plans)]
+    running, active = every, None  # None: all of them (no mask to build)
+    keeping = [(i, res.imu, p.vehicle) for i, (p, res) in enumerate(zip(plans, results, strict=True)) if p.keep_imu]
     ends = set(steps.tolist())
     for k in range(n):
         if k in ends:  # a plan is over: from now on its vehicle rests
-            mask = k < steps
-            running, active = np.flatnonzero(mask).tolist(), mask
+            active = k < steps
+            running = [r for r in every if active[r[0]]]
+            keeping = [r for r in keeping if active[r[0]]]
         ts = t_now.tolist()  # each vehicle's t (Vehicle.t), read at once
-        for i in running:
-            sp = plans[i].sp_at(ts[i])
+        for i, sp_at, set_setpoint in running:
+            sp = sp_at(ts[i])
             if sp is not None:
-                plans[i].vehicle.set_setpoint(sp)
+                set_setpoint(sp)
         batch.advance(dt, active)
         rec[k] = out
-        for i in running:
-            if plans[i].keep_imu:
-                results[i].imu.extend(plans[i].vehicle.drain_imu())
+        for _, imu, vehicle in keeping:
+            imu.extend(vehicle.drain_imu())
         if progress is not None and k % report_every == 0:
             progress(k / n)
     rec = rec.transpose(1, 0, 2)
     for row, p, res in zip(rec, plans, results, strict=True):
-        res.columns = columns_of(row[:p.steps])
+        res.columns = RecordedColumns(row[:p.steps])
         res.metrics = p.metrics(res, p.vehicle)
     if progress is not None:
         progress(1.0)

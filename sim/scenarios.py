@@ -13,7 +13,7 @@ metrics that the tests and the paper report compare with the paper. Choices wher
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, MutableMapping
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -23,6 +23,7 @@ from sim.control import Setpoint
 from sim.frames import euler_to_quat, wrap_angle
 from sim.metrics import step_metrics_deg
 from sim.params import PRESETS, BoxfishParams
+from sim.recorded import RecordedColumns
 from sim.vehicle import Vehicle, VehicleConfig, VehicleSnapshot
 
 Progress = Callable[[float], None]  # called with the fraction done, 0..1
@@ -37,10 +38,11 @@ SCENARIO_OPTIONS = ("preset", "fin_mode", "seed", "target", "amp", "freq", "teth
 
 @dataclass
 class ScenarioResult:
-    """Columns at the control rate (lists of floats/strings) and summary metrics."""
+    """Columns at the control rate (lists of floats/strings) and summary metrics. A batched run's columns are
+    RecordedColumns (sim.recorded): the same lists, made when read."""
 
     name: str
-    columns: dict[str, list[Any]] = field(default_factory=dict)
+    columns: MutableMapping[str, list[Any]] = field(default_factory=dict)
     metrics: dict[str, Any] = field(default_factory=dict)
     imu: list[tuple[float, tuple[float, float, float], tuple[float, float, float]]] = field(default_factory=list)
 
@@ -53,6 +55,8 @@ class ScenarioResult:
             self.columns.setdefault(key, []).append(value)
 
     def array(self, name: str) -> np.ndarray:
+        if isinstance(self.columns, RecordedColumns):
+            return self.columns.array(name)
         return np.asarray(self.columns[name], dtype=float)
 
 

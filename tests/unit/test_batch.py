@@ -8,9 +8,10 @@ from dataclasses import asdict
 import numpy as np
 import pytest
 
-from sim.batch import SNAPSHOT_COLUMNS, VehicleBatch, run_plans
+from sim.batch import VehicleBatch, run_plans
 from sim.control import Setpoint
 from sim.params import bottom_heavy, free_swimming, neutral
+from sim.recorded import SNAPSHOT_COLUMNS
 from sim.scenarios import PLANS, run_plan
 from sim.vehicle import Vehicle, VehicleConfig
 
@@ -94,3 +95,19 @@ def test_a_batch_refuses_vehicles_it_cannot_fly() -> None:
         VehicleBatch([Vehicle(neutral(), VehicleConfig(imu_hz=200)), Vehicle(neutral(), VehicleConfig(imu_hz=100))])
     with pytest.raises(ValueError, match="at least one"):
         VehicleBatch([])
+
+
+def test_recorded_columns_are_made_when_read_and_stay_what_was_recorded() -> None:
+    (res,) = run_plans([PLANS["roll-step"](1.5, {"seed": 3}, {})])
+    (ref,) = [run_plan(PLANS["roll-step"](1.5, {"seed": 3}, {}))]
+    roll = res.array("true_roll")
+    assert not roll.flags.writeable  # a metric cannot change the record under the lists made later
+    with pytest.raises(ValueError):
+        roll[0] = 1.0
+    assert roll.tobytes() == ref.array("true_roll").tobytes()
+    assert res.columns["mode"] == ref.columns["mode"] and isinstance(res.columns["in_contact"][0], bool)
+    res.columns["extra"] = [0.5] * len(ref.columns["t"])  # a metric may add a column: it comes last
+    assert list(res.columns)[-1] == "extra" and "extra" in res.columns and len(res.columns) == len(ref.columns) + 1
+    assert res.array("extra").tolist() == res.columns["extra"]
+    with pytest.raises(KeyError):
+        res.columns["no_such_column"]
