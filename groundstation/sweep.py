@@ -9,8 +9,10 @@ every grid point sees the same sensors, so gains are compared on equal terms).
 
 Where it runs: an existing distributed engine, Dask (`dask.distributed`), never a home-made one. By default a
 LocalCluster of worker processes on this machine's cores, bound to loopback; with `scheduler` an existing
-cluster (`dask scheduler` on one host, `dask worker tcp://HOST:PORT` on the others). Runs travel in chunks
-(a few per task, so the scheduler's per-task cost stays small against the simulation's).
+cluster (`dask scheduler` on one host, `dask worker tcp://HOST:PORT` on the others). Runs travel in chunks,
+largest first (up to 16 runs per task, so the scheduler's per-task cost stays small against the simulation's;
+2 at the end, so the workers finish together). A local cluster's housekeeping is made rarer
+(QUIET_LOCAL_CLUSTER): on 2 cores it competes with the workers.
 
 Determinism: a run is a pure function of (scenario, duration, parameters, options, seed); its row never
 depends on which worker ran it, how many there were or in which order they finished (rows are sorted by
@@ -27,9 +29,9 @@ import itertools
 import logging
 import math
 import os
+import queue
 import tempfile
 import threading
-import time
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -289,16 +291,38 @@ def write_csv(path: str | os.PathLike[str], header: Sequence[str], cells: Sequen
 
 
 # -- on Dask -------------------------------------------------------------------------------------------------
-def chunks(tasks: Sequence[RunTask], slots: int, per_slot: int = 4, most: int = 16) -> list[list[RunTask]]:
-    """Runs grouped so each slot gets about `per_slot` tasks (load balance) of at most `most` runs."""
-    size = max(1, min(most, len(tasks) // max(1, slots * per_slot)))
-    return [list(tasks[i:i + size]) for i in range(0, len(tasks), size)]
+def chunks(tasks: Sequence[RunTask], slots: int, most: int = 16, least: int = 2) -> list[list[RunTask]]:
+    """Runs grouped for Dask, largest first (guided self-scheduling): each chunk is a quarter of what is left
+    per slot, between `least` and `most` runs. Big chunks keep the per-task cost small against the
+    simulation's; the small ones at the end let every worker finish at about the same time (with equal
+    chunks of 16, one worker often ran a whole extra chunk while the other waited: a tenth of a sweep)."""
+    groups: list[list[RunTask]] = []
+    i = 0
+    while i < len(tasks):
+        size = max(least, min(most, math.ceil((len(tasks) - i) / (2 * max(1, slots)))))
+        groups.append(list(tasks[i:i + size]))
+        i += size
+    return groups
+
+
+# A LocalCluster's own housekeeping, made rarer: its event-loop tick (20 ms: a warning when the loop was
+# blocked), the statistical profiler of the workers (every 10 ms, for a dashboard this cluster does not serve)
+# and the resource monitors. On 2 cores the scheduler, the nannies and the client share the cores with the
+# workers: idle, they took 0.075 CPU-s per second in the client process and 0.055 in each worker; with these,
+# 0.015 and 0.005 (measured with psutil around a 4 s wait). A cluster given by --scheduler keeps its own config.
+QUIET_LOCAL_CLUSTER = {
+    "distributed.admin.tick.interval": "1s",
+    "distributed.worker.profile.enabled": False,
+    "distributed.worker.memory.monitor-interval": "1s",
+    "distributed.admin.system-monitor.interval": "2s",
+}
 
 
 class DaskRunner:
     """A Dask client on a LocalCluster (loopback, `workers` processes of one thread) or on `scheduler`."""
 
     def __init__(self, scheduler: str | None = None, workers: int | None = None, timeout_s: float = 10.0) -> None:
+        import dask
         from dask.distributed import Client, LocalCluster
 
         for name in ("distributed", "tornado", "asyncio"):
@@ -306,11 +330,14 @@ class DaskRunner:
         self.cluster: Any = None
         if scheduler is None:
             n = workers or len(os.sched_getaffinity(0))
-            # no dashboard; the scheduler's own HTTP endpoints (health, metrics) on a free loopback port
-            self.cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
-                                        dashboard_address=None, silence_logs=logging.ERROR,
-                                        scheduler_kwargs={"dashboard": False, "dashboard_address": "127.0.0.1:0"})
-            self.client: Any = Client(self.cluster, timeout=timeout_s)
+            # no dashboard; the scheduler's own HTTP endpoints (health, metrics) on a free loopback port. The
+            # nannies hand the config to the worker processes they spawn.
+            with dask.config.set(QUIET_LOCAL_CLUSTER):
+                self.cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
+                                            dashboard_address=None, silence_logs=logging.ERROR,
+                                            scheduler_kwargs={"dashboard": False,
+                                                              "dashboard_address": "127.0.0.1:0"})
+                self.client: Any = Client(self.cluster, timeout=timeout_s)
         else:
             self.client = Client(scheduler, timeout=timeout_s)
 
@@ -324,30 +351,31 @@ class DaskRunner:
     def run(self, spec: SweepSpec, tasks: Sequence[RunTask], *, on_rows: Callable[[int], None] | None = None,
             stop: threading.Event | None = None) -> list[dict[str, Any]]:
         """Every run's row; SweepStopped (the pending tasks cancelled) as soon as `stop` is set."""
-        from dask.distributed import as_completed
-
         groups = chunks(tasks, self.slots())
         futures = self.client.map(run_chunk, [spec] * len(groups), groups, pure=False)
         owner = {f.key: g for f, g in zip(futures, groups, strict=True)}
-        pending = as_completed(futures, with_results=False)
+        finished: queue.SimpleQueue[Any] = queue.SimpleQueue()
+        for fut in futures:  # called from the client's thread as each one ends: no polling delay
+            fut.add_done_callback(finished.put)
         rows: list[dict[str, Any]] = []
-        while not pending.is_empty():
-            if stop is not None and stop.is_set():
-                self.client.cancel(futures, force=True)
-                raise SweepStopped(len(rows), len(tasks))
-            batch = pending.next_batch(block=False)
-            if not batch:
-                time.sleep(0.05)
-                continue
-            for fut in batch:
+        for _ in futures:
+            while True:
+                if stop is not None and stop.is_set():
+                    self.client.cancel(futures, force=True)
+                    raise SweepStopped(len(rows), len(tasks))
                 try:
-                    got = fut.result()
-                except Exception as exc:  # noqa: BLE001 - a lost worker: its runs are rows with the reason
-                    got = [{"run": t.run, "seed": t.seed, **dict(t.values),
-                            ERROR_COLUMN: f"{type(exc).__name__}: {exc}".splitlines()[0]} for t in owner[fut.key]]
-                rows.extend(got)
-                if on_rows is not None:
-                    on_rows(len(got))
+                    fut = finished.get(timeout=0.05)
+                    break
+                except queue.Empty:
+                    continue
+            try:
+                got = fut.result()
+            except Exception as exc:  # noqa: BLE001 - a lost worker: its runs are rows with the reason
+                got = [{"run": t.run, "seed": t.seed, **dict(t.values),
+                        ERROR_COLUMN: f"{type(exc).__name__}: {exc}".splitlines()[0]} for t in owner[fut.key]]
+            rows.extend(got)
+            if on_rows is not None:
+                on_rows(len(got))
         return rows
 
     def close(self, timeout_s: float = 10.0) -> None:

@@ -90,3 +90,24 @@ def test_an_unreachable_scheduler_is_one_line_at_run_time(tmp_path: Path) -> Non
         errors = [ln for ln in child.output().splitlines() if "error" in ln]
         assert len(errors) == 1 and "cannot start the sweep on tcp://127.0.0.1" in errors[0], child.output()
     assert list(tmp_path.iterdir()) == []
+
+
+def _worker_housekeeping() -> tuple[object, object]:
+    import dask
+
+    return dask.config.get("distributed.worker.profile.enabled"), dask.config.get("distributed.admin.tick.interval")
+
+
+def test_the_local_cluster_workers_run_with_rarer_housekeeping() -> None:
+    """The quiet config reaches the spawned worker processes (their profiler off, the tick at 1 s), and the
+    client process's own config is left as it was."""
+    import dask
+    import dask.distributed  # noqa: F401 - its defaults in dask.config
+
+    from groundstation.sweep import QUIET_LOCAL_CLUSTER, DaskRunner
+
+    before = dask.config.get("distributed.admin.tick.interval")
+    with DaskRunner(None, 1) as runner:
+        got = set(runner.client.run(_worker_housekeeping).values())
+    assert got == {(False, QUIET_LOCAL_CLUSTER["distributed.admin.tick.interval"])}
+    assert dask.config.get("distributed.admin.tick.interval") == before

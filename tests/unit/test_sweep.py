@@ -76,7 +76,10 @@ def test_chunks_cover_every_run_once_in_order() -> None:
     for slots in (1, 2, 7):
         groups = sweep.chunks(tasks, slots)
         assert [t for g in groups for t in g] == tasks
-        assert max(len(g) for g in groups) <= 16
+        sizes = [len(g) for g in groups]
+        assert max(sizes) == 16 and sizes == sorted(sizes, reverse=True)  # largest first ...
+        assert sizes[-1] <= 2  # ... the last ones small: the workers finish together
+    assert [len(g) for g in sweep.chunks(tasks[:3], 2)] == [2, 1]
 
 
 @pytest.mark.parametrize(("argv", "needle"), [
