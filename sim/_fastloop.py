@@ -168,7 +168,7 @@ def outputs(W):  # noqa: ANN001
     o[40], o[41], o[42], o[43] = x[3], x[4], x[5], x[6]
 
 
-@_jit
+@_inline  # into run_ticks (_inlined says why)
 def _imu_sample(W, ZI, x, sf):  # noqa: ANN001
     """sim.imu.Imu.sample on W's IMU block and 12 normals of ZI: (gx, gy, gz, ax, ay, az)."""
     i = int(W[IMU_IDX])
@@ -191,10 +191,6 @@ def _imu_sample(W, ZI, x, sf):  # noqa: ANN001
     ay = _quantise(sf[1] + W[I_AB0 + 1] + s * W[I_AW + 1] + asig * ZI[i + 4], inv, res, top)
     az = _quantise(sf[2] + W[I_AB0 + 2] + s * W[I_AW + 2] + asig * ZI[i + 5], inv, res, top)
     return gx, gy, gz, ax, ay, az
-
-
-_py_imu_sample = python_kernels(globals())["_imu_sample"]  # run_ticks' inlined copy (_inlined says why)
-_imu_sample_inline = _inline(types.FunctionType(_py_imu_sample.__code__, globals(), "_imu_sample_inline"))
 
 
 @_jit
@@ -261,7 +257,7 @@ def run_ticks(W, ZI, ZP, ZC, LOG, n):  # noqa: ANN001 - the whole loop, n IMU ti
                 ext[i] = 0.0
             W[KICK_UNTIL] = -1.0
         fc.inline_specific_force(x, W[PHASE], W[U_APP], W[C_APP], Pc, ext, dx, sf)
-        gx, gy, gz, ax, ay, az = _imu_sample_inline(W, ZI, x, sf)
+        gx, gy, gz, ax, ay, az = _imu_sample(W, ZI, x, sf)
         if W[LOG_ON] != 0.0:  # the readable loop's list: append; past 4096 drop the oldest 2048
             head, count = int(W[LOG_HEAD]), int(W[LOG_COUNT])
             j = (head + count) % cap

@@ -14,10 +14,10 @@ from groundstation.cli.common import Subparsers, add_bus_arguments, bus_config, 
 from groundstation.cli.errors import CliError
 from groundstation.cli.signals import StopOnSignals
 from groundstation.cli.sim import vehicle_id
+from groundstation.protocol import DEFAULT_VID
 
 if TYPE_CHECKING:
     from groundstation.tune import Tuner
-from groundstation.protocol import DEFAULT_VID
 
 
 def _jsonable(v: object) -> object:

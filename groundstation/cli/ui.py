@@ -22,10 +22,10 @@ from groundstation.cli.common import Subparsers, add_bus_arguments, bus_config, 
 from groundstation.cli.errors import UsageError
 from groundstation.cli.signals import StopOnSignals
 from groundstation.cli.sim import vehicle_id
+from groundstation.protocol import DEFAULT_VID, PRESET_NAMES, is_valid_id
 
 if TYPE_CHECKING:
     from groundstation.sim_node import SimNode, Start
-from groundstation.protocol import DEFAULT_VID, PRESET_NAMES, is_valid_id
 
 
 def gs_id(text: str) -> str:
