@@ -1,12 +1,12 @@
 """The yardstick of the speed benchmarks: Fossen's PythonVehicleSimulator (remus100, 20 ms Euler steps, its
 own `simulate` loop), the tool a marine-robotics user would otherwise pick, run in the same benchmark run.
 
-Where it comes from: never this repository (its code is not committed here). `BOXFISH_PVS_SRC` may name a
-checkout of github.com/cybergalactic/PythonVehicleSimulator; else the local mirror the team's tooling fetched
-(`MIRROR`, a bare git repository: its `src/` is exported with `git archive` into a temporary folder). It runs
-in a child process with this venv's Python (its dependencies, numpy and matplotlib, are ours too) and that
-folder on PYTHONPATH. When neither is there, the figure measured on this machine when the speed issue was
-written (ANCHOR_SIM_S_PER_S, start-up included) stands in, and `source` says so.
+Where it comes from: never this repository (its code is not committed here), only `BOXFISH_PVS_SRC`, a
+checkout of PVS_REPO (the folder holding `src/python_vehicle_simulator`, or that `src` folder itself). It
+runs in a child process with this venv's Python (its dependencies, numpy and matplotlib, are ours too)
+and that folder on PYTHONPATH. Without it the benchmark says how to get it (HOW_TO_GET) and reports the
+figure recorded when the speed issue was written (RECORDED_SIM_S_PER_S, start-up included) with
+`source` "recorded, not measured ...", so a ratio against it is never mistaken for a measurement.
 """
 
 from __future__ import annotations
@@ -16,11 +16,15 @@ import os
 import statistics
 import subprocess
 import sys
-import tempfile
+import time
 from pathlib import Path
 
-MIRROR = Path("/work/.mirror/cybergalactic+PythonVehicleSimulator/repo")
-ANCHOR_SIM_S_PER_S = 40.4  # remus100, N = 10000 steps of 20 ms, on this machine (the speed issue)
+ENV = "BOXFISH_PVS_SRC"
+PVS_REPO = "https://github.com/cybergalactic/PythonVehicleSimulator"
+HOW_TO_GET = (f"git clone {PVS_REPO} /some/folder && export {ENV}=/some/folder (it runs with this venv's "
+              "Python: numpy and matplotlib are already here)")
+RECORDED_SIM_S_PER_S = 40.4  # remus100, N = 10000 steps of 20 ms, on the 2-core machine of the speed issue
+RECORDED = f"recorded, not measured ({RECORDED_SIM_S_PER_S} sim s/s from the speed issue's machine)"
 N_STEPS = 10_000
 SAMPLE_TIME = 0.02
 
@@ -39,40 +43,44 @@ print(json.dumps({"startup_s": t1 - t0, "loop_s": t2 - t1}))
 """
 
 
-def _source(tmp: Path) -> Path | None:
-    env = os.environ.get("BOXFISH_PVS_SRC")
-    if env and (Path(env) / "src" / "python_vehicle_simulator").is_dir():
-        return Path(env) / "src"
-    if not MIRROR.exists():
-        return None
-    archive = subprocess.run(["git", "-C", str(MIRROR), "archive", "HEAD", "src"], capture_output=True, check=False)
-    if archive.returncode != 0:
-        return None
-    subprocess.run(["tar", "-x", "-C", str(tmp)], input=archive.stdout, check=True)
-    return tmp / "src"
+def source(env: str | None = None) -> tuple[Path | None, str]:
+    """(the folder to put on PYTHONPATH, "") from BOXFISH_PVS_SRC, or (None, why it is not there)."""
+    value = os.environ.get(ENV) if env is None else env
+    if not value:
+        return None, f"{ENV} is not set"
+    root = Path(value).expanduser()
+    for candidate in (root / "src", root):
+        if (candidate / "python_vehicle_simulator").is_dir():  # a namespace package: no __init__.py
+            return candidate, ""
+    return None, f"{ENV}={value} holds no src/python_vehicle_simulator"
+
+
+def _recorded(why: str) -> dict[str, float | str]:
+    """The recorded figure, said to be one, and how to measure instead (on stderr: the figures go to
+    stdout and bench.json)."""
+    print(f"benchmarks: PythonVehicleSimulator not found ({why}): its figure is {RECORDED}. To measure it: "
+          f"{HOW_TO_GET}", file=sys.stderr, flush=True)
+    return {"source": f"{RECORDED}; {why}", "loop_sim_s_per_s": RECORDED_SIM_S_PER_S,
+            "process_sim_s_per_s": RECORDED_SIM_S_PER_S}
 
 
 def measure(repeats: int = 3) -> dict[str, float | str]:
     """Simulated seconds per wall second of remus100: its loop alone, and the whole process (start-up
     included, timed from outside); medians."""
     sim_s = N_STEPS * SAMPLE_TIME
-    with tempfile.TemporaryDirectory(prefix="pvs-") as tmp:
-        src = _source(Path(tmp))
-        if src is None:
-            return {"source": "anchor", "loop_sim_s_per_s": ANCHOR_SIM_S_PER_S,
-                    "process_sim_s_per_s": ANCHOR_SIM_S_PER_S}
-        env = {**os.environ, "PYTHONPATH": str(src), "MPLBACKEND": "Agg"}
-        env.pop("PYTHONDONTWRITEBYTECODE", None)
-        loops, whole = [], []
-        for _ in range(repeats + 1):  # the first run writes its bytecode, as a user's second run finds it
-            import time
-
-            t0 = time.perf_counter()
-            out = subprocess.run([sys.executable, "-c", _CHILD, str(N_STEPS), str(SAMPLE_TIME)], env=env,
-                                 capture_output=True, text=True, check=True, timeout=900)
-            wall = time.perf_counter() - t0
-            got = json.loads(out.stdout.strip().splitlines()[-1])
-            loops.append(sim_s / got["loop_s"])
-            whole.append(sim_s / wall)
-        return {"source": "measured", "loop_sim_s_per_s": statistics.median(loops[1:]),
-                "process_sim_s_per_s": statistics.median(whole[1:])}
+    src, why = source()
+    if src is None:
+        return _recorded(why)
+    env = {**os.environ, "PYTHONPATH": str(src), "MPLBACKEND": "Agg"}
+    env.pop("PYTHONDONTWRITEBYTECODE", None)
+    loops, whole = [], []
+    for _ in range(repeats + 1):  # the first run writes its bytecode, as a user's second run finds it
+        t0 = time.perf_counter()
+        out = subprocess.run([sys.executable, "-c", _CHILD, str(N_STEPS), str(SAMPLE_TIME)], env=env,
+                             capture_output=True, text=True, check=True, timeout=900)
+        wall = time.perf_counter() - t0
+        got = json.loads(out.stdout.strip().splitlines()[-1])
+        loops.append(sim_s / got["loop_s"])
+        whole.append(sim_s / wall)
+    return {"source": "measured", "loop_sim_s_per_s": statistics.median(loops[1:]),
+            "process_sim_s_per_s": statistics.median(whole[1:])}

@@ -9,7 +9,9 @@ Input, either
   the accelerometer as specific force: an IMU lying still with its z axis up reads +9.81 on z), other
   columns ignored, so the IMU CSV of ``boxfish export`` (``...,i,t,gyro_x..z,accel_x..z``) works as is;
 - or an MCAP recording (``.mcap``): the samples of the ``boxfish/<vid>/tel/imu`` channel, sample i of a
-  batch at t0 + i dt (``--vehicle`` picks one when the file holds several).
+  batch at t0 + i dt (``--vehicle`` picks one when the file holds several). An unfinished recording (a
+  killed recorder: no footer) is read up to its last complete record, as replay and export read it, and
+  the caller's `warn` is told how far (one line).
 
 The sample rate is 1 / (median step of t) unless ``--fs`` is given; t must increase with no gap longer
 than 1.5 sample periods (a dropped stretch would be integrated as if it had not happened).
@@ -24,13 +26,17 @@ from __future__ import annotations
 
 import argparse
 import csv
+import logging
 import math
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 import numpy.typing as npt
 
 from groundstation.tables import finite_number
+
+log = logging.getLogger(__name__)
 
 COLUMNS = ("t", "gyro_x", "gyro_y", "gyro_z", "accel_x", "accel_y", "accel_z")
 OUT_COLUMNS = ("t", "qw", "qx", "qy", "qz", "roll", "pitch", "yaw")
@@ -104,14 +110,26 @@ def read_csv(path: Path) -> Record:
     return a[:, 0], a[:, 1:4], a[:, 4:7]
 
 
-def read_mcap(path: Path, vehicle: str | None = None) -> Record:
-    """(t, gyr, acc) of the ``boxfish/<vid>/tel/imu`` samples of a recording."""
+def _log_warning(text: str) -> None:
+    log.warning("%s", text)
+
+
+def read_mcap(path: Path, vehicle: str | None = None, warn: Callable[[str], None] = _log_warning) -> Record:
+    """(t, gyr, acc) of the ``boxfish/<vid>/tel/imu`` samples of a recording (an unfinished one as far as
+    it goes, `warn` told so)."""
     from groundstation import protocol
-    from groundstation.recording import read_messages
+    from groundstation.recording import Unfinished, read_messages
+
+    def unfinished(info: Unfinished) -> None:
+        if not info.messages:
+            raise EstimateError(f"{path} is an unfinished MCAP recording (no footer) that stops before its first "
+                                "complete message: no IMU samples")
+        warn(info.describe())
 
     per_vid: dict[str, list[tuple[float, float, tuple[float, ...], tuple[float, ...]]]] = {}
     try:
-        for m in read_messages(path, topics=lambda topic: topic.endswith("/tel/imu")):
+        for m in read_messages(path, topics=lambda topic: topic.endswith("/tel/imu"), partial=True,
+                               on_unfinished=unfinished):
             vid = m.topic.split("/")[1] if m.topic.count("/") >= 3 else m.topic
             if vehicle is not None and vid != vehicle:
                 continue
@@ -140,7 +158,7 @@ def read_mcap(path: Path, vehicle: str | None = None) -> Record:
     return t, gyr, acc
 
 
-def read_imu(path: Path, vehicle: str | None = None) -> Record:
+def read_imu(path: Path, vehicle: str | None = None, warn: Callable[[str], None] = _log_warning) -> Record:
     """An IMU record from a CSV or an MCAP file (told apart by the MCAP magic)."""
     if not path.exists():
         raise FileNotFoundError(f"input file {path} does not exist")
@@ -149,7 +167,7 @@ def read_imu(path: Path, vehicle: str | None = None) -> Record:
     with open(path, "rb") as fh:
         head = fh.read(len(MCAP_MAGIC))
     if head == MCAP_MAGIC:
-        return read_mcap(path, vehicle)
+        return read_mcap(path, vehicle, warn)
     if path.suffix.lower() == ".mcap":
         raise EstimateError(f"{path} is not an MCAP recording (it does not start with the MCAP magic)")
     return read_csv(path)
@@ -190,8 +208,9 @@ def write_attitude(out: Path, t: npt.NDArray[np.float64], q: npt.NDArray[np.floa
             w.writerow([repr(float(v)) for v in (t[k], *q[k], *eul[k])])
 
 
-def run(args: argparse.Namespace) -> int:
-    """Estimate the attitude of the IMU record args.from_path into args.out; 0 on success."""
+def run(args: argparse.Namespace, warn: Callable[[str], None] = _log_warning) -> int:
+    """Estimate the attitude of the IMU record args.from_path into args.out; 0 on success. `warn` hears
+    what the operator must know although the estimate goes on (an unfinished recording)."""
     from sim.estimator import estimate_with
 
     out = Path(args.out)
@@ -199,7 +218,7 @@ def run(args: argparse.Namespace) -> int:
     name = getattr(args, "estimator", "cf") or "cf"
     if name not in ESTIMATOR_NAMES:
         raise EstimateError(f"unknown estimator {name!r}: choose one of {', '.join(ESTIMATOR_NAMES)}")
-    t, gyr, acc = read_imu(Path(args.from_path), getattr(args, "vehicle", None))
+    t, gyr, acc = read_imu(Path(args.from_path), getattr(args, "vehicle", None), warn)
     fs = sample_rate(t, getattr(args, "fs", None))
     q = estimate_with(name, gyr, acc, fs)
     write_attitude(out, t, q)

@@ -273,14 +273,24 @@ def _cell(v: object) -> object:
     return v
 
 
+def user_file_mode() -> int:
+    """The mode a file the user creates gets (0o666 less the umask): what `open(path, "w")` gives, and what a
+    file made by mkstemp (always 0o600, for temporary secrets) must be given before it becomes an output."""
+    mask = os.umask(0o022)  # reading the umask means setting it: set it back at once
+    os.umask(mask)
+    return 0o666 & ~mask
+
+
 def write_csv(path: str | os.PathLike[str], header: Sequence[str], cells: Sequence[Sequence[object]]) -> None:
-    """Write to a temporary file beside `path`, then rename: a reader never sees half a sweep."""
+    """Write to a temporary file beside `path`, then rename: a reader never sees half a sweep. The file gets
+    the user's usual permissions (umask), like every other output, not mkstemp's private 0o600."""
     import csv
 
     target = Path(path)
     fd, tmp = tempfile.mkstemp(prefix=f".{target.name}.", suffix=".tmp", dir=target.parent or Path("."))
     try:
         with os.fdopen(fd, "w", newline="") as fh:
+            os.fchmod(fh.fileno(), user_file_mode())
             w = csv.writer(fh)
             w.writerow(header)
             w.writerows(cells)

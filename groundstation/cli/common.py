@@ -141,14 +141,20 @@ def output_file(path: str | os.PathLike[str], what: str = "output file", suffixe
     return p
 
 
-def output_dir(path: str | os.PathLike[str], what: str = "output folder") -> Path:
-    """A folder to write into: created if its parent exists, refused if it is a file or not writable."""
+def output_dir(path: str | os.PathLike[str], what: str = "output folder", *, create: bool = True) -> Path:
+    """A folder to write into: created if its parent exists (with `create`; else only checked that it can
+    be, so a command that then fails on its input leaves nothing behind), refused if it is a file or not
+    writable."""
     p = Path(path)
     if p.exists() and not p.is_dir():
         raise UsageError(f"{what} {p} is a file, not a folder")
     if not p.exists():
         if not p.parent.is_dir():
             raise UsageError(f"{what} {p}: its parent folder {p.parent} does not exist")
+        if not create:
+            if not os.access(p.parent, os.W_OK | os.X_OK):
+                raise UsageError(f"cannot create {what} {p} (permissions of {p.parent})")
+            return p
         try:
             p.mkdir()
         except OSError as e:

@@ -6,6 +6,7 @@ import argparse
 
 from groundstation.cli.common import Subparsers, input_file, number_in, output_file
 from groundstation.cli.errors import UsageError
+from groundstation.cli.parser import print_warning
 from groundstation.cli.sim import vehicle_id
 
 ESTIMATORS = ("cf", "vqf", "gyro", "accel")  # = sim.estimator.ESTIMATORS (not imported: start-up cost)
@@ -18,7 +19,7 @@ def run(args: argparse.Namespace) -> int:
     from groundstation.offline_estimate import run as estimate
 
     try:
-        return estimate(args)
+        return estimate(args, warn=lambda text: print_warning("estimate", text))
     except EstimateError as e:
         raise UsageError(str(e)) from None
 

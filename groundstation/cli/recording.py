@@ -4,6 +4,9 @@ from __future__ import annotations
 
 import argparse
 import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import TYPE_CHECKING
 
 from groundstation.cli.common import (
     Subparsers,
@@ -15,9 +18,13 @@ from groundstation.cli.common import (
     output_file,
 )
 from groundstation.cli.errors import CliError, UsageError
+from groundstation.cli.parser import print_warning
 from groundstation.cli.signals import StopOnSignals
 from groundstation.cli.sim import vehicle_id
 from groundstation.protocol import MAX_REPLAY_SPEED
+
+if TYPE_CHECKING:
+    from groundstation.recording import RecorderStats, Unfinished
 
 DEFAULT_SELECTOR = "boxfish/**"
 
@@ -47,6 +54,18 @@ def _selector(text: str) -> str:
     return text
 
 
+def summary_line(stats: RecorderStats, out: Path, *, foxglove: bool) -> str:
+    """The one line `boxfish record` ends with: what the file holds (the Recorder itself logs it only at
+    debug level, so the operator reads it once)."""
+    line = f"recorded {stats.written} messages on {stats.channels} channels ({stats.dropped} dropped, " \
+           f"{stats.errors} errors) to {out}"
+    if foxglove:
+        line += f", plus {stats.derived} Foxglove messages for its 3D panel"
+        if stats.derive_errors:
+            line += f" ({stats.derive_errors} States it could not derive)"
+    return line
+
+
 def run_record(args: argparse.Namespace) -> int:
     _selector(args.selector)
     out = output_file(args.out, "--out", suffixes=(".mcap",))
@@ -66,11 +85,7 @@ def run_record(args: argparse.Namespace) -> int:
                         break
             finally:
                 stats = rec.close()
-    print(f"recorded {stats.written} messages on {stats.channels} channels "
-          f"({stats.dropped} dropped, {stats.errors} errors) to {out}", flush=True)
-    if not args.no_foxglove:
-        print(f"  plus {stats.derived} Foxglove messages (frames, poses, tank and fish) for its 3D panel"
-              + (f", {stats.derive_errors} States it could not derive" if stats.derive_errors else ""), flush=True)
+    print(summary_line(stats, out, foxglove=not args.no_foxglove), flush=True)
     if stats.dropped or stats.errors:
         raise CliError(f"{stats.dropped} messages dropped and {stats.errors} errors while recording to {out}")
     return 0
@@ -86,7 +101,7 @@ def run_replay(args: argparse.Namespace) -> int:
             try:
                 rep = Replayer(bus, path, speed=args.speed, start_s=args.start, vehicle_id=args.vehicle_id,
                                only_vehicle=args.vehicle, loop=args.loop, exit_at_end=args.exit_at_end,
-                               paused=args.paused)
+                               paused=args.paused, on_unfinished=_warn_unfinished("replay"))
             except ValueError as e:
                 raise UsageError(str(e)) from None
             if args.wait_subscribers > 0 and not rep.wait_for_subscribers(args.wait_subscribers, stop.is_set):
@@ -106,13 +121,21 @@ def run_replay(args: argparse.Namespace) -> int:
     return 0
 
 
+def _warn_unfinished(command: str) -> Callable[[Unfinished], None]:
+    """What `boxfish <command>` does on an unfinished recording: one warning line, and it goes on."""
+    return lambda info: print_warning(command, info.describe())
+
+
 def run_export(args: argparse.Namespace) -> int:
     path = _recording(args.file)
-    out = output_dir(args.csv, "--csv folder")
+    out = output_dir(args.csv, "--csv folder", create=False)  # export_csv creates it once the file reads
     from groundstation.recording import export_csv
 
-    for topic, p in export_csv(path, out).items():
+    files = export_csv(path, out, on_unfinished=_warn_unfinished("export"))
+    for topic, p in files.items():
         print(f"{topic} -> {p}")
+    if not files:
+        print(f"{path} holds no bus messages: no CSV written")
     return 0
 
 

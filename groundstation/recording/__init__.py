@@ -10,7 +10,8 @@ One job per module, each importing only those above it:
   the fish with no converter); channels under "/foxglove/", never exported nor replayed.
 - `writer`: `RecordingFile` (samples into an MCAP file, no bus) and `Recorder` (the bus into one).
 - `reader`: `read_messages`, `recording_span`, `check_mcap`; one `RecordingError` (a ValueError) per
-  unreadable file. The bus traffic only, unless the derived channels are asked for.
+  unreadable file; an unfinished file (a killed recorder) read as far as it goes, with an `Unfinished`
+  for the warning. The bus traffic only, unless the derived channels are asked for.
 - `export`: `export_csv`, one CSV per stream.
 - `replay`: `Replayer`, a recording back on the bus as a vehicle of source "replay".
 """
@@ -33,6 +34,7 @@ from groundstation.recording.reader import (
     MCAP_MAGIC,
     RecordedMessage,
     RecordingError,
+    Unfinished,
     check_mcap,
     read_messages,
     recording_span,
@@ -43,7 +45,8 @@ from groundstation.recording.writer import DEFAULT_SELECTOR, Recorder, RecorderS
 
 __all__ = [
     "DEFAULT_SELECTOR", "DERIVED_PREFIX", "MCAP_MAGIC", "RecordedMessage", "Recorder", "RecorderStats",
-    "RecordingError", "RecordingFile", "Replayer", "Stored", "as_bus", "check_mcap", "encode_for_storage",
-    "export_csv", "is_derived", "json_schema", "message_type", "read_messages", "recording_span",
-    "stored_to_message", "stored_to_obj", "stored_to_payload", "stream_filename",
+    "RecordingError", "RecordingFile", "Replayer", "Stored", "Unfinished", "as_bus", "check_mcap",
+    "encode_for_storage", "export_csv", "is_derived", "json_schema", "message_type",
+    "read_messages", "recording_span", "stored_to_message", "stored_to_obj", "stored_to_payload",
+    "stream_filename",
 ]

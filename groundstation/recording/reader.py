@@ -4,7 +4,9 @@ A file that cannot be read (not MCAP, empty, damaged, or unfinished) raises one 
 ValueError) naming the file, never a traceback of the mcap library. "Finished" means the file ends with
 the MCAP magic: the recorder wrote its footer and summary. A recorder that was killed leaves an
 unfinished file, whose messages `read_messages(..., partial=True)` still returns as far as the file goes
-(read linearly, up to the last complete record), with a warning.
+(read linearly, up to the last complete record), with a warning: an `Unfinished` (how many messages, up
+to which time) handed to the caller's `on_unfinished`, else logged. Replay, export and estimate all read
+an unfinished file this way, and each says so in one line.
 
 What is read is the bus traffic: the channels the recorder derived for Foxglove (codec.is_derived) are
 left out of `read_messages` (unless asked for) and of `recording_span`'s counts, so export, replay and
@@ -157,20 +159,57 @@ def _indexed(path: str | Path, size: int, start_ns: int | None,
                 yield _recorded(channel, msg)
 
 
-def _linear(path: str | Path, size: int, start_ns: int | None,
-            topics: Callable[[str], bool] | None) -> Iterator[RecordedMessage]:
+@dataclass(frozen=True)
+class Unfinished:
+    """What an unfinished recording gave when read as far as it goes: its bus messages (derived channels
+    not counted, whatever the caller's topic filter) up to the last complete record, and their span."""
+
+    path: Path
+    messages: int
+    first_ns: int | None  # log time of the first message read (None: none read)
+    last_ns: int | None
+    why: str  # where the reading stopped, in the mcap library's words ("" when the file just ends)
+
+    @property
+    def span_s(self) -> float:
+        """Seconds from the first message read to the last."""
+        return 0.0 if self.first_ns is None or self.last_ns is None else (self.last_ns - self.first_ns) / 1e9
+
+    def describe(self) -> str:
+        """One line for the operator, e.g. ``run.mcap is unfinished (no footer): read 1200 messages up to
+        t=12.3 s``."""
+        span = f" up to t={self.span_s:.1f} s" if self.messages else ""
+        return f"{self.path} is unfinished (no footer): read {self.messages} messages{span}"
+
+
+OnUnfinished = Callable[[Unfinished], None]
+
+
+def _log_unfinished(info: Unfinished) -> None:
+    log.warning("%s%s", info.describe(), f" (stopped at: {info.why})" if info.why else "")
+
+
+def _linear(path: str | Path, size: int, start_ns: int | None, topics: Callable[[str], bool] | None,
+            on_unfinished: OnUnfinished) -> Iterator[RecordedMessage]:
     """An unfinished file read from the start up to its last complete record, then put in log-time
-    order (as the mcap library does for a file without index, this holds the messages in memory)."""
+    order (as the mcap library does for a file without index, this holds the messages in memory).
+    `on_unfinished` hears what was read before the first message is yielded."""
     got: list[RecordedMessage] = []
+    n, first, last, why = 0, None, None, ""
     with open(path, "rb") as f:
         reader = NonSeekingReader(f, validate_crcs=True, record_size_limit=size)
         try:
             for channel, msg in _guarded(path, lambda: reader.iter_messages(starting_at=start_ns,
                                                                            log_time_order=False)):
+                if not is_derived(channel.topic):
+                    n += 1
+                    first = msg.log_time if first is None else min(first, msg.log_time)
+                    last = msg.log_time if last is None else max(last, msg.log_time)
                 if topics is None or topics(channel.topic):
                     got.append(_recorded(channel, msg))
         except RecordingError as e:
-            log.warning("%s is unfinished: read %d messages up to where it stops (%s)", path, len(got), e.why)
+            why = e.why
+    on_unfinished(Unfinished(Path(path), n, first, last, why))
     got.sort(key=lambda m: m.log_time)
     yield from got
 
@@ -185,13 +224,15 @@ def _selected(topics: Callable[[str], bool] | None, derived: bool) -> Callable[[
 
 
 def read_messages(path: str | Path, start_ns: int | None = None, topics: Callable[[str], bool] | None = None,
-                  *, partial: bool = False, derived: bool = False) -> Iterator[RecordedMessage]:
+                  *, partial: bool = False, derived: bool = False,
+                  on_unfinished: OnUnfinished | None = None) -> Iterator[RecordedMessage]:
     """Messages of a recording in log-time order, from start_ns (inclusive) and for some topics.
 
     The bus traffic only, unless `derived`: then the Foxglove channels the recorder derived too.
     ValueError (naming the file) for a file that is not MCAP, is empty or damaged, and for an unfinished
-    one unless `partial`: then its messages up to where it stops. The kind of file is checked here, at
-    the call; damage inside a finished file shows when the iteration reaches it.
+    one unless `partial`: then its messages up to where it stops, and `on_unfinished` (default: a logged
+    warning) is told how far that was. The kind of file is checked here, at the call; damage inside a
+    finished file shows when the iteration reaches it.
     """
     layout = _layout(path)
     topics = _selected(topics, derived)
@@ -199,7 +240,7 @@ def read_messages(path: str | Path, start_ns: int | None = None, topics: Callabl
         return _indexed(path, layout.size, start_ns, topics)
     if not partial:
         raise _unfinished(path)
-    return _linear(path, layout.size, start_ns, topics)
+    return _linear(path, layout.size, start_ns, topics, on_unfinished or _log_unfinished)
 
 
 # -- span -------------------------------------------------------------------------------------------
@@ -214,16 +255,16 @@ def _summary(path: str | Path, layout: _Layout) -> Summary | None:
             raise _damaged(path, e) from None
 
 
-def recording_span(path: str | Path) -> tuple[int, int, dict[str, int]]:
+def recording_span(path: str | Path, on_unfinished: OnUnfinished | None = None) -> tuple[int, int, dict[str, int]]:
     """(first log_time, last log_time, message count per bus topic) from the file's summary.
 
     Derived channels are not counted (nor by the scan). A file without summary (an unfinished one too) is
-    scanned, as far as it goes."""
+    scanned, as far as it goes (`on_unfinished` as for read_messages)."""
     summary = _summary(path, _layout(path))
     counts: dict[str, int] = {}
     if summary is None or summary.statistics is None:
         first, last = None, 0
-        for m in read_messages(path, partial=True):
+        for m in read_messages(path, partial=True, on_unfinished=on_unfinished):
             first = m.log_time if first is None else first
             last = m.log_time
             counts[m.topic] = counts.get(m.topic, 0) + 1

@@ -28,7 +28,13 @@ from groundstation.bus import BusOrSession, Declared, TypedPublisher
 from groundstation.protocol import MAX_REPLAY_SPEED as MAX_SPEED
 from groundstation.protocol import ProtocolError, ReplayCommand, ReplayStatus, replay_cmd_key, replay_status_key
 from groundstation.recording.codec import is_derived
-from groundstation.recording.reader import RecordedMessage, RecordingError, read_messages, recording_span
+from groundstation.recording.reader import (
+    OnUnfinished,
+    RecordedMessage,
+    RecordingError,
+    read_messages,
+    recording_span,
+)
 from groundstation.recording.session import as_bus
 
 log = logging.getLogger(__name__)
@@ -93,17 +99,18 @@ class Replayer:
     speed: 1 = real time, 2 = twice as fast, 0 = as fast as the bus takes it. The dashboard drives it
     with ReplayCommand on boxfish/<vid>/cmd/replay and follows ReplayStatus on boxfish/<vid>/tel/replay.
     Each replayed vehicle holds its liveliness token boxfish/<vid>/alive while the replay runs.
-    An unfinished recording (the recorder was killed) is replayed as far as it goes.
+    An unfinished recording (the recorder was killed) is replayed as far as it goes; `on_unfinished`
+    (default: a logged warning) hears once how far that is, when the recording is opened.
     """
 
     STATUS_PERIOD_S = 0.2
 
     def __init__(self, bus_or_session: BusOrSession, path: str | Path, *, speed: float = 1.0, start_s: float = 0.0,
                  vehicle_id: str | None = None, only_vehicle: str | None = None, loop: bool = False,
-                 exit_at_end: bool = True, paused: bool = False) -> None:
+                 exit_at_end: bool = True, paused: bool = False, on_unfinished: OnUnfinished | None = None) -> None:
         self.path = Path(path)
         self._bus = as_bus(bus_or_session)
-        self._t0, self._t1, counts = recording_span(self.path)
+        self._t0, self._t1, counts = recording_span(self.path, on_unfinished)
         vids = _source_vids(counts, only_vehicle)
         if not vids:
             raise ValueError(f"{self.path} holds no vehicle telemetry (boxfish/<vid>/tel/...)")
@@ -172,7 +179,7 @@ class Replayer:
             self._entities.append(self._bus.subscribe(replay_cmd_key(vid), ReplayCommand, self._on_cmd,
                                                       on_reject=self._on_reject))
             self._publisher(replay_status_key(vid))
-            log.info("replaying %s from %s as vehicle %s", self.path, src, vid)
+            log.debug("replaying %s from %s as vehicle %s", self.path, src, vid)  # `boxfish replay` prints it
         self._thread = threading.Thread(target=self._run, name="mcap-replay", daemon=True)
         self._thread.start()
         return self
@@ -229,7 +236,8 @@ class Replayer:
     def _iterator(self) -> Iterator[RecordedMessage]:
         srcs = set(self.vid_map)
         return read_messages(self.path, start_ns=self._position_ns, partial=True,
-                             topics=lambda t: _replayable(t) and protocol.parse_vid(t) in srcs)
+                             topics=lambda t: _replayable(t) and protocol.parse_vid(t) in srcs,
+                             on_unfinished=lambda _info: None)  # told once, by recording_span
 
     def _apply(self, cmd: ReplayCommand) -> bool:
         """Apply one command; True when the message stream must restart from _position_ns."""

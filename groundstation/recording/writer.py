@@ -265,9 +265,9 @@ class Recorder:
         self._thread.join()
         self._drain()  # a callback that was already running when the subscriber went away
         self._out.close()
-        log.info("recorded %d samples on %d channels to %s (%d dropped); derived for Foxglove: %d, in %d channels",
-                 self.stats.written, self.stats.channels, self.path, self.stats.dropped, self.stats.derived,
-                 self._out.derived_channels)
+        log.debug("recorded %d samples on %d channels to %s (%d dropped); derived for Foxglove: %d, in %d channels",
+                  self.stats.written, self.stats.channels, self.path, self.stats.dropped, self.stats.derived,
+                  self._out.derived_channels)
         return self.stats
 
     def __enter__(self) -> Recorder:

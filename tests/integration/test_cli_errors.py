@@ -115,7 +115,60 @@ CASES: list[Case] = [
      "estimator must be"),
     ("an unknown option", lambda t: ["--frobnicate"], 2, "unrecognized arguments"),
     ("an unknown command", lambda t: ["fly"], 2, "invalid choice"),
+    ("a misspelt sweep flag", lambda t: ["sweep", "roll-step", "--gird", "ROLL_KP=0.4,0.8", "--out", str(t / "s.csv")],
+     2, "boxfish sweep: error: unrecognized arguments: --gird ROLL_KP=0.4,0.8; did you mean --grid?"),
+    ("a misspelt command", lambda t: ["swep", "roll-step"], 2,
+     "boxfish: error: argument COMMAND: invalid choice: 'swep'; did you mean sweep?"),
+    ("a misspelt scenario", lambda t: ["run", "roll-stpe"], 2, "invalid choice: 'roll-stpe'; did you mean roll-step?"),
+    ("a misspelt required flag", lambda t: ["record", "--ot", str(t / "x.mcap")], 2,
+     "boxfish record: error: unrecognized arguments: --ot; did you mean --out?"),
+    ("a global flag after the command", lambda t: ["sweep", "roll-step", "--debug", "--out", str(t / "s.csv")], 2,
+     "put it before the command, as in boxfish --debug sweep"),
 ]
+
+
+def _commands() -> dict[str, str]:
+    """Each command and the longest of its long options (the parser is built in-process: no heavy import)."""
+    from groundstation.cli.parser import build_parser
+
+    out = {}
+    for name, parser in build_parser().commands.items():
+        longs = [o for o in parser.option_strings() if o.startswith("--") and o != "--help"]
+        out[name] = max(longs, key=len)
+    return out
+
+
+COMMANDS = _commands()
+
+
+def _misspelt(word: str) -> str:
+    """A letter doubled in the middle: the typo of a hurried hand, and no longer a prefix of anything."""
+    k = len(word) // 2 + (1 if word.startswith("--") else 0)
+    return word[:k] + word[k] + word[k:]
+
+
+def _one_error_line(argv: list[str]) -> str:
+    r = subprocess.run([sys.executable, "-m", "groundstation.cli", *argv], capture_output=True, text=True,
+                       timeout=60, cwd=ROOT, env=child_env())
+    assert r.returncode == 2 and r.stdout == "" and "Traceback" not in r.stderr, (r.returncode, r.stderr)
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1, r.stderr
+    return lines[0]
+
+
+@pytest.mark.parametrize("command", sorted(COMMANDS))
+def test_every_command_names_itself_and_suggests_the_flag_meant(command: str) -> None:
+    """`boxfish X --misspelt`: one line that names X and the option meant, for every command, before any
+    complaint about what the misspelling left missing (a required option, a positional)."""
+    option = COMMANDS[command]
+    typo = _misspelt(option)
+    assert typo != option and not option.startswith(typo)
+    line = _one_error_line([command, typo])
+    assert line == (f"boxfish {command}: error: unrecognized arguments: {typo}; did you mean {option}? "
+                    f"(see boxfish {command} --help)"), line
+    line = _one_error_line([_misspelt(command)])
+    assert line.startswith(f"boxfish: error: argument COMMAND: invalid choice: '{_misspelt(command)}'; "
+                           f"did you mean {command}? (choose from "), line
 
 
 @pytest.mark.parametrize("what,argv,code,needle", CASES, ids=[c[0] for c in CASES])

@@ -7,6 +7,7 @@ from __future__ import annotations
 import csv
 import os
 import signal
+import stat
 import time
 from pathlib import Path
 
@@ -41,6 +42,9 @@ def _sweep(out: Path, *extra: str) -> bytes:
         assert child.proc.returncode == 0, child.output()
         assert "4 runs (0 failed) written" in child.output()
         assert wait_until(lambda: not _session(child.proc.pid), 10.0), "the sweep left processes behind"
+    umask = os.umask(0o022)
+    os.umask(umask)
+    assert oct(stat.S_IMODE(out.stat().st_mode)) == oct(0o666 & ~umask)  # as any file the user writes, not 0o600
     return out.read_bytes()
 
 

@@ -142,6 +142,13 @@ def test_export_writes_one_csv_per_stream_with_exact_values(tmp_path: Path) -> N
     assert {p.name for p in files.values()} == {"v1_tel_state.csv", "v1_tel_imu.csv"}
     import csv
 
+    documented = _readme_export_columns()  # the README says what the files are called and hold
+    for topic, p in files.items():
+        assert p.name == documented["names"][topic.replace("/v1/", "/<vid>/")].replace("<vid>", "v1"), p.name
+        with open(p) as f:
+            header = next(csv.reader(f))
+        assert header == ["log_time_ns", "publish_time_ns", *documented[topic.rsplit("/", 1)[1]]], header
+
     with open(files["boxfish/v1/tel/state"]) as f:
         rows = list(csv.DictReader(f))
     assert len(rows) == 30
@@ -158,6 +165,22 @@ def test_export_writes_one_csv_per_stream_with_exact_values(tmp_path: Path) -> N
         m = synth_imu("v1", i)
         assert int(row["i"]) == k and float(row["gyro_z"]) == m.gyro[k][2]
         assert float(row["accel_x"]) == m.accel[k][0]
+
+
+def _readme_export_columns() -> dict[str, dict[str, str] | list[str]]:
+    """What README.md's "Output files" paragraph on `boxfish export` says: file names and the columns of the
+    State and Imu files (each of which it must then explain)."""
+    text = (Path(__file__).parents[2] / "README.md").read_text()
+    para = text[text.index("**`boxfish export run.mcap --csv DIR`**"):]
+    para = para[:para.index("\n\n")]
+    names = dict(re.findall(r"`(boxfish/<vid>/tel/\w+)` ->\s+`(<vid>_tel_\w+\.csv)`", para))
+    state = "".join(re.findall(r"`([^`]*)`", para[para.index("State:"):para.index("(SI, rad")]))
+    imu = re.search(r"every field of the batch kept:\s+`([^`]+)`", para)
+    assert imu is not None and names, para
+    imu_columns = imu.group(1).split(",")
+    for col in imu_columns:  # every column is explained (the axes together: `gyro_*`)
+        assert re.search(rf"`{re.escape(re.sub(r'_[xyz]$', '_*', col))}`", para[imu.end():]), col
+    return {"names": names, "state": state.split(","), "imu": imu_columns}
 
 
 # -- the 10-minute recording ---------------------------------------------------------------------------
@@ -213,3 +236,20 @@ def test_sigint_finishes_a_valid_file_with_everything_received(tmp_path: Path) -
     seqs = sorted(m.message().seq for m in read_messages(out) if m.topic.endswith("/state"))
     assert seqs == list(range(seqs[0], seqs[0] + len(seqs)))
 
+
+
+def test_record_says_what_it_wrote_in_one_line(tmp_path: Path) -> None:
+    """The summary of `boxfish record` is one line (not a log line and a print, nor a second `plus` line)."""
+    ticks = 40
+    port = free_port()
+    out = tmp_path / "once.mcap"
+    with start_publisher(port, ticks) as _pub, \
+            record_cli(port, out, "--max-messages", str(2 * ticks), "--duration", "120") as rec:
+        assert wait_exit(rec, 150.0) == 0, rec.output()
+        said = rec.output().splitlines()
+    about_the_file = [line for line in said if re.search(r"recorded \d+|Foxglove messages|samples on", line)]
+    assert len(about_the_file) == 1, said
+    line = about_the_file[0]
+    assert re.fullmatch(rf"recorded {2 * ticks} messages on 2 channels \(0 dropped, 0 errors\) to {re.escape(str(out))}"
+                        r", plus \d+ Foxglove messages for its 3D panel", line), line
+    assert said[-1] == line, said  # the last thing it says

@@ -7,6 +7,8 @@ is still a cycle. The graph is built from the source with `ast`, nothing is impo
 from __future__ import annotations
 
 import ast
+import re
+import subprocess
 from pathlib import Path
 
 import pytest
@@ -139,3 +141,49 @@ def test_no_module_over_600_lines(module: str) -> None:
 def test_the_contract_vocabularies_agree_with_the_vehicle_software() -> None:
     assert protocol.MODES == control.MODES
     assert set(protocol.PRESET_NAMES) == set(params.PRESETS)
+
+
+# A folder of one machine: the workspace or a user's home, as an absolute path (after a space, a quote, a
+# bracket, `=` or at a line's start: never the tail of a URL such as github.com/<user>/...).
+_MACHINE_PATH = re.compile(r"(?:^|(?<=[\s'\"`(\[=:,]))(?:/(?:work|root|home/[\w.-]+|Users/[\w.-]+)/"
+                           r"|[A-Za-z]:\\Users\\)", re.MULTILINE)
+_NOT_SOURCE = {".git", ".venv", "node_modules", "__pycache__", ".mypy_cache", ".ruff_cache", ".pytest_cache",
+               "test-artifacts", "boxfish_groundstation.egg-info"}
+
+
+def _tracked_files() -> list[Path]:
+    """The files of the repository: git's list, or (a copy without .git) every file but caches and venvs."""
+    try:
+        out = subprocess.run(["git", "-C", str(ROOT), "ls-files", "-z"], capture_output=True, check=True, timeout=60)
+        names = [n for n in out.stdout.decode().split("\0") if n]
+    except (OSError, subprocess.CalledProcessError):
+        names = []
+    if names:
+        return [ROOT / n for n in names if (ROOT / n).is_file()]
+    return [p for p in ROOT.rglob("*") if p.is_file() and not _NOT_SOURCE & set(p.relative_to(ROOT).parts)]
+
+
+def test_no_file_holds_a_path_of_one_particular_machine() -> None:
+    """What runs or is read elsewhere must not name where it happened to live (a benchmark that looked
+    for its yardstick in one machine's folder, silently falling back elsewhere): settings come from the
+    environment (BOXFISH_PVS_SRC) or paths relative to the checkout."""
+    files = _tracked_files()
+    assert len(files) > 50, "found too few files to check"
+    found = []
+    for path in files:
+        try:
+            text = path.read_text(encoding="utf-8")
+        except (UnicodeDecodeError, OSError):
+            continue  # a binary file (a PNG, a mesh)
+        for m in _MACHINE_PATH.finditer(text):
+            line = text.count("\n", 0, m.start()) + 1
+            found.append(f"{path.relative_to(ROOT)}:{line}: {text[m.start():m.start() + 60].splitlines()[0]}")
+    assert not found, "machine-specific paths:\n" + "\n".join(found)
+
+
+def test_the_machine_path_rule_finds_what_it_must_and_only_that() -> None:
+    for bad in ['MIRROR = Path("/wor' 'k/.mirror/x/repo")', "see /roo" "t/.cache/y", "cd /hom" "e/alice/src",
+                "C:\\" "Users\\bob\\x"]:
+        assert _MACHINE_PATH.search(bad), bad
+    for fine in ["https://github.com/root/x", "tests/work/x", "a/home/b/c", "~/src/x", "/tmp/x", "/usr/bin/chromium"]:
+        assert not _MACHINE_PATH.search(fine), fine

@@ -14,6 +14,7 @@ from mcap.reader import make_reader
 from groundstation import protocol as P
 from groundstation.recording import (
     RecordingFile,
+    Unfinished,
     check_mcap,
     encode_for_storage,
     export_csv,
@@ -23,8 +24,10 @@ from groundstation.recording import (
     stored_to_message,
     stored_to_obj,
     stored_to_payload,
+    stream_filename,
 )
 from groundstation.recording.codec import schema_for, stamp_and_seq
+from groundstation.recording.export import file_names
 
 T0 = 1_700_000_000_000_000_000
 N = 60
@@ -144,13 +147,34 @@ def test_a_truncated_recording_is_refused_unless_partial_then_read_as_far_as_it_
     with pytest.raises(ValueError, match="unfinished") as err:
         list(read_messages(cut))
     assert str(cut) in str(err.value)
-    with pytest.raises(ValueError, match="unfinished"):
-        export_csv(cut, tmp_path / "csv")
-    got = list(read_messages(cut, partial=True))
+    heard: list[Unfinished] = []
+    got = list(read_messages(cut, partial=True, on_unfinished=heard.append))
     assert 10 < len(got) < 2 * N  # whole chunks before the cut, nothing after
     assert [(m.log_time, m.topic, m.payload()) for m in got] == _samples()[: len(got)]
+    assert [(h.messages, h.first_ns, h.last_ns) for h in heard] == [(len(got), got[0].log_time, got[-1].log_time)]
+    assert heard[0].describe() == (f"{cut} is unfinished (no footer): read {len(got)} messages up to "
+                                   f"t={(got[-1].log_time - got[0].log_time) / 1e9:.1f} s")
     first, last, counts = recording_span(cut)
     assert (first, last) == (got[0].log_time, got[-1].log_time) and sum(counts.values()) == len(got)
+    told: list[Unfinished] = []
+    files = export_csv(cut, tmp_path / "csv", on_unfinished=told.append)  # as far as it goes, told once
+    assert [t.messages for t in told] == [len(got)]
+    rows = sum(len(p.read_text().splitlines()) - 1 for p in files.values())
+    n_state = sum(1 for m in got if m.topic == P.state_key("u1"))
+    assert rows == n_state + 4 * (len(got) - n_state)  # an Imu batch: one row per raw sample
+
+
+def test_export_refuses_an_unfinished_recording_that_holds_no_message(recording: Path, tmp_path: Path) -> None:
+    header_only = _write(tmp_path / "header.mcap", recording.read_bytes()[:12])
+    with pytest.raises(ValueError, match="stops before its first complete message") as err:
+        export_csv(header_only, tmp_path / "csv")
+    assert str(header_only) in str(err.value) and not (tmp_path / "csv").exists()  # nothing written
+
+
+def test_two_keys_that_give_one_file_name_get_two_files() -> None:
+    assert stream_filename("boxfish/boxfish1/tel/state") == "boxfish1_tel_state.csv"
+    assert file_names(["v1/tel/x", "boxfish/v1/tel/x", "boxfish/v1/tel/y"]) == {
+        "boxfish/v1/tel/x": "v1_tel_x.csv", "boxfish/v1/tel/y": "v1_tel_y.csv", "v1/tel/x": "v1_tel_x-2.csv"}
 
 
 def test_a_recording_cut_inside_its_summary_still_has_every_message(recording: Path, tmp_path: Path) -> None:
