@@ -8,12 +8,16 @@ import re
 import socket
 import threading
 from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 from groundstation.cli.common import Subparsers, add_bus_arguments, bus_config, input_file, number_in
 from groundstation.cli.errors import CliError, UsageError
 from groundstation.cli.signals import StopOnSignals
-from groundstation.cli.sim import vehicle_id
+from groundstation.cli.sim import SERVER_LISTEN, bus_summary, vehicle_id
 from groundstation.protocol import DEFAULT_VID, PRESET_NAMES
+
+if TYPE_CHECKING:
+    from groundstation.mavlink.bridge import Bridge
 
 ENDPOINT_HELP = "udpin:HOST:PORT, udpout:HOST:PORT or serial:DEVICE[:BAUD]"
 KEY_HELP = ("MAVLink 2 signing key file: 32 raw bytes, 64 hex digits, or a passphrase (sha256 of it, as "
@@ -93,7 +97,15 @@ def run_bridge(args: argparse.Namespace) -> int:
     cfg = BridgeConfig(mavlink=args.mavlink, vehicle_id=args.vehicle_id, control=args.control,
                        key=_key(args.signing_key), target_system=args.target_system,
                        link_timeout=args.link_timeout, bus=bus_config(args), estimator=args.estimator)
-    return _serve(args, lambda stop: run_bridge(cfg, stop, args.duration))
+    return _serve(args, lambda stop: run_bridge(cfg, stop, args.duration, on_ready=_announce_bridge))
+
+
+def _announce_bridge(bridge: Bridge) -> None:
+    """The bridge's start-up line, printed once its bus is open and its keys are declared: where a
+    dashboard connects (the same wording as `boxfish sim`'s) and which MAVLink endpoint it waits on."""
+    cfg = bridge.cfg
+    print(f"boxfish bridge: vehicle {cfg.vehicle_id} {bus_summary(cfg.bus)}; MAVLink {cfg.mavlink}, "
+          f"{cfg.control} control{' (signed)' if cfg.key else ''}, waiting for the vehicle's heartbeat", flush=True)
 
 
 def _link_arguments(p: argparse.ArgumentParser, endpoint: str, control_help: str) -> None:
@@ -117,7 +129,9 @@ def register(sub: Subparsers) -> None:
     p.add_argument("--speed", type=number_in(0.1, 10.0, what="--speed"), default=1.0,
                    help="simulated seconds per wall second")
     p.add_argument("--tethered", action="store_true", help="the 2-DoF holder of Fig. 6: rotate, never translate")
-    p.add_argument("--no-truth", action="store_true", help="do not stream SIM_STATE (behave like the robot)")
+    p.add_argument("--no-truth", action="store_true",
+                   help="behave like the robot: stream no simulator truth (SIM_STATE), so the State on the bus "
+                        "carries the vehicle's own estimate and no true_* attitude")
     p.set_defaults(handler=run_sitl)
 
     b = sub.add_parser("bridge", help="MAVLink vehicle <-> zenoh bus (the dashboard on the real robot)")
@@ -133,5 +147,5 @@ def register(sub: Subparsers) -> None:
                    help="vehicle system id (0: the first one heard)")
     b.add_argument("--link-timeout", type=number_in(0.1, 60.0, what="--link-timeout"), default=1.2,
                    help="s of vehicle silence before LINK LOST")
-    add_bus_arguments(b)
+    add_bus_arguments(b, default_listen=SERVER_LISTEN)
     b.set_defaults(handler=run_bridge)

@@ -6,11 +6,27 @@ import argparse
 import math
 import sys
 import time
+from typing import TYPE_CHECKING
 
 from groundstation.cli.common import DEFAULT_PORT, Subparsers, add_bus_arguments, bus_config, number_in
 from groundstation.cli.errors import CliError, UsageError
 from groundstation.cli.signals import StopOnSignals
 from groundstation.protocol import DEFAULT_VID, PRESET_NAMES, is_valid_vid
+
+if TYPE_CHECKING:
+    from groundstation.bus import BusConfig
+
+# Where a vehicle server (`boxfish sim`, `boxfish bridge`) listens unless told --listen or --connect: one
+# known loopback endpoint, so `boxfish ui --connect tcp/127.0.0.1:7447` finds it without reading any log.
+SERVER_LISTEN = f"tcp/127.0.0.1:{DEFAULT_PORT}"
+
+
+def bus_summary(cfg: BusConfig) -> str:
+    """How a vehicle server is reachable, for its start-up line: the endpoints to give `--connect`.
+    One wording for every vehicle server, so a user (and a script) reads `sim` and `bridge` alike."""
+    where = ", ".join(cfg.listen_endpoints()) or "(no listener)"
+    conn = ", ".join(cfg.connect)
+    return f"on zenoh {cfg.mode}, listening on {where}" + (f", connected to {conn}" if conn else "")
 
 
 def vehicle_id(text: str) -> str:
@@ -25,7 +41,7 @@ def register(sub: Subparsers) -> None:
     p = sub.add_parser("sim", help="headless simulator server on the zenoh bus",
                        description="Run the simulated boxfish in real time on the zenoh bus: tel/state at 50 Hz, "
                                    "tel/imu, cmd/setpoint, cmd/sim, param/*, info.")
-    add_bus_arguments(p, default_listen=f"tcp/127.0.0.1:{DEFAULT_PORT}")
+    add_bus_arguments(p, default_listen=SERVER_LISTEN)
     p.add_argument("--vehicle-id", default=DEFAULT_VID, type=vehicle_id, help="vehicle id (default boxfish1)")
     p.add_argument("--speed", type=number_in(0.1, 10.0, what="--speed"), default=1.0,
                    help="real-time factor, 0.1-10 (default 1)")
@@ -59,10 +75,7 @@ def run(args: argparse.Namespace) -> int:
             except ValueError as e:
                 raise UsageError(str(e)) from None
             with claim, node:
-                where = ", ".join(cfg.listen_endpoints()) or "(no listener)"
-                conn = ", ".join(cfg.connect)
-                print(f"boxfish sim: vehicle {args.vehicle_id} on zenoh {cfg.mode}, listening on {where}"
-                      + (f", connected to {conn}" if conn else ""), flush=True)
+                print(f"boxfish sim: vehicle {args.vehicle_id} {bus_summary(cfg)}", flush=True)
                 end = time.monotonic() + args.duration if args.duration > 0 else math.inf
                 while not stop.is_set() and time.monotonic() < end:
                     stop.wait(min(0.5, max(0.0, end - time.monotonic())))

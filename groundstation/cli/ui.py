@@ -14,18 +14,26 @@ it as a headless `boxfish sim` does, idle in the middle of the tank (fins beatin
 from __future__ import annotations
 
 import argparse
+import errno
 import ipaddress
+import math
+import os
 import socket
+import sys
+import threading
+import time
 from typing import TYPE_CHECKING
 
 from groundstation.cli.common import Subparsers, add_bus_arguments, bus_config, number_in, port_number
-from groundstation.cli.errors import UsageError
+from groundstation.cli.errors import CliError, UsageError
 from groundstation.cli.signals import StopOnSignals
 from groundstation.cli.sim import vehicle_id
 from groundstation.protocol import DEFAULT_VID, PRESET_NAMES, is_valid_id
 
 if TYPE_CHECKING:
+    from groundstation.bus import Bus
     from groundstation.sim_node import SimNode, Start
+    from groundstation.ui.dashboard import Dashboard
 
 
 def gs_id(text: str) -> str:
@@ -40,7 +48,8 @@ def register(sub: Subparsers) -> None:
     p.add_argument("--host", default="127.0.0.1",
                    help="address the web server binds (default 127.0.0.1; an all-interfaces address opens it "
                         "to the network)")
-    p.add_argument("--port", type=port_number, default=8080, help="web server port (default 8080; next free if busy)")
+    p.add_argument("--port", type=port_number, default=8080,
+                   help="web server port (default 8080; a port in use is refused, never swapped for another)")
     p.add_argument("--allow-host", action="append", default=[], metavar="NAME",
                    help="extra host name the page may be served under (e.g. a lab DNS name), repeatable")
     p.add_argument("--vehicle-id", default=DEFAULT_VID, type=vehicle_id,
@@ -66,21 +75,41 @@ def register(sub: Subparsers) -> None:
     p.set_defaults(handler=run)
 
 
+def _web_port(args: argparse.Namespace) -> int:
+    """The port the web server will bind: --port, or viser's own `_VISER_PORT_OVERRIDE` environment variable
+    when it holds a number (viser reads it in its constructor and it wins over the argument)."""
+    override = os.environ.get("_VISER_PORT_OVERRIDE", "")
+    return int(override) if override.isdigit() and 0 < int(override) < 65536 else int(args.port)
+
+
+def _port_in_use(host: str, port: int) -> UsageError:
+    return UsageError(f"--port {port}: port {port} on {host} is in use (another dashboard or server?); "
+                      "stop it or choose another --port")
+
+
 def _check_bindable(host: str, port: int) -> None:
-    """Refuse, before anything starts, a --host this machine cannot listen on (not one of its addresses)."""
+    """Refuse, before anything starts, a --host this machine cannot listen on (not one of its addresses)
+    and a --port another process holds there. Why the port here: the web server (viser) would quietly
+    take the next free port, and the operator would open the old one and find someone else's page.
+    SO_REUSEADDR as the web server sets it: a port left in TIME_WAIT by a dashboard just stopped is free."""
     try:
         infos = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM)
     except socket.gaierror:
         raise UsageError(f"--host {host}: unknown host name") from None
     family, _, _, _, addr = infos[0]
-    with socket.socket(family, socket.SOCK_STREAM) as s:
-        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        try:
-            s.bind((addr[0], 0))
-        except OSError:
-            raise UsageError(f"--host {host} is not an address of this machine; use 127.0.0.1 (default), "
-                             "one of this machine's addresses, or the unspecified address (all interfaces) to "
-                             "open it to every network") from None
+    for want in (0, port):
+        with socket.socket(family, socket.SOCK_STREAM) as s:
+            s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            try:
+                s.bind((addr[0], want))
+            except OSError as e:
+                if want and e.errno == errno.EADDRINUSE:
+                    raise _port_in_use(host, port) from None
+                if want:
+                    raise UsageError(f"--port {port}: cannot listen on {host}:{port}: {e.strerror}") from None
+                raise UsageError(f"--host {host} is not an address of this machine; use 127.0.0.1 (default), "
+                                 "one of this machine's addresses, or the unspecified address (all interfaces) "
+                                 "to open it to every network") from None
 
 
 def _start(args: argparse.Namespace) -> Start | None:
@@ -101,15 +130,56 @@ def is_loopback_host(host: str) -> bool:
         return host == "localhost"
 
 
+def _open_bus(args: argparse.Namespace) -> Bus:
+    """The dashboard's session. A client (`--mode client`) refuses to open when nothing answers at
+    --connect; zenoh says "Unable to connect to any of [...]", said here in the operator's terms."""
+    import zenoh
+
+    from groundstation.bus import open_session
+
+    cfg = bus_config(args)
+    try:
+        return open_session(cfg)
+    except zenoh.ZError as e:
+        if cfg.connect and "unable to connect" in str(e).lower():
+            raise CliError(f"nothing answers at {', '.join(cfg.connect)} (--mode {cfg.mode} needs a router or "
+                           "peer there: start `boxfish sim`, `boxfish bridge` or `boxfish router` first)") from None
+        raise
+
+
+def _serve(dash: Dashboard, stop: threading.Event, duration: float) -> None:
+    """Run until a signal or `duration`, saying on stderr when a --connect endpoint answers nothing (and
+    when it answers after all): zenoh opens the session either way and keeps retrying, so without this a
+    mistyped --connect starts a dashboard that waits in silence. The page's link card says the same."""
+    from groundstation.ui.gateway import CONNECT_GRACE_S
+
+    end = time.monotonic() + duration if duration > 0 else math.inf
+    warned: set[str] = set()
+    while not stop.is_set():
+        left = end - time.monotonic()
+        if left <= 0:
+            return
+        stop.wait(min(0.5, left))
+        unanswered = set(dash.link.unanswered())
+        for ep in sorted(unanswered - warned):
+            print(f"boxfish ui: warning: nothing answers at {ep}: no zenoh link after {CONNECT_GRACE_S:g} s "
+                  "(is `boxfish bridge`, `boxfish sim` or a router running there?); still trying",
+                  file=sys.stderr, flush=True)
+        for ep in sorted(warned - unanswered):
+            print(f"boxfish ui: {ep} answers now", file=sys.stderr, flush=True)
+        warned = unanswered
+
+
 def run(args: argparse.Namespace) -> int:
     with StopOnSignals() as stop:
-        _check_bindable(args.host, args.port)
-        from groundstation.bus import new_gs_id, open_session
+        port = _web_port(args)
+        _check_bindable(args.host, port)
+        from groundstation.bus import new_gs_id
         from groundstation.ui.dashboard import Dashboard, UiConfig
 
         connect = list(args.connect or [])
         with_sim = not connect and not args.no_sim
-        bus = open_session(bus_config(args))
+        bus = _open_bus(args)
         node: SimNode | None = None
         dash: Dashboard | None = None
         try:
@@ -121,6 +191,8 @@ def run(args: argparse.Namespace) -> int:
             gsid = args.gs_id or new_gs_id()
             dash = Dashboard(bus, gsid, UiConfig(host=args.host, port=args.port, plot_hz=args.plot_hz,
                                                  pose_hz=args.pose_hz, allowed_hosts=tuple(args.allow_host)))
+            if dash.port != port:  # taken between the check above and the server's bind
+                raise _port_in_use(args.host, port)
             dash.start()
             source = (f"in-process simulator ({args.vehicle_id})" if with_sim
                       else f"zenoh {', '.join(connect) or '(no --connect: peers on loopback only)'}")
@@ -128,7 +200,7 @@ def run(args: argparse.Namespace) -> int:
             if not is_loopback_host(args.host):
                 print(f"boxfish dashboard: bound to {args.host}: reachable from the network (explicitly requested)",
                       flush=True)
-            stop.wait(args.duration if args.duration > 0 else None)
+            _serve(dash, stop, args.duration)
         finally:
             if dash is not None:
                 dash.stop()

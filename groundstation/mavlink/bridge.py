@@ -35,6 +35,7 @@ import logging
 import math
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
@@ -170,9 +171,14 @@ class Bridge:
                 self.bus.undeclare(pub)
         self.link.close()
 
-    def run(self, stop: threading.Event | None = None, duration: float | None = None) -> None:
+    def run(self, stop: threading.Event | None = None, duration: float | None = None,
+            on_ready: Callable[[Bridge], None] | None = None) -> None:
+        """Serve until `stop` or `duration`; `on_ready(self)` once the vehicle's keys are declared on the
+        bus (what a start-up line may promise: a dashboard that connects now finds the vehicle's endpoint)."""
         stop = stop or threading.Event()
         self.start_bus()
+        if on_ready is not None:
+            on_ready(self)
         end = math.inf if duration is None else time.monotonic() + duration
         try:
             while not stop.is_set() and time.monotonic() < end:
@@ -477,14 +483,23 @@ _HANDLERS = {
 }
 
 
-def run_bridge(cfg: BridgeConfig, stop: threading.Event | None = None, duration: float | None = None) -> None:
-    """Run until stopped; raises groundstation.fleet.VehicleIdTaken if the id is already on the bus."""
+def run_bridge(cfg: BridgeConfig, stop: threading.Event | None = None, duration: float | None = None,
+               on_ready: Callable[[Bridge], None] | None = None) -> None:
+    """Run until stopped; `on_ready(bridge)` once the bus is open and the vehicle's keys are declared.
+
+    The MAVLink endpoint opens first: a serial device or UDP port that cannot be opened is the operator's
+    first mistake to hear of, and it must not depend on whether the bus's listen port happens to be free.
+    Raises OSError for the link, groundstation.fleet.VehicleIdTaken if the id is already on the bus."""
     from groundstation.fleet import claim_vehicle_id
 
-    with open_session(cfg.bus) as bus, claim_vehicle_id(bus, cfg.vehicle_id, source="mavlink"):
-        bridge = Bridge(cfg, bus)
-        log.info("bridge: vehicle %s, MAVLink %s, %s control%s", cfg.vehicle_id, bridge.link.endpoint,
-                 cfg.control, " (signed)" if cfg.key else "")
-        bridge.run(stop, duration)
+    link = MavLink(cfg.mavlink, system_id=cfg.system_id, component_id=cfg.component_id, key=cfg.key)
+    try:
+        with open_session(cfg.bus) as bus, claim_vehicle_id(bus, cfg.vehicle_id, source="mavlink"):
+            bridge = Bridge(cfg, bus, link)
+            log.info("bridge: vehicle %s, MAVLink %s, %s control%s", cfg.vehicle_id, bridge.link.endpoint,
+                     cfg.control, " (signed)" if cfg.key else "")
+            bridge.run(stop, duration, on_ready)
+    finally:
+        link.close()  # closing twice is harmless: the bridge closes it on its way out too
     log.info("bridge stopped: %d states, %d failsafe commands, link %s", bridge.seq, bridge.failsafe_commands,
              bridge.link.stats())

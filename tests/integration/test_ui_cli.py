@@ -10,6 +10,8 @@ import sys
 import time
 import urllib.request
 
+import pytest
+
 from tests.support.ports import ROOT, free_port
 
 URL_RE = re.compile(r"boxfish dashboard: (http://127\.0\.0\.1:(\d+))")
@@ -84,21 +86,23 @@ def test_bare_boxfish_serves_the_dashboard_with_the_simulator_on_loopback(subpro
         assert stop(proc) == 0
 
 
-def test_busy_port_is_replaced_and_the_real_url_printed(subprocess_env):
+@pytest.mark.parametrize("listening", [True, False], ids=["listening socket", "bound socket"])
+def test_busy_port_is_refused_with_one_line_naming_port_and_flag(subprocess_env, listening):
+    """A --port another process holds is refused (viser alone would serve on the next free port, and the
+    operator would open someone else's page): one line, exit 2, nothing served, no traceback."""
     import socket
 
     with socket.socket() as blocker:
         blocker.bind(("127.0.0.1", 0))
-        blocker.listen()
+        if listening:
+            blocker.listen()
         busy = blocker.getsockname()[1]
-        proc = start(["ui", "--port", str(busy), "--no-sim", "--duration", "30"], subprocess_env)
-        try:
-            url, lines = wait_url(proc)
-            assert url != f"http://127.0.0.1:{busy}"
-            with urllib.request.urlopen(url, timeout=10) as r:
-                assert r.status == 200
-        finally:
-            stop(proc)
+        proc = subprocess.run([sys.executable, "-m", "groundstation.cli", "ui", "--port", str(busy), "--duration",
+                               "30"], cwd=str(ROOT), env=subprocess_env, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2, (proc.returncode, proc.stdout, proc.stderr)
+    assert proc.stderr.splitlines() == [f"boxfish ui: error: --port {busy}: port {busy} on 127.0.0.1 is in use "
+                                        "(another dashboard or server?); stop it or choose another --port"], proc.stderr
+    assert "boxfish dashboard:" not in proc.stdout and "Traceback" not in proc.stdout + proc.stderr
 
 
 def test_ui_connect_joins_a_headless_sim_as_a_ground_station(subprocess_env):

@@ -84,8 +84,17 @@ def page_title(link: TelemetrySnapshot | None, replay: ReplayStatus | None = Non
     return f"{link.vid} · {WORDS[banner_state(link, replay)]} · {PAGE_TITLE}"
 
 
-def status_html(link: TelemetrySnapshot | None, replay: ReplayStatus | None = None) -> str:
+def status_html(link: TelemetrySnapshot | None, replay: ReplayStatus | None = None,
+                unanswered: tuple[str, ...] = ()) -> str:
+    """The link card. `unanswered`: the --connect endpoints nothing answers at (VehicleLink.unanswered)."""
     title = html.escape(page_title(link, replay), quote=True)
+    if link is None and unanswered:
+        where = ", ".join(f"<code>{html.escape(ep)}</code>" for ep in unanswered)
+        return (f'<div data-link="unconnected" data-title="{title}" style="border-left:5px solid '
+                f'{assets.css("banner", "link_lost")};padding:4px 8px;margin:2px 0 6px 0;font-size:0.85em">'
+                f'<b>No vehicle / not connected</b><br>Nothing answers at {where} (still trying). Start '
+                '<code>boxfish bridge</code> or <code>boxfish sim</code> there, or check '
+                '<code style="white-space:nowrap">--connect</code>.</div>')
     if link is None:
         return (f'<div data-title="{title}" style="font-size:0.85em;opacity:0.8;padding:4px 0">No vehicle on the '
                 'bus yet. Waiting for liveliness tokens <code>boxfish/*/alive</code>.</div>')
@@ -176,7 +185,7 @@ class StatusPanel:
             self._fleet_changed()
         replay = self.ctx.link.replay_status(link.vid) if link is not None else None
         state = banner_state(link, replay)
-        status = status_html(link, replay)
+        status = status_html(link, replay, self.ctx.link.unanswered() if link is None else ())
         if (card or state != self._last_state) and status != self._last_status:
             self._last_status = status
             self.status.content = status
