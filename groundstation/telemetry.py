@@ -53,9 +53,35 @@ def _f(x: float | None) -> float:
     return math.nan if x is None else float(x)
 
 
+# The modes whose State.roll_ref is the reference the roll loop tracks: the operator's (roll_hold), the
+# sine of Eq. 12 (roll_sine) and the bank the yaw loop asks for (yaw_hold, loops: yaw through roll).
+ROLL_REF_MODES = frozenset({"roll_hold", "roll_sine", "yaw_hold", "loops"})
+# The modes whose State.yaw_ref is a heading the vehicle steers to (elsewhere it follows the heading).
+YAW_REF_MODES = frozenset({"yaw_hold", "loops"})
+
+
+def references(s: State) -> tuple[float, float]:
+    """(roll_ref, yaw_ref) as charts should draw them: NaN where the vehicle's mode does not use one.
+
+    Why from the mode: State.roll_ref is the controller's last effective reference, and in idle the
+    controller returns before it computes one, so the value stays whatever the previous mode left
+    (e.g. the bank of the last loop, drawn as a setpoint the fish ignores); sysid reports 0 while u is
+    open-loop noise. In yaw hold and loops roll_ref is the bank the yaw loop commands, which the roll
+    loop does track, so it is drawn. yaw_ref elsewhere than in yaw_hold and loops is the estimated
+    heading itself (sim/control.py `_references`), not a setpoint. During the start-up calibration (flag
+    CALIBRATING) u is held at 0 whatever the mode: no reference is tracked."""
+    tracking = not s.flags & Flags.CALIBRATING
+    roll_ref = float(s.roll_ref) if tracking and s.mode in ROLL_REF_MODES else math.nan
+    yaw_ref = float(s.yaw_ref) if tracking and s.mode in YAW_REF_MODES else math.nan
+    return roll_ref, yaw_ref
+
+
 def state_row(s: State) -> tuple[float, ...]:
-    return (s.t, s.roll, s.pitch, s.yaw, _f(s.true_roll), _f(s.true_pitch), _f(s.true_yaw), s.roll_ref,
-            s.yaw_ref, s.u, s.amp_l, s.amp_r, s.r, _f(s.true_r), _f(s.x), _f(s.y), _f(s.z))
+    """One ring row: wire values (rad, rad/s), NaN for what the vehicle does not report (truth and
+    position of a real robot) and for references its mode does not use (`references`)."""
+    roll_ref, yaw_ref = references(s)
+    return (s.t, s.roll, s.pitch, s.yaw, _f(s.true_roll), _f(s.true_pitch), _f(s.true_yaw), roll_ref,
+            yaw_ref, s.u, s.amp_l, s.amp_r, s.r, _f(s.true_r), _f(s.x), _f(s.y), _f(s.z))
 
 
 class Ring:

@@ -53,7 +53,7 @@ class SitlConfig:
     preset: str = "neutral"
     seed: int | None = 0
     speed: float = 1.0  # simulated seconds per wall second
-    truth: bool = True  # stream SIM_STATE (simulator truth)
+    truth: bool = True  # stream SIM_STATE and LOCAL_POSITION_NED (simulator truth)
     tethered: bool = False
     fin_timeout: float = 0.5  # s (wall) without fin commands before the onboard failsafe (ground mode)
     heartbeat_hz: float = 1.0
@@ -103,10 +103,10 @@ class Sitl:
             d.MAVLINK_MSG_ID_ACTUATOR_OUTPUT_STATUS: _Stream(att),
             d.MAVLINK_MSG_ID_NAMED_VALUE_INT: _Stream(att),
             d.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT: _Stream(1.0 / self.veh.params.pressure.rate_hz),
-            d.MAVLINK_MSG_ID_LOCAL_POSITION_NED: _Stream(0.1),
             d.MAVLINK_MSG_ID_HIGHRES_IMU: _Stream(self.dt if self.ground else att),
         }
-        if cfg.truth:
+        if cfg.truth:  # the simulated position is truth too: an IMU-only robot reports none
+            self.streams[d.MAVLINK_MSG_ID_LOCAL_POSITION_NED] = _Stream(0.1)
             self.streams[d.MAVLINK_MSG_ID_SIM_STATE] = _Stream(att)
         # ATTITUDE last in each tick: the bridge publishes a State when it arrives, so the actuator,
         # flag and truth messages of the same tick must already be in.

@@ -8,10 +8,16 @@ makes viser render no 3D frame, and at 2 Hz it is a few kB per second. Coordinat
 frame (sim/frames.py: x along the tank, y across, z down, origin at a top corner), in cm in the SVG:
 the top view shows x to the right and y down, the side view x to the right and depth down, so the
 numbers go straight in. `render` is pure (unit-tested); `TankViews` keeps the trail and the element.
+
+Where the position comes from is said under the views (`position_source`): simulator truth (the in-process
+or headless simulator, a SITL with truth), the vehicle's own report, or none (an IMU-only robot, `boxfish
+sitl --no-truth`): then the tank is drawn with no fish and no trail, never a stale or invented track.
+A camera that fixes the fish in the tank will be one more `PositionSource`, chosen in `position_source`.
 """
 
 from __future__ import annotations
 
+import enum
 import html
 import math
 import threading
@@ -20,6 +26,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
+from groundstation.telemetry import YAW_REF_MODES
 from groundstation.ui import assets
 from sim.params import TankParams
 
@@ -30,10 +37,30 @@ if TYPE_CHECKING:
 
 TRAIL_S = 60.0  # s of trail shown (a loop of the loops mode takes ~21 s)
 TRAIL_SPACING_M = 0.01  # a trail point once the fish moved this far
-HEADING_MODES = ("yaw_hold", "loops")  # modes whose yaw reference is a heading setpoint worth drawing
+HEADING_MODES = YAW_REF_MODES  # modes whose yaw reference is a heading setpoint (the charts' rule too)
 CM = 100.0
 MARGIN = 4.0  # cm around the tank in each view
 OTHER_COLOURS = ("#e377c2", "#17becf", "#bcbd22", "#9467bd", "#8c564b")
+
+
+class PositionSource(enum.StrEnum):
+    """Where a drawn position comes from; the value is the caption's wording."""
+
+    TRUTH = "simulator truth"
+    VEHICLE = "reported by the vehicle"  # a position the vehicle itself sends without simulator truth
+    CAMERA = "camera fixes"  # hook: a tank camera's fixes of the fish (not yet on the bus)
+    NONE = "none (vehicle sends no position)"
+
+
+def position_source(s: State | None) -> PositionSource:
+    """From the State's fields: a position beside a true attitude is a simulator's truth (the simulator
+    and a SITL with truth send both; a robot sends neither); a position alone is the vehicle's report.
+    Camera fixes, once on the bus, take precedence over both here."""
+    if s is None or s.x is None or s.y is None or s.z is None:
+        return PositionSource.NONE
+    if s.true_roll is not None and s.true_pitch is not None and s.true_yaw is not None:
+        return PositionSource.TRUTH
+    return PositionSource.VEHICLE
 
 
 @dataclass(frozen=True)
@@ -47,6 +74,7 @@ class Fish:
     yaw: float
     pitch: float = 0.0
     yaw_ref: float | None = None  # a heading setpoint to draw (None: the mode has none)
+    source: PositionSource = PositionSource.TRUTH  # where x, y, z come from
 
 
 def _rgb(*path: str) -> str:
@@ -134,15 +162,25 @@ def side_view(tank: TankParams, trail: Sequence[tuple[float, float, float]], fis
     return _svg("side", tank.length, tank.depth, "".join(parts))
 
 
+def caption(fish: Fish | None) -> str:
+    """The line under the views: where the position comes from, then where the fish is."""
+    if fish is None:
+        return f"position: {PositionSource.NONE}"
+    return f"position: {fish.source} · x {fish.x:.2f} m, y {fish.y:.2f} m · depth {fish.z:.2f} m"
+
+
 def render(tank: TankParams, trail: Sequence[tuple[float, float, float]], fish: Fish | None,
            others: Sequence[Fish] = ()) -> str:
-    """Both views side by side with their titles and a one-line key (the HTML element's content)."""
+    """Both views side by side with their titles and a one-line key (the HTML element's content). No
+    position: the tank alone, whatever trail there was."""
+    if fish is None:
+        trail = ()
     title = 'style="font-size:0.78em;font-weight:600;margin:0 0 1px 2px"'
-    depth = f"depth {fish.z:.2f} m" if fish is not None else "no position reported"
-    where = (f"x {fish.x:.2f} m, y {fish.y:.2f} m" if fish is not None else "(a real robot reports none)")
     cell = 'style="flex:1 1 0;min-width:0"'
-    key = (f'<div style="font-size:0.68em;opacity:0.75;margin:1px 2px 0 2px">{html.escape(where)} &middot; '
-           f'{html.escape(depth)} &middot; tank {tank.length:g} &times; {tank.width:g} &times; {tank.depth:g} m'
+    source = fish.source if fish is not None else PositionSource.NONE
+    key = (f'<div style="font-size:0.68em;opacity:0.75;margin:1px 2px 0 2px">'
+           f'<span data-position-source="{source.name.lower()}">{html.escape(caption(fish))}</span> &middot; '
+           f'tank {tank.length:g} &times; {tank.width:g} &times; {tank.depth:g} m'
            f' &middot; <span style="color:{assets.css("plot", "setpoint")}">- - heading setpoint</span>'
            f'{" &middot; other vehicles labelled" if others else ""}</div>')
     return (f'<div data-tank-overview="1" style="padding:2px 4px 4px 4px">'
@@ -158,7 +196,7 @@ def fish_of(s: State | None, heading: bool = True) -> Fish | None:
         return None
     ref = float(s.yaw_ref) if heading and s.mode in HEADING_MODES else None
     return Fish(vid=str(s.vid), x=float(s.x), y=float(s.y), z=float(s.z), yaw=float(s.yaw), pitch=float(s.pitch),
-                yaw_ref=ref)
+                yaw_ref=ref, source=position_source(s))
 
 
 class TankViews:
@@ -205,8 +243,12 @@ class TankViews:
             return list(self._trail)
 
     def refresh(self, fish: Fish | None, others: Sequence[Fish] = ()) -> bool:
-        """Re-render; send only if the content changed. True if sent."""
+        """Re-render; send only if the content changed. True if sent. No position (`fish` None): the trail
+        is dropped, so a position that comes back starts a new one."""
         with self._lock:
+            if fish is None:
+                self._trail.clear()
+                self._trail_t.clear()
             trail = list(self._trail)
             tank = self.tank
         content = render(tank, trail, fish, others)

@@ -9,9 +9,23 @@ import numpy as np
 import pytest
 
 from groundstation.protocol import Flags, State
-from groundstation.telemetry import COL, TELEMETRY_LOST_AFTER_S, Ring, VehicleTelemetry, state_row
+from groundstation.telemetry import COL, TELEMETRY_LOST_AFTER_S, Ring, VehicleTelemetry, references, state_row
 from groundstation.ui.panels.status import banner_html, banner_state, status_html
-from groundstation.ui.plots import Plots, align_to, decimate, unwrap_window
+from groundstation.ui.plots import (
+    INCRS,
+    LINES,
+    SPAN_CLASS,
+    Y_SPACE_PX,
+    YAW_MIN_SPAN_DEG,
+    Plots,
+    align_to,
+    decimate,
+    plot_px,
+    ranged,
+    series_of,
+    truth_shade,
+    unwrap_window,
+)
 from groundstation.ui.selection import Selection
 
 
@@ -136,3 +150,71 @@ def test_unwrap_helpers():
     assert align_to(np.array([3.1]), -3.1)[0] == pytest.approx(3.1 - 2 * math.pi)
     rows = _rows(np.arange(0, 1, 0.02))
     assert len(decimate(rows, 10.0)) == 10 and decimate(rows, 10.0)[-1, 0] == rows[-1, 0]
+
+
+def _no_truth_rows(mode_of_t) -> np.ndarray:  # noqa: ANN001
+    """Ring rows as a robot's States make them (no truth, no position), mode chosen by time."""
+    tr = VehicleTelemetry("boxfish1")
+    for i, t in enumerate(np.arange(0.0, 10.0, 0.02)):
+        tr.on_state(State(vid="boxfish1", source="mavlink", seq=i, t=float(t), stamp_ns=1, mode=mode_of_t(t),
+                          roll=0.004 * math.sin(t), pitch=-0.02, yaw=0.3 + 0.001 * t, r=0.001, u=0.01,
+                          roll_ref=math.radians(25.0), yaw_ref=1.2, amp_l=0.4, amp_r=0.4),
+                    now_mono=float(t), now_ns=1)
+    return tr.ring.window(10.0)
+
+
+def test_a_vehicle_without_truth_charts_its_estimate_and_no_truth():
+    rows = _no_truth_rows(lambda t: "roll_hold")
+    a = Plots.arrays(rows)
+    roll, yaw = a["roll"], a["yaw"]
+    assert np.isfinite(roll[1]).all() and np.isfinite(roll[4]).all() and np.isfinite(yaw[1]).all()
+    assert np.isnan(roll[2]).all() and np.isnan(roll[5]).all() and np.isnan(yaw[2]).all() and np.isnan(yaw[5]).all()
+    # Only gap-free series range their scale: a NaN first sample would make uPlot's range NaN (no curve, no tick).
+    assert ranged(roll) == (True, False, True, True, False)
+    assert ranged(yaw) == (True, False, False, True, False, True)  # yaw_ref: not a setpoint in roll hold
+    # The yaw scale spans at least YAW_MIN_SPAN_DEG around a flat heading, through its invisible series.
+    span = yaw[6]
+    assert span.max() - span.min() == pytest.approx(YAW_MIN_SPAN_DEG)
+    assert span.min() < yaw[1].min() and span.max() > yaw[1].max()
+    series = series_of(LINES["yaw"], ranged(yaw), {k: "#1f77b4" for k in ("yaw", "setpoint", "rate")})
+    assert [s.get("auto") for s in series[1:]] == list(ranged(yaw)) and series[6]["class"] == SPAN_CLASS
+
+
+def test_idle_draws_no_stale_roll_setpoint():
+    """The controller leaves State.roll_ref at its last mode's value in idle (here 25 deg from a roll hold):
+    the chart draws the setpoint while the mode uses it, a gap in idle, nothing in sysid."""
+    rows = _no_truth_rows(lambda t: "roll_hold" if t < 4.0 else ("idle" if t < 8.0 else "sysid"))
+    t, ref = Plots.arrays(rows)["roll"][0], Plots.arrays(rows)["roll"][3]
+    assert np.allclose(ref[t < 4.0], 25.0) and np.isnan(ref[t >= 4.0]).all()
+    for mode, drawn in (("roll_hold", (True, False)), ("roll_sine", (True, False)), ("yaw_hold", (True, True)),
+                        ("loops", (True, True)), ("idle", (False, False)), ("sysid", (False, False))):
+        refs = references(State(vid="b", source="sim", seq=0, t=0.0, stamp_ns=1, mode=mode, roll_ref=0.3,
+                                yaw_ref=1.0))
+        assert tuple(math.isfinite(v) for v in refs) == drawn, mode
+    calibrating = State(vid="b", source="sim", seq=0, t=0.0, stamp_ns=1, mode="roll_hold", flags=int(Flags.CALIBRATING))
+    assert all(math.isnan(v) for v in references(calibrating))  # u held at 0: nothing is tracked
+
+
+def test_truth_is_a_lighter_shade_of_its_estimate():
+    assert truth_shade("#1f77b4") != "#1f77b4"
+    est, tru = ([int(c[i:i + 2], 16) for i in (1, 3, 5)] for c in ("#1f77b4", truth_shade("#1f77b4")))
+    assert all(b > a for a, b in zip(est, tru, strict=True))  # lighter on every channel: readable on the dark page
+    series = series_of(LINES["roll"], (True,) * 5, {"roll": "#1f77b4", "pitch": "#2ca02c", "setpoint": "#d62728"})
+    assert series[2]["stroke"] == truth_shade("#1f77b4") and series[2]["dash"] and not series[1].get("dash")
+    with pytest.raises(ValueError, match="rrggbb"):
+        truth_shade("blue")
+
+
+def _ticks(lo: float, hi: float, px: int) -> int:
+    """uPlot 1.6's y ticks: the first of `incrs` spaced >= `space` px, at each of its multiples in range."""
+    incr = next(i for i in INCRS if i * px / (hi - lo) >= Y_SPACE_PX)
+    return int(math.floor(hi / incr + 1e-9) - math.ceil(lo / incr - 1e-9) + 1)
+
+
+def test_every_y_axis_gets_at_least_three_ticks():
+    rng = np.random.default_rng(3)
+    px = plot_px(125)  # the dashboard's chart height (dashboard.PLOT_HEIGHT)
+    for _ in range(20_000):
+        span = 10.0 ** rng.uniform(-2, 3.5)
+        lo = rng.uniform(-400.0, 400.0)
+        assert _ticks(lo, lo + span, px) >= 3, (lo, span)

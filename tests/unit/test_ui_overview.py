@@ -10,14 +10,14 @@ import re
 import numpy as np
 import pytest
 
-from groundstation.protocol import ReplayStatus
+from groundstation.protocol import ReplayStatus, State
 from groundstation.sim_node import circling_start
 from groundstation.telemetry import LinkState, TelemetrySnapshot
 from groundstation.ui import assets, lowpoly, page_script
 from groundstation.ui.geometry import quat_angle
 from groundstation.ui.panels.quick import nudge_of
 from groundstation.ui.panels.status import banner_html, banner_state, page_title, status_html
-from groundstation.ui.tankview import Fish, render, side_view, top_view
+from groundstation.ui.tankview import Fish, PositionSource, fish_of, position_source, render, side_view, top_view
 from sim.frames import euler_to_quat
 from sim.params import TankParams
 
@@ -52,12 +52,34 @@ def test_top_and_side_view_place_the_fish_and_the_trail_in_world_cm():
 
 def test_overview_without_a_position_and_with_other_vehicles():
     html = render(TANK, [], None)
-    assert "Tank (top view)" in html and "Depth (side view)" in html and "no position reported" in html
+    assert "Tank (top view)" in html and "Depth (side view)" in html
+    assert "position: none (vehicle sends no position)" in html and 'data-position-source="none"' in html
     assert "<polyline" not in html
+    # A trail left from before the position stopped is not drawn: no stale track, no fish.
+    stale = render(TANK, [(0.5, 0.25, 0.5), (0.6, 0.3, 0.45)], None)
+    assert "<polyline" not in stale and "translate(" not in stale and 'viewBox="-4 -4 208 108"' in stale
     other = Fish("boxfish2", 1.5, 0.5, 0.5, yaw=0.0)
     html2 = render(TANK, [], Fish("boxfish1", 1.0, 0.5, 0.5, yaw=0.0), [other])
     assert "boxfish2" in html2 and "other vehicles labelled" in html2
     assert 'data-setpoint="heading"' not in html2  # no heading setpoint to draw
+
+
+def _state(**kw) -> State:
+    return State(vid="boxfish1", source=kw.pop("source", "sim"), seq=1, t=1.0, stamp_ns=1, mode="loops", **kw)
+
+
+def test_the_caption_says_where_the_position_comes_from():
+    sim = _state(x=0.6, y=0.57, z=0.5, true_roll=0.1, true_pitch=0.0, true_yaw=1.0)
+    assert position_source(sim) is PositionSource.TRUTH
+    html = render(TANK, [], fish_of(sim))
+    assert "position: simulator truth · x 0.60 m, y 0.57 m · depth 0.50 m" in html
+    assert 'data-position-source="truth"' in html
+    robot = _state(source="mavlink")  # an IMU-only robot (or `boxfish sitl --no-truth`): no position, no truth
+    assert position_source(robot) is PositionSource.NONE and fish_of(robot) is None
+    assert position_source(None) is PositionSource.NONE
+    reported = _state(source="mavlink", x=1.0, y=0.5, z=0.4)  # a position without simulator truth
+    assert position_source(reported) is PositionSource.VEHICLE
+    assert "position: reported by the vehicle" in render(TANK, [], fish_of(reported))
 
 
 def test_a_paused_replay_reads_replay_paused_not_link_lost():

@@ -16,7 +16,7 @@ import math
 import threading
 from typing import Any
 
-from groundstation.telemetry import TelemetrySnapshot
+from groundstation.telemetry import TelemetrySnapshot, references
 from groundstation.ui.context import UiContext
 from groundstation.ui.gateway import Desired
 
@@ -29,6 +29,10 @@ MODE_LABELS: dict[str, str] = {
     "sysid": "System ID excitation (white noise)",
 }
 LABEL_MODES = {v: k for k, v in MODE_LABELS.items()}
+
+
+def _deg(rad: float) -> str:
+    return f"{math.degrees(rad):+.1f}&deg;" if math.isfinite(rad) else "none in this mode"
 
 
 class ControlPanel:
@@ -149,10 +153,9 @@ class ControlPanel:
     def _readout_html(self, link: TelemetrySnapshot | None, roll_ref: float = 0.0, yaw_ref: float = 0.0) -> str:
         if link is None or link.mode == "?":
             body = "no telemetry from the selected vehicle yet"
-        else:
+        else:  # a reference the mode does not use (NaN, telemetry.references) is not shown as one
             body = (f"vehicle reports <b>{MODE_LABELS.get(link.mode, link.mode)}</b> &middot; roll ref "
-                    f"<b>{math.degrees(roll_ref):+.1f}&deg;</b> &middot; yaw ref "
-                    f"<b>{math.degrees(yaw_ref):+.1f}&deg;</b>")
+                    f"<b>{_deg(roll_ref)}</b> &middot; yaw ref <b>{_deg(yaw_ref)}</b>")
         return f'<div style="font-size:0.8em;opacity:0.85;padding:2px 0 4px 0">{body}</div>'
 
     def refresh(self, link: TelemetrySnapshot | None) -> None:
@@ -162,7 +165,8 @@ class ControlPanel:
         s = track.latest if track is not None else None
         if s is not None and not self._touched and s.mode != self.desired.mode and s.mode in MODE_LABELS:
             self._adopt(self.ctx.vid)
-        html = self._readout_html(link, s.roll_ref if s else 0.0, s.yaw_ref if s else 0.0)
+        roll_ref, yaw_ref = references(s) if s is not None else (math.nan, math.nan)
+        html = self._readout_html(link, roll_ref, yaw_ref)
         if html != self._last_readout:
             self._last_readout = html
             self.readout.content = html
