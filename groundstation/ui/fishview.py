@@ -28,8 +28,22 @@ ATTITUDE_EPS_RAD = math.radians(0.2)  # smaller rotations of the fish are not se
 FIN_EPS_RAD = math.radians(1.0)  # ... nor smaller fin strokes
 AXES_M = 0.09  # length of the drawn body axes
 GHOST_SCALE = 1.12  # the ghost hull around the fish (an outline, not a second vehicle)
+GHOST_LABEL = "truth (simulator)"
+# Scene labels (the ghost's, the tank's): the em is 12 CSS px x this (viser's screen-size labels), drawn into the
+# WebGL canvas, which a software-WebGL page renders at half resolution (?fixedDpr=0.5, page_script.py): at 0.7
+# the em was 4.2 canvas pixels and the text unreadable; at 1.5 it is 9, readable on viser's label box (looked
+# at in a screenshot).
+LABEL_SCALE = 1.5
 NAN3 = (math.nan, math.nan, math.nan)
 NAN4 = (math.nan, math.nan, math.nan, math.nan)
+
+
+def has_truth(pose: Pose) -> bool:
+    """The pose carries the simulator's true attitude. A real robot, or `boxfish sitl --no-truth` behind the
+    bridge, sends none: its State's true_* are None (NaN once through a recording or a CSV), and then the
+    ghost has nothing to show."""
+    q = pose.true_quat
+    return q is not None and all(math.isfinite(c) for c in q)
 
 
 def trail_segments(points: npt.NDArray[np.float32]) -> tuple[npt.NDArray[np.float32], npt.NDArray[np.uint8]]:
@@ -70,7 +84,8 @@ class FishView:
         self.ghost = scene.add_frame("/ghost", show_axes=False, position=position, visible=False)
         scene.add_mesh_simple("/ghost/hull", a.ghost_vertices * GHOST_SCALE, a.ghost_faces,
                               color=assets.rgb("ghost"), opacity=0.28, cast_shadow=False, receive_shadow=False)
-        scene.add_label("/ghost/label", "truth (simulator)", position=(0.0, 0.0, -0.06), font_screen_scale=0.7)
+        scene.add_label("/ghost/label", GHOST_LABEL, position=(0.0, 0.0, -0.06), font_screen_scale=LABEL_SCALE,
+                        anchor="bottom-center")
         self.trail = scene.add_line_segments("/trail", points=np.zeros((1, 2, 3), dtype=np.float32),
                                              colors=assets.rgb("trail", "new"), thickness=2.0,
                                              thickness_units="screen", visible=False)
@@ -119,7 +134,7 @@ class FishView:
             self.fin_stbd.wxyz = stbd_q
             self._sent_fins = fins
             self.messages += 2
-        ghost = pose.true_quat is not None and self._show_ghost
+        ghost = self._show_ghost and has_truth(pose)
         if ghost != self._ghost_on:
             self._ghost_on = ghost
             self.ghost.visible = ghost

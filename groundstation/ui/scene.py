@@ -18,11 +18,12 @@ light (the page script does it for software WebGL: `set_light`) gets its 3D upda
 
 from __future__ import annotations
 
+import logging
 import math
 import threading
 import time
 from collections import deque
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -30,12 +31,14 @@ import numpy as np
 import numpy.typing as npt
 
 from groundstation.ui import assets
-from groundstation.ui.fishview import FishView
+from groundstation.ui.fishview import LABEL_SCALE, FishView, has_truth
 from groundstation.ui.geometry import Pose, Quat, add, axis_quat, fin_quats, quat_mul, rot_z
 from sim.params import TankParams
 
 if TYPE_CHECKING:
     import viser
+
+log = logging.getLogger(__name__)
 
 # The pose arithmetic lives in geometry.py; these names stay importable from here (tests/unit/test_ui_mesh.py).
 __all__ = ["CAMERA_PRESETS", "LIGHT_HZ", "Pose", "TankScene", "axis_quat", "fin_quats", "floor_grid", "quat_mul"]
@@ -106,6 +109,10 @@ class TankScene:
         self._watched: set[int] = set()  # clients whose camera reports we listen to
         self._last_yaw = 0.0  # smoothed heading (rad), see _track_heading
         self._heading_t = math.inf
+        self._camera: dict[int, str] = {}  # client id -> the camera preset it last took
+        self._truth: bool | None = None  # the latest pose carries the simulator's truth (None: no pose yet)
+        self._client_listeners: list[Callable[[int], None]] = []
+        self._truth_listeners: list[Callable[[bool], None]] = []
         scene = server.scene
         scene.set_up_direction("-z")
         scene.world_axes.visible = False
@@ -131,7 +138,7 @@ class TankScene:
         scene.add_line_segments("/tank/floor", points=points, colors=colours, thickness=1.0,
                                 thickness_units="screen")
         scene.add_label("/tank/label", f"tank {L:g} x {W:g} x {D:g} m", position=(0.0, 0.0, -0.03),
-                        font_screen_scale=0.8)
+                        font_screen_scale=LABEL_SCALE)
         scene.add_light_hemisphere("/light/sky", sky_color=(220, 235, 255), ground_color=(40, 70, 100),
                                    intensity=1.2)
         scene.add_light_directional("/light/sun", color=(255, 250, 240), intensity=1.8, cast_shadow=False,
@@ -165,7 +172,40 @@ class TankScene:
                 return False
             v.light = light
             v.view.set_light(light)
-            return True
+        self._client_changed(client_id)
+        return True
+
+    def light_of(self, client_id: int) -> bool:
+        """Whether that browser gets light 3D updates (False for one not attached yet: views start full)."""
+        with self._lock:
+            v = self._views.get(client_id)
+            return v is not None and v.light
+
+    def camera_of(self, client_id: int) -> str | None:
+        """The camera preset that browser last took (None before its first one)."""
+        with self._lock:
+            return self._camera.get(client_id)
+
+    def on_client_change(self, fn: Callable[[int], None]) -> None:
+        """Call fn(client_id) after a browser's camera preset or 3D rate changed, whoever changed it (a click,
+        the dashboard on connect, the page script going light), so that what marks them follows the scene."""
+        self._client_listeners.append(fn)
+
+    def on_truth(self, fn: Callable[[bool], None]) -> None:
+        """Call fn(has_truth) when the selected vehicle starts or stops sending the simulator's truth."""
+        self._truth_listeners.append(fn)
+
+    @property
+    def truth(self) -> bool | None:
+        """The latest pose carries the simulator's true attitude (None: no pose yet)."""
+        return self._truth
+
+    def _client_changed(self, client_id: int) -> None:
+        for fn in list(self._client_listeners):
+            try:
+                fn(client_id)
+            except Exception:
+                log.exception("client change listener failed")
 
     # ---- per frame -------------------------------------------------------------------------------
 
@@ -204,6 +244,15 @@ class TankScene:
                 self._trail_version += 1
             self._last_pos = pose.position
             self._track_heading(pose.est_quat)
+            truth = has_truth(pose)
+            changed = truth != self._truth
+            self._truth = truth
+        if changed:
+            for fn in list(self._truth_listeners):
+                try:
+                    fn(truth)
+                except Exception:
+                    log.exception("truth listener failed")
 
     def draw(self, tick: int, pose_hz: float, clients: Mapping[int, viser.ClientHandle]) -> int:
         """UI-loop tick `tick` at `pose_hz`: send each connected browser what it is due, in one atomic
@@ -283,6 +332,7 @@ class TankScene:
                 self._follow[cid] = _Follow(offset=FOLLOW_HEADING[preset], yaw=yaw, look=fish)
             else:
                 self._follow.pop(cid, None)
+            self._camera[cid] = preset
             first = cid not in self._watched
             self._watched.add(cid)
         if first:
@@ -294,6 +344,7 @@ class TankScene:
             client.camera.up_direction = (0.0, 0.0, -1.0)
             client.camera.position = pos  # (viser moves look_at along with the position ...)
             client.camera.look_at = look  # ... so aim afterwards
+        self._client_changed(cid)
 
     def _camera_reported(self, cid: int, cam: viser.CameraHandle) -> None:
         """The browser reported its camera: if it differs from what we last commanded by more than
@@ -314,6 +365,7 @@ class TankScene:
         """The browser left: drop its view and camera state (its scene went with it)."""
         with self._lock:
             self._follow.pop(client_id, None)
+            self._camera.pop(client_id, None)
             self._watched.discard(client_id)
             self._views.pop(client_id, None)
 

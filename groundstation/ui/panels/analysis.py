@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from groundstation.report.plan import n_seeds
 from groundstation.ui.context import UiContext
 
 log = logging.getLogger(__name__)
@@ -28,6 +29,7 @@ log = logging.getLogger(__name__)
 DEFAULT_OUT = "reports/paper"
 IMAGE_WIDTH = 720  # px sent to the browser: the panel is ~370 px wide, so this is sharp enough
 MAX_SEEDS = 1000  # as `boxfish paper --seeds`
+MIN_INTERVAL_N = 3  # the report's rule (groundstation/report/stats.py): no 95 % interval from fewer seeds
 
 Builder = Callable[..., dict[str, Any]]  # the signature of groundstation.report.build_report
 
@@ -88,15 +90,42 @@ class AnalysisPanel:
             "10-15 with those gains. Simulation only: no vehicle is commanded.</div>")
         self.quick = gui.add_checkbox("Quick (shorter runs)", True,
                                       hint="Shorter experiments (~15 s); untick for the full report (minutes)")
-        self.seeds = gui.add_number("Seeds (Monte Carlo)", 0, min=0, max=MAX_SEEDS, step=1,
-                                    hint="Runs per closed-loop experiment, for the mean and its 95 % interval "
-                                         "(0: the report's default, 5 quick / 20 full)")
+        # The number shows the seeds the run will use: the report's default for the quick or full run (as
+        # `boxfish paper`), following the Quick box until the operator types another number.
+        self.seeds = gui.add_number("Seeds (Monte Carlo)", n_seeds(True), min=1, max=MAX_SEEDS, step=1,
+                                    hint=f"Runs per closed-loop experiment, for the mean and its 95 % interval "
+                                         f"(default {n_seeds(True)} quick, {n_seeds(False)} full)")
+        self.seeds_note = gui.add_html(self._seeds_note(True))
         self.out = gui.add_text("Output folder", DEFAULT_OUT, hint="Figures, summary.json and summary.md")
         self.run = gui.add_button("Run the paper's experiments", color="blue")
         self.bar = gui.add_progress_bar(0.0, visible=False, animated=True, color="blue")
         self.status = gui.add_html("")
         self.results = gui.add_folder("Results", expand_by_default=True, visible=False)
         self.run.on_click(lambda _e: self.start())
+        self.quick.on_update(lambda _e: self._follow_quick())
+        self.seeds.on_update(lambda _e: self._show_seeds_note())
+
+    def _follow_quick(self) -> None:
+        """Quick ticked or unticked: a seed count still at the other run's default takes this run's."""
+        quick = bool(self.quick.value)
+        if int(self.seeds.value) == n_seeds(not quick):
+            self.seeds.value = n_seeds(quick)
+        self._show_seeds_note()
+
+    def _show_seeds_note(self) -> None:
+        self.seeds_note.content = self._seeds_note(bool(self.quick.value), int(self.seeds.value))
+
+    @staticmethod
+    def _seeds_note(quick: bool, seeds: int | None = None) -> str:
+        """`5 seeds: the default of the quick run` or `7 seeds (the quick run's default is 5)`."""
+        default = n_seeds(quick)
+        run = "quick" if quick else "full"
+        seeds = default if seeds is None else seeds
+        text = (f"{seeds} seeds: the default of the {run} run" if seeds == default
+                else f"{seeds} seeds (the {run} run's default is {default})")
+        if seeds < MIN_INTERVAL_N:
+            text += f"; fewer than {MIN_INTERVAL_N}: means without a 95 % interval"
+        return f'<div data-seeds-note style="font-size:0.8em;opacity:0.75;padding:0 10px 0.5em">{text}</div>'
 
     # -- the job ----------------------------------------------------------------------------------
     def start(self) -> bool:
@@ -109,7 +138,7 @@ class AnalysisPanel:
             self.progress_log = []
         self.done.clear()
         quick = bool(self.quick.value)
-        seeds = int(self.seeds.value) or None
+        seeds = max(1, int(self.seeds.value))
         out = Path(self.out.value.strip() or DEFAULT_OUT).expanduser()
         for h in (self.run, self.quick, self.seeds, self.out):
             h.disabled = True
@@ -128,7 +157,7 @@ class AnalysisPanel:
         self.bar.value = round(100.0 * frac, 1)
         self._set_status(f"{100 * frac:.0f} % &middot; {html.escape(label)}")
 
-    def _job(self, out: Path, quick: bool, seeds: int | None) -> None:
+    def _job(self, out: Path, quick: bool, seeds: int) -> None:
         t0 = time.perf_counter()
         try:
             if self._builder is not None:
