@@ -85,5 +85,6 @@ def build_report(out_dir: str | Path, quick: bool = False, progress: Progress | 
     doc["runs_wall_s"] = timing["runs_wall_s"]
     doc["figures_cpu_s"] = fig_cpu
     (out / "summary.json").write_text(json.dumps(doc, indent=2))
-    (out / "summary.md").write_text(summary_markdown(summary, table, choices()))
+    (out / "summary.md").write_text(summary_markdown(summary, table, choices(results.durations, len(results.seeds),
+                                                                              quick)))
     return doc

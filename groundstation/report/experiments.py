@@ -7,55 +7,15 @@ noise and bias draws, the pressure sensor's and the excitation's). The exp_* fun
 because they run in worker processes (groundstation.report.runner), and import the simulator lazily so
 that a worker starts light; groundstation.report.plan says which run with what.
 
-Choices where the paper is vague (also written into summary.md):
-- Truth first: every metric and figure is measured on the simulator's truth (true roll, true heading,
-  true position and contact); the onboard estimate is the second line.
-- Monte Carlo: every closed-loop experiment over N seeds (20, 5 with --quick); a number is given as
-  the mean and its 95 % t-interval, a time series as the mean and the 5-95 % envelope of the runs.
-- Fig. 1: steady forward speed in open water (no walls) after 15 s from rest, averaged over 10 s,
-  at 10 angles of attack 0..90 deg (the paper measured it over a 75 cm path); free_swimming preset,
-  open loop and noise-free (one run).
-- Fig. 2: the roll step to pi/2 on the holder at four angles of attack 45..90 deg.
-- Fig. 3: white noise u ~ N(0, 0.3) (0.3 read as the standard deviation) for 60 s on the holder, then
-  the validation sine u = 0.1 sin(2 pi 0.05 t) for 40 s (sim.experiments, as `boxfish sysid`); u is
-  what the fins applied (they latch it at each stroke reversal), the rate what the filter measured.
-  Identified on every seed: a check that the simulated fish is the plant of Eq. 11.
-- Fig. 4: two PDs by the Bode method at 45 deg on Eq. 11, as the paper designs: "default" allowing for
-  the fins' input delay (they take up a new u only at each stroke reversal: half-beat sample-and-hold,
-  mean delay 1/12 s), which is exactly what the vehicle ships (sim.control DEFAULT_KP/KD); "paper"
-  without it, as the paper does. Both are flown in Fig. 10-11; every other experiment flies the default.
-  The default PD designed on our identified plant (the seeds' mean k, a) is reported beside.
-- Fig. 7 and the "first half second": convergence time = when both roll and pitch errors of the
-  complementary filter fall below 2 deg for good, for a fish held still at roll 30 deg / pitch -20 deg
-  with the filter started level without its calibration (a cold start). With the start-up calibration
-  the first estimate is already the accelerometer's tilt; that time is reported as well. VQF
-  (sim.estimator, Laidig & Seel) runs on the same IMU record beside the paper's filter.
-- Fig. 10: roll step to pi/4 (the bottom-heavy fish can hold at most ~55 deg with |u| <= 0.5) with the
-  PD alone, as in the paper; torque = finbeat-averaged k_f u (Eq. 9).
-- Fig. 10-13: on the 2-DoF holder (roll and yaw free), `neutral` preset (z_b = 0, the paper's case; the
-  README's preset for the holder); Fig. 14-15 swim freely with `free_swimming` (z_b = 0.1 mm: with
-  z_b = 0 nothing restores pitch).
-- Fig. 12: roll held at 10, 20, 30, 40 deg on the 2-DoF holder (roll and yaw free, as the paper's
-  angular sensors measured them); yaw rate = slope of a line fitted to the true yaw from t = 5 s.
-- Fig. 13: four separate tries (45, -45, 90, -90 deg), each from heading 0, on the holder, roll
-  saturated at pi/3. The controller flies by its IMU yaw (no magnetometer); the error is judged on the
-  true heading (which adds the gyro's yaw drift), the IMU heading's error beside it.
-- Fig. 14: Eq. 12 (pi/2 sin(2 pi 0.2 t)), 20 s, free swimming in the 2 m x 1 m tank, started at (0.2,
-  0.5, 0.3) m heading -45 deg: the sine's first half-wave turns the fish ~45 deg to starboard, so its
-  mean course runs along the tank and it stays clear of the walls (from heading 0 it meets the side wall
-  after ~9 s); PD and PD + model feedforward (ROLL_FF = 1); contact with the tank is reported.
-- Fig. 15: the loops mode for 240 s in the 2 m x 1 m tank, twice: with the depth hold on the pressure
-  sensor (DEPTH_HOLD = 1, the default, beyond the paper) and with the IMU-only banked-turn trim
-  (DEPTH_HOLD = 0), the one the paper's robot (an IMU and nothing else) could have had. Loops count only
-  while the fish touches nothing (wall, floor, surface).
---quick shortens the runs (documented in summary.json "durations_s").
+Choices where the paper is vague: CHOICES below, written into summary.md with the durations the run
+flew (`choices(durations, seeds, quick)`), so that a quick run's methods say what the quick run did.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import replace
+from dataclasses import asdict, replace
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -85,7 +45,54 @@ from groundstation.report.results import (
 if TYPE_CHECKING:
     from sim.scenarios import ScenarioResult
 
-CHOICES_MARKER = "Choices where the paper is vague (also written into summary.md):"
+CHOICES = """\
+- Truth first: every metric and figure is measured on the simulator's truth (true roll, true heading,
+  true position and contact); the onboard estimate is the second line.
+- Monte Carlo: every closed-loop experiment over {seeds} seeds ({kind}; 20 by default, 5 with --quick); a
+  number is given as the mean and its 95 % t-interval (none from fewer than {min_n} values: "n too
+  small"), a time series as the mean and the 5-95 % envelope of the runs.
+- Fig. 1: steady forward speed in open water (no walls) after {aoa_settle:g} s from rest, averaged over
+  {aoa_average:g} s, at 10 angles of attack 0..90 deg (the paper measured it over a 75 cm path);
+  free_swimming preset, open loop and noise-free (one run).
+- Fig. 2: the roll step to pi/2 on the holder at four angles of attack 45..90 deg, {roll_step:g} s each.
+- Fig. 3: white noise u ~ N(0, 0.3) (0.3 read as the standard deviation) for {sysid:g} s on the holder,
+  then the validation sine u = 0.1 sin(2 pi 0.05 t) for {sysid_validation:g} s (sim.experiments, as
+  `boxfish sysid`); u is what the fins applied (they latch it at each stroke reversal), the rate what the
+  filter measured. Identified on every seed: a check that the simulated fish is the plant of Eq. 11.
+- Fig. 4: two PDs by the Bode method at 45 deg on Eq. 11, as the paper designs: "default" allowing for
+  the fins' input delay (they take up a new u only at each stroke reversal: half-beat sample-and-hold,
+  mean delay 1/12 s), which is exactly what the vehicle ships (sim.control DEFAULT_KP/KD); "paper"
+  without it, as the paper does. Both are flown in Fig. 10-11; every other experiment flies the default.
+  The default PD designed on our identified plant (the seeds' mean k, a) is reported beside.
+- Fig. 7 and the "first half second": the roll sine pi/4 at 0.2 Hz on the holder for {estimators:g} s
+  through every estimator; convergence time = when both roll and pitch errors of the complementary
+  filter fall below 2 deg for good within a {hold:g} s hold of a fish held still at roll 30 deg / pitch
+  -20 deg with the filter started level without its calibration (a cold start). With the start-up
+  calibration the first estimate is already the accelerometer's tilt; that time is reported as well.
+  VQF (sim.estimator, Laidig & Seel) runs on the same IMU record beside the paper's filter.
+- Fig. 10: roll step to pi/4 (the bottom-heavy fish can hold at most ~55 deg with |u| <= 0.5) with the
+  PD alone, as in the paper; torque = finbeat-averaged k_f u (Eq. 9). Fig. 10-11's steps last
+  {roll_step:g} s.
+- Fig. 10-13: on the 2-DoF holder (roll and yaw free), `neutral` preset (z_b = 0, the paper's case; the
+  README's preset for the holder); Fig. 14-15 swim freely with `free_swimming` (z_b = 0.1 mm: with
+  z_b = 0 nothing restores pitch).
+- Fig. 12: roll held at 10, 20, 30, 40 deg for {held_roll:g} s on the 2-DoF holder (roll and yaw free, as
+  the paper's angular sensors measured them); yaw rate = slope of a line fitted to the true yaw from
+  t = {yaw_from:g} s.
+- Fig. 13: four separate tries (45, -45, 90, -90 deg) of {yaw_try:g} s, each from heading 0, on the
+  holder, roll saturated at pi/3. The controller flies by its IMU yaw (no magnetometer); the error is
+  judged on the true heading (which adds the gyro's yaw drift), the IMU heading's error beside it.
+- Fig. 14: Eq. 12 (pi/2 sin(2 pi 0.2 t)), {sine:g} s, free swimming in the 2 m x 1 m tank, started at
+  (0.2, 0.5, 0.3) m heading -45 deg: the sine's first half-wave turns the fish ~45 deg to starboard, so
+  its mean course runs along the tank and it stays clear of the walls (from heading 0 it meets the side
+  wall after ~9 s); PD and PD + model feedforward (ROLL_FF = 1); contact with the tank is reported.
+- Fig. 15: the loops mode for {loops:g} s in the 2 m x 1 m tank, twice: with the depth hold on the
+  pressure sensor (DEPTH_HOLD = 1, the default, beyond the paper) and with the IMU-only banked-turn trim
+  (DEPTH_HOLD = 0), the one the paper's robot (an IMU and nothing else) could have had. Loops count only
+  while the fish touches nothing (wall, floor, surface), and are set beside the most the run allows (the
+  loop ramp LOOP_RATE over the time flown in the loops mode).
+- Durations: those of this {kind} (summary.json "durations_s"); --quick shortens every run.
+"""
 ROLL_COLS = ("t", "true_roll", "est_roll", "roll_ref", "u", "true_yaw", "est_yaw", "est_pitch",
              "true_pitch", "yaw_ref", "x", "y", "z", "speed", "in_contact")
 LOOPS_COLS = ("t", "true_yaw", "est_yaw", "true_roll", "x", "y", "z", "depth", "collective", "speed", "in_contact")
@@ -100,9 +107,17 @@ LOOPS_PARAMS: dict[str, dict[str, float]] = {"depth_hold": {"DEPTH_HOLD": 1.0, "
                                               "imu_trim": {"DEPTH_HOLD": 0.0, "TRIM_BANK": 1.0}}
 
 
-def choices() -> list[str]:
-    """The lines of this module's "choices where the paper is vague", for summary.md."""
-    return (__doc__ or "").split(CHOICES_MARKER, 1)[-1].strip().splitlines()
+COLD_START_HOLD_S = 2.0  # Fig. 7's cold start: how long the fish is held still
+YAW_RATE_FROM_S = 5.0  # Fig. 12: the yaw rate is fitted from this time on
+
+
+def choices(d: Durations, seeds: int, quick: bool) -> list[str]:
+    """The lines of CHOICES for summary.md, with the durations this run flew (d) and its seeds."""
+    from groundstation.report.stats import MIN_INTERVAL_N
+
+    text = CHOICES.format(seeds=seeds, kind="quick run" if quick else "full run", min_n=MIN_INTERVAL_N,
+                          hold=COLD_START_HOLD_S, yaw_from=YAW_RATE_FROM_S, **asdict(d))
+    return text.strip().splitlines()
 
 
 def durations(quick: bool) -> Durations:
@@ -167,7 +182,7 @@ def _sysid(duration: float, validation_s: float, seed: int) -> SysidResult:
                        sine_amp=amp, sine_freq=freq, duration_s=duration)
 
 
-def cold_start_convergence(hold_s: float = 2.0, seed: int = 0) -> Convergence:
+def cold_start_convergence(hold_s: float = COLD_START_HOLD_S, seed: int = 0) -> Convergence:
     """Complementary filter started level (no calibration) on a fish held still at a tilt: time until
     roll and pitch are within CONVERGENCE_TOL_DEG for good; and the same with the start-up calibration."""
     from sim.estimator import ComplementaryFilter
@@ -298,12 +313,19 @@ def exp_loops(duration: float, variant: str, params: dict[str, float], seeds: Se
               ) -> tuple[LoopsRun, ...]:
     """Fig. 15: banked-turn loops around the tank (sim.scenarios.loops) with one depth keeper (variant of
     LOOPS_PARAMS), once per seed; the columns thinned to LOOPS_COLUMN_HZ for the figure."""
+    from sim.batch import run_plans
     from sim.params import PRESETS as SIM_PRESETS
+    from sim.scenarios import PLANS
 
     fish = SIM_PRESETS[FREE_PRESET]()
+    plans = [PLANS["loops"](duration, {**LOOPS_OPTS, "seed": int(s)}, {**params, **LOOPS_PARAMS[variant]})
+             for s in seeds]
     out = []
-    for res in _fly("loops", duration, LOOPS_OPTS, {**params, **LOOPS_PARAMS[variant]}, seeds):
-        every = max(1, int(round(1.0 / (LOOPS_COLUMN_HZ * float(np.median(np.diff(res.array("t"))))))))
+    for res, plan in zip(run_plans(plans), plans, strict=True):
+        dt = float(np.median(np.diff(res.array("t"))))
+        every = max(1, int(round(1.0 / (LOOPS_COLUMN_HZ * dt))))
+        flying = sum(1 for m in res.columns["mode"] if m == "loops") * dt
         out.append(LoopsRun(cols=thin(_cols(res, LOOPS_COLS), every), metrics=LoopsMetrics(**res.metrics),
-                            tank=(fish.tank.length, fish.tank.width, fish.tank.depth), body_length=fish.length))
+                            tank=(fish.tank.length, fish.tank.width, fish.tank.depth), body_length=fish.length,
+                            loop_rate_rad_s=float(plan.vehicle.get_param("LOOP_RATE")), flying_s=flying))
     return tuple(out)

@@ -93,5 +93,7 @@ def unwrap_deg(x: np.ndarray) -> np.ndarray:
 
 
 def ci_text(mean: float, half: float, nd: int = 3, unit: str = "") -> str:
-    """"m ± h unit" (h NaN: the mean alone)."""
-    return f"{mean:.{nd}g}{unit}" if not np.isfinite(half) else f"{mean:.{nd}g} ± {half:.2g}{unit}"
+    """"m ± h unit" by the report's one rule (groundstation.report.text.mean_pm; h NaN: the mean alone)."""
+    from groundstation.report.text import mean_pm
+
+    return mean_pm(mean, half, nd, unit)

@@ -163,7 +163,8 @@ def fig07(runs: Sequence[EstimatorsResult], path: Path) -> Path:
         cf = sty.ci_text(rms["fused"].mean, rms["fused"].half_width, 2)
         ax.set_title(f"{ang}, RMS error vs truth: CF {cf}°,\nVQF "
                      f"{sty.ci_text(rms['vqf'].mean, rms['vqf'].half_width, 2)}°, gyro-only "
-                     f"{rms['gyro_only'].mean:.2g}°, accel-only {rms['accel_only'].mean:.2g}°", fontsize=8.5)
+                     f"{sty.ci_text(rms['gyro_only'].mean, rms['gyro_only'].half_width, 2)}°, accel-only "
+                     f"{sty.ci_text(rms['accel_only'].mean, rms['accel_only'].half_width, 2)}°", fontsize=8.5)
     axes[1].legend(*axes[0].get_legend_handles_labels(), loc="upper center", bbox_to_anchor=(0.5, -0.2),
                    ncol=3, frameon=False)
     axes[1].set_xlabel("t (s)")
@@ -182,7 +183,7 @@ def fig07(runs: Sequence[EstimatorsResult], path: Path) -> Path:
     ax.set_title(f"convergence, fish held still at roll {conv[0].true_roll_deg:.0f}°, pitch "
                  f"{conv[0].true_pitch_deg:.0f}°: within {tol:.0f}° after "
                  f"{sty.ci_text(tc.mean, tc.half_width, unit=' s')}"
-                 + (f" ({tc.never} of {tc.n} seeds never, for good)" if tc.never else ""))
+                 + (f" ({tc.never} of {tc.n} seeds never within {tol:.0f}° for good)" if tc.never else ""))
     ax.set_xlabel("t (s)")
     ax.set_ylabel("max |roll, pitch error| (deg)")
     ax.legend(loc="upper right")

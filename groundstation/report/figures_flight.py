@@ -31,6 +31,7 @@ from groundstation.report.figstyle import (
 )
 from groundstation.report.results import LoopsRun, RollRun, SineRun, YawTry
 from groundstation.report.stats import t_interval
+from groundstation.report.text import stat
 
 PD_LABEL = {"default": "default PD (designed with the fin delay)", "paper": "paper-faithful PD (designed without)"}
 PAPER_PD_COLOURS = {"neutral": "#6baed6", "bottom_heavy": "#fd8d3c"}
@@ -38,8 +39,8 @@ POSES_S = 45.0  # Fig. 15: heading arrows over the first 45 s
 
 
 def _ci(values: Iterable[float], nd: int = 3, unit: str = "") -> str:
-    s = t_interval(values)
-    return "never" if s.n_finite == 0 else ci_text(s.mean, s.half_width, nd, unit)
+    """Over the seeds, as the summary's table writes it (groundstation.report.text.stat)."""
+    return stat(t_interval(values), nd, unit)
 
 
 def _torque_mnm(k_f: float) -> Callable[[np.ndarray], np.ndarray]:
@@ -71,8 +72,8 @@ def fig10(presets: Mapping[str, Mapping[str, Sequence[RollRun]]], path: Path) ->
     axes[2].set_ylabel("control input u")
     axes[2].set_xlabel("t (s)")
     axes[2].set_ylim(-0.55, 0.55)
-    bh = _ci(r.metrics.final_error_deg for r in presets["default"]["bottom_heavy"])
-    axes[0].set_title(f"roll step to π/4 with the PD alone on the holder\nbottom-heavy steady error {bh}° "
+    bh = _ci((r.metrics.final_error_deg for r in presets["default"]["bottom_heavy"]), 3, "°")
+    axes[0].set_title(f"roll step to π/4 with the PD alone on the holder\nbottom-heavy steady error {bh} "
                       "(restoring torque), default PD")
     axes[1].set_title("finbeat-averaged roll torque (Eq. 9)")
     legend_below(fig, axes[:1], ncol=2)
@@ -98,13 +99,13 @@ def fig11(steps: Mapping[str, Mapping[int, Sequence[RollRun]]], path: Path) -> P
                 draw_band(ax, cols, "est_roll", C["est"], "estimate (sensor fusion), default PD", lw=0.9, fill=False)
             ms = [r.metrics for r in runs]
             if tgt == 0:
-                parts.append(f"{pd} PD: max deviation {_ci((m.max_deviation_deg or 0.0 for m in ms), 2)}°")
+                parts.append(f"{pd} PD: max deviation {_ci((m.max_deviation_deg or 0.0 for m in ms), 2, '°')}")
             else:
-                parts.append(f"{pd} PD: overshoot {_ci((m.overshoot_percent for m in ms), 2)} %, settling "
-                             f"{_ci((m.settling_s for m in ms), 2)} s")
+                parts.append(f"{pd} PD: overshoot {_ci((m.overshoot_percent for m in ms), 2, ' %')}, settling "
+                             f"{_ci((m.settling_s for m in ms), 2, ' s')}")
         ax.set_ylabel("roll φ (deg)")
-        est = _ci((r.metrics.est_rms_error_deg for r in steps["default"][tgt]), 2)
-        ax.set_title(f"φ_ref = {tgt}°: " + "; ".join(parts) + f"\nestimate's RMS error against the truth {est}°",
+        est = _ci((r.metrics.est_rms_error_deg for r in steps["default"][tgt]), 2, "°")
+        ax.set_title(f"φ_ref = {tgt}°: " + "; ".join(parts) + f"\nestimate's RMS error against the truth {est}",
                      fontsize=8.5)
     legend_below(fig, axes[:1], ncol=2)
     axes[-1].set_xlabel("t (s)")
@@ -167,8 +168,8 @@ def fig13(yaw: Mapping[int, Sequence[YawTry]], path: Path) -> Path:
         cols = [r.cols for r in runs]
         worst = max(m.true_final_error_deg for m in ms)
         draw_band(ay, cols, "true_yaw", col, f"ψ_ref = {tgt}°: true heading error "
-                  f"{_ci((m.true_final_error_deg for m in ms), 2)}° (worst {worst:.0f}°), IMU "
-                  f"{_ci((m.final_error_deg for m in ms), 2)}°", transform=unwrap_deg)
+                  f"{_ci((m.true_final_error_deg for m in ms), 2, '°')} (worst {worst:.0f}°), IMU "
+                  f"{_ci((m.final_error_deg for m in ms), 2, '°')}", transform=unwrap_deg)
         draw_band(ay, cols, "est_yaw", col, None, transform=unwrap_deg, ls=":", lw=1.0, fill=False)
         ay.axhline(float(tgt), color=col, ls="--", lw=0.9)
         draw_band(ar, cols, "true_roll", col, None)
@@ -201,8 +202,8 @@ def fig14(pd: Sequence[SineRun], ffw: Sequence[SineRun], path: Path) -> Path:
                  ls="--", label="φ_ref = (π/2) sin(2π 0.2 t)")
     for runs, col, lab in ((pd, C["pd"], "PD"), (ffw, C["ff"], "PD + feedforward")):
         cols = [r.cols for r in runs]
-        rms = _ci((r.metrics.rms_error_deg for r in runs), 2)
-        draw_band(axes[0], cols, "true_roll", col, f"{lab}: true (RMS error {rms}°)")
+        rms = _ci((r.metrics.rms_error_deg for r in runs), 2, "°")
+        draw_band(axes[0], cols, "true_roll", col, f"{lab}: true (RMS error {rms})")
         draw_band(axes[0], cols, "est_roll", col, f"{lab}: estimate", ls=":", lw=0.9, fill=False)
         draw_band(axes[1], cols, "true_pitch", col, None)
         draw_band(axes[1], cols, "est_pitch", col, None, ls=":", lw=0.9, fill=False)
@@ -213,9 +214,10 @@ def fig14(pd: Sequence[SineRun], ffw: Sequence[SineRun], path: Path) -> Path:
         ax.set_ylabel(name)
     axes[2].set_title("heading change since power-on (the IMU knows no absolute heading; the fish starts at "
                       "-45°)", fontsize=8.5)
-    contact = _ci((100.0 * r.metrics.contact_fraction for r in (*pd, *ffw)), 2)
+    contact = stat(t_interval(100.0 * r.metrics.contact_fraction for r in (*pd, *ffw)), 2, " % of the samples",
+                   noun="run")
     axes[0].set_title(f"Euler angles, true (solid) and estimated (dotted), free swimming\nin contact with the "
-                      f"tank {contact} % of the samples", fontsize=8.5)
+                      f"tank: {contact}", fontsize=8.5)
     legend_below(fig, axes[:1], ncol=3)
     axes[2].set_xlabel("t (s)")
     title(fig, 14, "tracking a sinusoidal roll reference (Eq. 12), free swimming", len(pd))
@@ -264,9 +266,10 @@ def fig15(loops: Mapping[str, Sequence[LoopsRun]], path: Path) -> Path:
     for i, (var, runs) in enumerate(loops.items()):
         n = len(runs)
         ms = [r.metrics for r in runs]
-        head = (f"{names[var]}\nloops flown free {_ci(m.loops_completed_free for m in ms)}, in contact "
-                f"{_ci((100 * m.contact_fraction for m in ms), 2)} % of the samples,\ndepth band "
-                f"{_ci((100 * m.depth_band_m for m in ms), 2)} cm")
+        head = (f"{names[var]}\nloops flown free {_ci(m.loops_completed_free for m in ms)}, in contact: "
+                f"{_ci((100 * m.contact_fraction for m in ms), 2, ' % of the samples')},\ndepth band "
+                f"{_ci((100 * m.depth_band_m for m in ms), 2, ' cm')}; the loop ramp asks "
+                f"{min(r.max_loops for r in runs):.2f} loops in {min(r.flying_s for r in runs):.0f} s")
         tops.append(fig.add_subplot(gs[0, i]))
         lc = _top_view(tops[-1], runs, head)
         col = C[var]

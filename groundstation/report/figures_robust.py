@@ -35,8 +35,17 @@ def _flown(ax: Axes, x: np.ndarray, stats: list[Stat], colour: str, label: str |
         ax.plot([xi], [NEVER_Y], marker="x", color=colour, ms=7, transform=ax.get_xaxis_transform(), clip_on=False)
 
 
+def _ticks() -> tuple[list[float], list[str]]:
+    """The x ticks and what each says was varied: the factor, and for z_b the offset it stands for."""
+    from groundstation.report.robustness import FACTORS, change_text
+
+    xs = [FACTORS[0], 1.0, FACTORS[1]]
+    labels = [f"{change_text('kf_scale', x)}\n(z_b {change_text('zb', x)})" if x != 1.0 else "nominal" for x in xs]
+    return xs, labels
+
+
 def robustness(res: RobustnessResult, path: Path) -> Path:
-    from groundstation.report.robustness import OPTIONS
+    from groundstation.report.robustness import OPTIONS, span_text
 
     fig, axes = plt.subplots(2, 3, figsize=(12.0, 7.4), layout="constrained")
     panels = (("phase margin, linear model (deg)", None, "phase_margin_deg"),
@@ -57,8 +66,9 @@ def robustness(res: RobustnessResult, path: Path) -> Path:
             else:
                 ax.plot(x, y, "o", color=col, ms=4)
         ax.set_title(label, fontsize=9)
-        ax.set_xlabel("plant parameter / nominal (z_b: 1 + Δz_b / 1 mm)")
-        ax.set_xticks([0.7, 1.0, 1.3])
+        ax.set_xticks(*_ticks())
+    fig.supxlabel("one plant parameter changed at a time: a factor of its nominal value (z_b: an absolute offset)",
+                  fontsize=9)
     leg = axes.flat[-1]
     leg.axis("off")
     for option, name in OPTIONS.items():
@@ -70,5 +80,6 @@ def robustness(res: RobustnessResult, path: Path) -> Path:
     leg.text(0.0, 0.12, "one parameter at a time, the PD gains kept;\nstep on the holder (neutral), sine free "
              "(free_swimming);\nz_b: ±0.3 mm about each preset's own z_b", transform=leg.transAxes, fontsize=8,
              va="top")
-    title(fig, None, "Robustness of the Bode-designed PD: plant parameters ±30 %, flown vs the linear model")
+    title(fig, None, f"Robustness of the Bode-designed PD: plant parameters {span_text('kf_scale')} (z_b "
+                     f"{span_text('zb')}), flown vs the linear model")
     return save(fig, path)

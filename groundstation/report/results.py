@@ -56,7 +56,8 @@ class FigureInfo:
 
 
 FIGURES: dict[str, FigureInfo] = {  # in the order of their cost to draw, the dearest first
-    "robustness": FigureInfo(None, "robustness.png", "robustness: +-30 % plant changes, flown vs linear model",
+    "robustness": FigureInfo(None, "robustness.png",
+                             "robustness: plant parameters +-30 % (z_b +-0.3 mm), flown vs linear model",
                              ("robustness",)),
     "fig04": FigureInfo(4, "fig04_bode.png", "Bode plot of the two PDs, open and closed loop", ("design",)),
     "fig07": FigureInfo(7, "fig07_estimators.png", "complementary filter and VQF vs gyro-only and accel-only",
@@ -287,6 +288,13 @@ class LoopsRun:
     metrics: LoopsMetrics
     tank: tuple[float, float, float]  # length, width, depth (m)
     body_length: float
+    loop_rate_rad_s: float  # the vehicle's LOOP_RATE: the yaw reference's ramp in the loops mode
+    flying_s: float  # how long the run flew the loops mode (after the start-up calibration)
+
+    @property
+    def max_loops(self) -> float:
+        """The most loops the run allows: its yaw ramp over the time it flew the loops mode."""
+        return abs(self.loop_rate_rad_s) * self.flying_s / (2.0 * math.pi)
 
 
 @dataclass(frozen=True)
@@ -404,6 +412,10 @@ class LoopsSummary:
     mean_speed_m_s: Stat
     depth_hold: bool
     trim_bank: bool
+    max_loops: float  # the most loops the run allows (LoopsRun.max_loops; the least over the seeds)
+    loop_rate_rad_s: float
+    flying_s: float  # in the loops mode
+    duration_s: float  # the whole run as flown (Durations.loops), calibration included
 
 
 @dataclass(frozen=True)
@@ -477,6 +489,7 @@ class Summary:
     sine_max_error_deg_pd: Stat
     sine_max_error_deg_pd_ff: Stat
     sine_contact_fraction: Stat
+    sine_lag_deg_pd: Stat  # phase of the true roll behind Eq. 12's reference, PD alone (fitted at its frequency)
     yaw_rate_per_roll_slope: Stat
     yaw_rate_deg_s: dict[int, Stat]
     yaw_steps: dict[int, YawStepSummary]

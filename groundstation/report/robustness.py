@@ -45,6 +45,8 @@ from groundstation.report.stats import t_interval
 
 OPTIONS: dict[str, str] = {"kf_scale": "k_f", "inertia_scale": "J = Ixx + m44", "kp_scale": "k_p",
                            "zb": "z_b", "delay_scale": "fin delay", "xcp_scale": "x_cp"}
+SYMBOLS: dict[str, str] = {"kf_scale": "k_f", "inertia_scale": "J", "kp_scale": "k_p", "zb": "z_b",
+                           "delay_scale": "delay", "xcp_scale": "x_cp"}  # short names for labels
 FACTORS = (0.7, 1.3)
 ZB_SPAN = 1.0e-3  # m: zb = nominal + (factor - 1) * ZB_SPAN (module docstring)
 STEP_TARGET = math.pi / 4
@@ -62,6 +64,32 @@ def option_value(option: str, factor: float, preset: str) -> float:
     if option == "zb":
         return _nominal_zb(preset) + (factor - 1.0) * ZB_SPAN
     return factor
+
+
+def change_text(option: str, relative: float) -> str:
+    """What was varied, as it was varied: a factor ("×0.7") or, for z_b, the offset ("-0.3 mm");
+    the nominal plant ("" or "nominal") is "nominal"."""
+    from groundstation.report.text import signed
+
+    if option in ("", "nominal"):
+        return "nominal"
+    if option == "zb":
+        return signed((relative - 1.0) * ZB_SPAN * 1e3, 1, " mm")
+    return f"×{relative:.2g}"
+
+
+def change_label(option: str, relative: float) -> str:
+    """change_text with the parameter's symbol: "k_f ×0.7", "z_b -0.3 mm", "nominal"."""
+    change = change_text(option, relative)
+    return change if change == "nominal" else f"{SYMBOLS[option]} {change}"
+
+
+def span_text(option: str) -> str:
+    """The range an option is varied over: "± 30 %", for z_b "± 0.3 mm"."""
+    from groundstation.report.text import plain
+
+    half = max(abs(f - 1.0) for f in FACTORS)
+    return f"± {plain(half * ZB_SPAN * 1e3)} mm" if option == "zb" else f"± {plain(100 * half)} %"
 
 
 def specs(roll_step_s: float, sine_s: float, gains: Mapping[str, float], n_seeds: int) -> list[Any]:

@@ -8,8 +8,9 @@ nothing of the report.
 - A number: `Stat` = mean, 95 % interval of the mean (Student's t with N - 1 degrees of freedom, mean +-
   t_{0.975, N-1} s / sqrt(N), s the sample standard deviation), the standard deviation and the per-seed
   values. Non-finite values (a step that never settled: inf) are not averaged: the mean and interval are
-  over the finite ones and `n_finite` says how many there were; none finite gives NaN. One value gives an
-  interval of NaN (no spread to speak of).
+  over the finite ones and `n_finite` says how many there were; none finite gives NaN. Fewer than
+  MIN_INTERVAL_N finite values give no interval (NaN; the report says "n too small"): from two values
+  the t-interval is +- 12.7 standard errors, a number that says nothing but looks like a result.
 - In summary.json a Stat named x becomes the keys x_mean, x_ci95 ([low, high]), x_sd, x_n, x_per_seed
   (`flatten_stat`); NaN and inf are written as null.
 - A time series: `Band` = the mean over seeds at each sample and the 5-95 % percentile envelope of the
@@ -28,9 +29,11 @@ import numpy.typing as npt
 from scipy import stats as sps
 
 CONFIDENCE = 0.95
+MIN_INTERVAL_N = 3  # finite values needed for an interval (module docstring)
 ENVELOPE_PERCENTILES = (5.0, 95.0)
 INTERVAL_TEXT = ("95 % t-interval of the mean over the seeds (Student's t, N - 1 degrees of freedom; "
-                 "non-finite values, e.g. never settled, left out and counted)")
+                 "non-finite values, e.g. never settled, left out and counted; from fewer than "
+                 f"{MIN_INTERVAL_N} values no interval: the mean alone, \"n too small\")")
 BAND_TEXT = "mean over the seeds (line) and the 5-95 % percentile envelope of the runs (shaded)"
 
 
@@ -49,8 +52,13 @@ class Stat:
 
     @property
     def half_width(self) -> float:
-        """hi - mean (the interval is symmetric): the "+-" of the table."""
+        """hi - mean (the interval is symmetric): the "+-" of the table; NaN without an interval."""
         return self.hi - self.mean
+
+    @property
+    def has_interval(self) -> bool:
+        """Whether there is an interval (at least MIN_INTERVAL_N finite values)."""
+        return math.isfinite(self.lo) and math.isfinite(self.hi)
 
     @property
     def never(self) -> int:
@@ -66,9 +74,9 @@ def t_interval(values: Iterable[float], confidence: float = CONFIDENCE) -> Stat:
     if n_fin == 0:
         return Stat(math.nan, math.nan, math.nan, math.nan, len(vals), 0, vals)
     mean = float(np.mean(fin))
-    if n_fin == 1:
-        return Stat(mean, math.nan, math.nan, math.nan, len(vals), 1, vals)
-    sd = float(np.std(fin, ddof=1))
+    sd = float(np.std(fin, ddof=1)) if n_fin > 1 else math.nan
+    if n_fin < MIN_INTERVAL_N:
+        return Stat(mean, math.nan, math.nan, sd, len(vals), n_fin, vals)
     half = float(sps.t.ppf(0.5 + 0.5 * confidence, n_fin - 1)) * sd / math.sqrt(n_fin)
     return Stat(mean, mean - half, mean + half, sd, len(vals), n_fin, vals)
 

@@ -15,7 +15,9 @@ from dataclasses import asdict
 
 import numpy as np
 
+from groundstation.report import text
 from groundstation.report import verdicts as v
+from groundstation.report.experiments import YAW_RATE_FROM_S
 from groundstation.report.results import (
     FIGURES,
     LOOPS_VARIANTS,
@@ -36,13 +38,14 @@ from groundstation.report.results import (
 from groundstation.report.stats import BAND_TEXT, INTERVAL_TEXT, Stat, fraction, t_interval
 
 Row = tuple[str, str, str, str, str]  # quantity, paper, ours, verdict, how it was measured
+SINE_FROM_S = 1.0  # the sine starts after the start-up calibration (sim.scenarios.CALIBRATION_S)
 SHIPPED_PD = ("`boxfish sim` ships the PD designed with the fins' latch delay (sim.control DEFAULT_KP/KD, 45 deg "
               "on Eq. 11 with the 1/12 s delay, {pm0:.0f} deg on Eq. 11 without it): the fins take up u only at "
               "each stroke reversal, so the loop the vehicle really has contains that delay; the paper's PD, "
               "designed without it, keeps only {pmp:.0f} deg there and overshoots more (Fig. 10-11)")
 
 
-def yaw_rate_fit(held: Sequence[Columns], t_from: float = 5.0) -> YawRateFit:
+def yaw_rate_fit(held: Sequence[Columns], t_from: float = YAW_RATE_FROM_S) -> YawRateFit:
     """Fig. 12: yaw rate of each held-roll run (line fitted to the unwrapped true yaw after t_from) and the
     slope through the origin of yaw rate against roll (deg/s per deg)."""
     rolls, rates = [], []
@@ -58,6 +61,22 @@ def yaw_rate_fits(held: Mapping[int, Sequence[RollRun]]) -> list[YawRateFit]:
     """yaw_rate_fit of each seed's held-roll runs (Fig. 12), in seed order."""
     per_roll = list(held.values())
     return [yaw_rate_fit([runs[i].cols for runs in per_roll]) for i in range(len(per_roll[0]))]
+
+
+def sine_lag_deg(cols: Columns, freq_hz: float, t_from: float) -> float:
+    """Phase (deg) by which the true roll lags the reference at the sine's frequency: both fitted with
+    a sin + b cos (least squares) from t_from on; positive: the roll comes after the reference."""
+    sel = cols["t"] >= t_from
+    t = cols["t"][sel]
+    w = 2.0 * math.pi * freq_hz
+    basis = np.column_stack([np.sin(w * t), np.cos(w * t), np.ones_like(t)])
+
+    def phase(y: np.ndarray) -> float:
+        a, b, _ = np.linalg.lstsq(basis, y[sel], rcond=None)[0]
+        return math.atan2(b, a)
+
+    lag = phase(np.asarray(cols["roll_ref"], dtype=float)) - phase(np.asarray(cols["true_roll"], dtype=float))
+    return math.degrees((lag + math.pi) % (2.0 * math.pi) - math.pi)
 
 
 def step_summary(runs: Sequence[RollRun]) -> StepSummary:
@@ -81,14 +100,16 @@ def _yaw_summary(runs: Sequence[YawTry]) -> YawStepSummary:
                                   "within_5deg_after_s", "max_abs_roll_deg"), roll_sat_deg=ms[0].roll_sat_deg)
 
 
-def _loops_summary(runs: Sequence[LoopsRun]) -> LoopsSummary:
+def _loops_summary(runs: Sequence[LoopsRun], duration_s: float) -> LoopsSummary:
     ms = [r.metrics for r in runs]
     return LoopsSummary(**_over(ms, "loops_completed_free", "loops_completed", "contact_fraction", "depth_band_m",
                                 "min_clearance_m", "mean_speed_m_s"),
                         depth_min_m=t_interval(m.depth_range_m[0] for m in ms),
                         depth_max_m=t_interval(m.depth_range_m[1] for m in ms),
                         stayed_inside=fraction(m.stayed_inside for m in ms),
-                        depth_hold=ms[0].depth_hold, trim_bank=ms[0].trim_bank)
+                        depth_hold=ms[0].depth_hold, trim_bank=ms[0].trim_bank,
+                        max_loops=min(r.max_loops for r in runs), loop_rate_rad_s=runs[0].loop_rate_rad_s,
+                        flying_s=min(r.flying_s for r in runs), duration_s=duration_s)
 
 
 def _robust_rows(results: ExperimentResults) -> list[RobustRow]:
@@ -110,7 +131,7 @@ def summarise(results: ExperimentResults, quick: bool) -> Summary:
     conv = [e.convergence for e in results.estimators]
     fits = yaw_rate_fits(results.held)
     rms_names = sorted({k for e in results.estimators for k in e.metrics if k.endswith("_rms_deg")})
-    loops = {var: _loops_summary(results.loops[var]) for var in LOOPS_VARIANTS}
+    loops = {var: _loops_summary(results.loops[var], results.durations.loops) for var in LOOPS_VARIANTS}
     return Summary(
         monte_carlo=MonteCarloInfo(seeds=len(results.seeds), interval=INTERVAL_TEXT, band=BAND_TEXT),
         identified_k=t_interval(s.k for s in sy), identified_a=t_interval(s.a for s in sy),
@@ -140,6 +161,8 @@ def summarise(results: ExperimentResults, quick: bool) -> Summary:
         sine_max_error_deg_pd=t_interval(r.metrics.max_error_deg for r in results.sine_pd),
         sine_max_error_deg_pd_ff=t_interval(r.metrics.max_error_deg for r in results.sine_ff),
         sine_contact_fraction=t_interval(r.metrics.contact_fraction for r in (*results.sine_pd, *results.sine_ff)),
+        sine_lag_deg_pd=t_interval(sine_lag_deg(r.cols, r.metrics.freq_hz, SINE_FROM_S + 1.0 / r.metrics.freq_hz)
+                                   for r in results.sine_pd),
         yaw_rate_per_roll_slope=t_interval(f.slope for f in fits),
         yaw_rate_deg_s={r: t_interval(f.yaw_rate_deg_s[i] for f in fits) for i, r in enumerate(results.held)},
         yaw_steps={t: _yaw_summary(runs) for t, runs in results.yaw.items()},
@@ -153,20 +176,13 @@ def summarise(results: ExperimentResults, quick: bool) -> Summary:
 
 
 # -- the table ---------------------------------------------------------------------------------------
-def fmt(s: Stat, nd: int = 3, unit: str = "", scale: float = 1.0) -> str:
-    """"mean +- half-width unit" of a Stat (N = 1: the value alone); never-finite seeds are counted."""
-    if s.n_finite == 0:
-        return "never"
-    mean, half = s.mean * scale, s.half_width * scale
-    out = f"{mean:.{nd}g}" if not math.isfinite(half) else f"{mean:.{nd}g} ± {half:.2g}"
-    out += unit
-    if s.never:
-        out += f" ({s.never} of {s.n} never)"
-    return out
+def fmt(s: Stat, nd: int = 3, unit: str = "", scale: float = 1.0, noun: str = "seed") -> str:
+    """A Stat for the table (groundstation.report.text.stat: mean ± half-width, or "n too small")."""
+    return text.stat(s, nd, unit, scale, noun)
 
 
 def _num(x: float, nd: int = 3, unit: str = "") -> str:
-    return f"{x:.{nd}g}{unit}" if math.isfinite(x) else "never"
+    return text.plain(x, nd, unit)
 
 
 def _design_rows(s: Summary) -> list[Row]:
@@ -192,7 +208,8 @@ def _design_rows(s: Summary) -> list[Row]:
          v.shipped(s.phase_margin_eq11_deg, s.phase_margin_with_delay_deg, s.paper_phase_margin_deg),
          f"sim.control Kp {s.shipped_kp:.4f}, Kd {s.shipped_kd:.4f} on G = 21.001 / (s (s + 1.923))"),
         ("estimator convergence (s)", "within \"the first half second\"", fmt(s.estimator_convergence_s),
-         v.below(s.estimator_convergence_s, s.paper_estimator_convergence_s, "within the paper's half second"),
+         v.below(s.estimator_convergence_s, s.paper_estimator_convergence_s, "within the paper's half second",
+                 never="never within 2 deg for good in the hold"),
          "cold start, fish held at roll 30 / pitch -20 deg, error < 2 deg for good; with the start-up "
          f"calibration {fmt(s.estimator_convergence_calibrated_s, unit=' s')}"),
         ("attitude RMS error vs truth: CF / VQF / gyro-only / accel-only, roll (deg)", "plot (Fig. 7)",
@@ -222,9 +239,10 @@ def _flight_rows(s: Summary) -> list[Row]:
          f"{fmt(bh.final_error_deg)} / {fmt(bhp.final_error_deg)}", v.restoring(bh),
          "PD only: the restoring torque leaves a steady error"),
         ("sine tracking RMS error, PD (deg)", "plot (Fig. 14)", fmt(s.sine_rms_error_deg_pd),
-         v.tracking(s.sine_rms_error_deg_pd, PAPER.sine_amp_rad),
-         f"Eq. 12, pi/2 sin(2 pi 0.2 t), free swimming, true roll after the first period; in contact "
-         f"{fmt(s.sine_contact_fraction, 2, ' %', 100.0)} of the samples"),
+         v.tracking(s.sine_rms_error_deg_pd, PAPER.sine_amp_rad, s.sine_lag_deg_pd),
+         f"Eq. 12, pi/2 sin(2 pi 0.2 t), {s.durations_s.sine:g} s free swimming, true roll after the first period; "
+         f"lag {fmt(s.sine_lag_deg_pd, 2, ' deg')}; in contact (PD and PD + feedforward): "
+         f"{fmt(s.sine_contact_fraction, 2, ' % of the samples', 100.0, 'run')}"),
         ("sine tracking RMS error, PD + feedforward (deg)", "-", fmt(s.sine_rms_error_deg_pd_ff),
          v.feedforward(s.sine_rms_error_deg_pd, s.sine_rms_error_deg_pd_ff), "ROLL_FF = 1"),
         ("yaw rate per degree of roll (deg/s per deg)", "linear (Fig. 12)", fmt(s.yaw_rate_per_roll_slope),
@@ -235,35 +253,40 @@ def _flight_rows(s: Summary) -> list[Row]:
         rows.append((f"yaw step to {deg} deg: true heading error (deg) / within 5 deg after (s)", "plot (Fig. 13)",
                      f"{fmt(y.true_final_error_deg)} / {fmt(y.true_within_5deg_after_s)}", v.heading(y),
                      f"holder, roll saturated at {y.roll_sat_deg:.0f} deg; IMU heading error "
-                     f"{fmt(y.final_error_deg)} deg (what the controller sees; no magnetometer)"))
+                     f"{fmt(y.final_error_deg, unit=' deg')} (what the controller sees; no magnetometer)"))
     names = {"depth_hold": "depth hold on the pressure sensor (default, beyond the paper)",
              "imu_trim": "IMU-only banked-turn trim (what the paper's robot could have had)"}
     for var, lo in s.loops.items():
         rows.append((f"loops flown free: {names[var]}", "\"several loops\" (Fig. 15)", fmt(lo.loops_completed_free),
                      v.loops(lo),
-                     f"{s.loops_duration_s:.0f} s, 2 x 1 x 1 m tank, truth: in contact "
-                     f"{fmt(lo.contact_fraction, 2, ' %', 100.0)} of the samples, depth {fmt(lo.depth_min_m, 2)}-"
-                     f"{fmt(lo.depth_max_m, 2)} m (band {fmt(lo.depth_band_m, 2, ' cm', 100.0)}), all heading "
-                     f"change {fmt(lo.loops_completed)} loops"))
+                     f"{lo.duration_s:.0f} s, 2 x 1 x 1 m tank, truth: in contact: "
+                     f"{fmt(lo.contact_fraction, 2, ' % of the samples', 100.0)}; depth "
+                     f"{text.value_range(lo.depth_min_m, lo.depth_max_m, 3, ' cm', 100.0)}, "
+                     f"band {fmt(lo.depth_band_m, 2, ' cm', 100.0)}; all heading "
+                     f"change {fmt(lo.loops_completed)} loops; the loop ramp asks {lo.max_loops:.2f}"))
     return rows
 
 
 def _robust_rows_table(s: Summary) -> list[Row]:
-    from groundstation.report.robustness import OPTIONS
+    from groundstation.report.robustness import OPTIONS, change_label, span_text
 
     rows: list[Row] = []
     nominal = next(r for r in s.robustness if r.option == "nominal")
     for option, label in OPTIONS.items():
         pts = [r for r in s.robustness if r.option == option]
-        ours = "; ".join(f"x{r.relative:.1f}: PM {r.predicted_phase_margin_deg:.0f}°, "
-                         f"OS {fmt(r.step_overshoot_percent, 2)} %"
-                         f" (lin. {r.predicted_overshoot_percent:.0f}), sine {fmt(r.sine_rms_error_deg, 2)}°"
-                         f" (lin. {r.predicted_sine_rms_error_deg:.0f})" for r in pts)
-        span = "± 0.3 mm" if option == "zb" else "± 30 %"
-        rows.append((f"robustness: {label} {span}", "\"robustness\" (abstract), not varied", ours,
+        ours = "; ".join(f"{change_label(option, r.relative)}: PM {r.predicted_phase_margin_deg:.0f}°, "
+                         f"OS {fmt(r.step_overshoot_percent, 2, ' %')} (lin. {_lin(r.predicted_overshoot_percent)}), "
+                         f"sine {fmt(r.sine_rms_error_deg, 2, '°')} (lin. {_lin(r.predicted_sine_rms_error_deg)})"
+                         for r in pts)
+        rows.append((f"robustness: {label} {span_text(option)}", "\"robustness\" (abstract), not varied", ours,
                      v.robust(nominal, pts),
                      "flown (step to 45 deg on the holder, sine Eq. 12 free) vs the linear model"))
     return rows
+
+
+def _lin(x: float, decimals: int = 1) -> str:
+    """A linear-model prediction: fixed decimals (never scientific notation), "never" if it never came."""
+    return text.fixed(x, decimals) if math.isfinite(x) else text.NEVER
 
 
 def summary_table(s: Summary) -> list[Row]:
@@ -271,8 +294,16 @@ def summary_table(s: Summary) -> list[Row]:
     return _design_rows(s) + _flight_rows(s) + _robust_rows_table(s)
 
 
+def _robust_name(option: str) -> str:
+    from groundstation.report.robustness import OPTIONS
+
+    return "nominal" if option == "nominal" else f"{OPTIONS[option]} (`{option}`)"
+
+
 def summary_markdown(s: Summary, table: Sequence[Sequence[str]], choices: Sequence[str]) -> str:
     """summary.md: the table, the robustness section, then how the experiments were run (`choices`)."""
+    from groundstation.report.robustness import change_text
+
     figs = ", ".join(f"[Fig. {f.paper_figure}]({f.file})" if f.paper_figure else f"[robustness]({f.file})"
                      for f in sorted(s.figures.values(), key=lambda f: (not f.paper_figure, f.paper_figure or 0)))
     lines = ["# Paper report: Barbera, Pi, Deng, attitude control of a pectoral-fin robotic fish", "",
@@ -284,16 +315,19 @@ def summary_markdown(s: Summary, table: Sequence[Sequence[str]], choices: Sequen
     for row in table:
         lines.append("| " + " | ".join(c.replace("|", "\\|") for c in row) + " |")
     lines += ["", "## Which PD the vehicle ships", "", s.shipped_pd + ".", "", "## Robustness", "",
-              "| option | x | value | PM lin. (deg) | overshoot flown (%) | lin. | settling flown (s) | lin. "
+              "One plant parameter at a time (a factor of its nominal value, z_b an offset from each preset's "
+              "own), the PD gains kept; flown over the seeds beside the linear model (lin.).", "",
+              "| parameter | change | PM lin. (deg) | overshoot flown (%) | lin. | settling flown (s) | lin. "
               "| final error flown (deg) | lin. | sine RMS flown (deg) | lin. | sine contact (%) |",
               "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in s.robustness:
-        lines.append(f"| {r.option} | {r.relative:.2f} | {r.value:.4g} | {r.predicted_phase_margin_deg:.1f} | "
-                     f"{fmt(r.step_overshoot_percent)} | {r.predicted_overshoot_percent:.3g} | "
-                     f"{fmt(r.step_settling_s)} | "
-                     f"{_num(r.predicted_settling_s)} | {fmt(r.step_final_error_deg)} | "
-                     f"{r.predicted_final_error_deg:.3g} | {fmt(r.sine_rms_error_deg)} | "
-                     f"{r.predicted_sine_rms_error_deg:.3g} | {fmt(r.sine_contact_fraction, 2, '', 100.0)} |")
+        change = "-" if r.option == "nominal" else change_text(r.option, r.relative)
+        lines.append(f"| {_robust_name(r.option)} | {change} | "
+                     f"{_lin(r.predicted_phase_margin_deg)} | "
+                     f"{fmt(r.step_overshoot_percent)} | {_lin(r.predicted_overshoot_percent)} | "
+                     f"{fmt(r.step_settling_s)} | {_lin(r.predicted_settling_s, 2)} | {fmt(r.step_final_error_deg)} | "
+                     f"{_lin(r.predicted_final_error_deg, 2)} | {fmt(r.sine_rms_error_deg)} | "
+                     f"{_lin(r.predicted_sine_rms_error_deg)} | {fmt(r.sine_contact_fraction, 2, '', 100.0)} |")
     lines += ["", "## How the experiments were run", ""]
     lines += list(choices)
     runs = ", ".join(f"{k} {x:g}" for k, x in asdict(s.durations_s).items())

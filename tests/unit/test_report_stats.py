@@ -12,7 +12,7 @@ import pytest
 from scipy import stats as sps
 
 from groundstation.report.results import plain
-from groundstation.report.stats import Stat, band, ci95_keys, flatten_stat, fraction, t_interval
+from groundstation.report.stats import MIN_INTERVAL_N, Stat, band, ci95_keys, flatten_stat, fraction, t_interval
 
 
 def test_t_interval_is_students_interval_of_the_mean() -> None:
@@ -35,13 +35,24 @@ def test_the_interval_covers_the_true_mean_95_percent_of_the_time_with_five_seed
 
 
 def test_non_finite_values_are_left_out_and_counted() -> None:
-    s = t_interval([1.0, math.inf, 3.0, math.nan])
-    assert (s.mean, s.n, s.n_finite, s.never) == (2.0, 4, 2, 2)
-    assert s.lo == pytest.approx(2.0 - sps.t.ppf(0.975, 1) * math.sqrt(2.0) / math.sqrt(2.0))
+    s = t_interval([1.0, math.inf, 3.0, math.nan, 2.0])
+    assert (s.mean, s.n, s.n_finite, s.never) == (2.0, 5, 3, 2)
+    assert s.lo == pytest.approx(2.0 - sps.t.ppf(0.975, 2) * 1.0 / math.sqrt(3.0))
     none = t_interval([math.inf, math.inf])
     assert math.isnan(none.mean) and none.n_finite == 0
     one = t_interval([4.0])
     assert one.mean == 4.0 and math.isnan(one.lo) and math.isnan(one.hi)
+
+
+def test_no_interval_from_fewer_than_three_values() -> None:
+    """Two seeds would give mean +- 12.7 standard errors (t_{0.975, 1}): a number that says nothing."""
+    assert MIN_INTERVAL_N == 3
+    two = t_interval([8.0, 9.4, math.inf, math.inf, math.inf])
+    assert two.mean == pytest.approx(8.7) and (two.n, two.n_finite) == (5, 2)
+    assert math.isnan(two.lo) and math.isnan(two.hi) and not two.has_interval
+    assert two.sd == pytest.approx(np.std([8.0, 9.4], ddof=1))  # the spread is still known
+    assert flatten_stat("x", two)["x_ci95"] == [None, None]
+    assert t_interval([1.0, 2.0, 4.0]).has_interval
 
 
 def test_fraction_is_the_share_of_seeds_with_yes() -> None:
@@ -50,14 +61,14 @@ def test_fraction_is_the_share_of_seeds_with_yes() -> None:
 
 
 def test_a_stat_is_flattened_into_mean_ci95_sd_n_and_per_seed() -> None:
-    s = t_interval([1.0, 2.0, math.inf])
+    s = t_interval([1.0, 2.0, 1.5, math.inf])
     flat = flatten_stat("settling_s", s)
     assert set(flat) == {"settling_s_mean", "settling_s_ci95", "settling_s_sd", "settling_s_n",
                          "settling_s_per_seed"}
     assert flat["settling_s_mean"] == 1.5
     assert flat["settling_s_ci95"] == [s.lo, s.hi]
-    assert flat["settling_s_per_seed"] == [1.0, 2.0, None]  # inf is null in JSON
-    assert flat["settling_s_n"] == 3
+    assert flat["settling_s_per_seed"] == [1.0, 2.0, 1.5, None]  # inf is null in JSON
+    assert flat["settling_s_n"] == 4
     json.dumps(flat, allow_nan=False)
 
 
@@ -77,7 +88,7 @@ class _Outer:
 
 
 def test_plain_flattens_stats_wherever_they_sit_and_names_int_keys_in_degrees() -> None:
-    a, b = t_interval([1.0, 3.0]), t_interval([10.0, 20.0, 30.0])
+    a, b = t_interval([1.0, 3.0, 2.0]), t_interval([10.0, 20.0, 30.0])
     doc = plain(_Outer(k=a, steps={45: _Inner(b, "x")}, by_name={"vqf_roll_rms_deg": a}, plain_number=math.inf))
     assert isinstance(doc, dict)
     assert doc["k_mean"] == 2.0 and doc["k_ci95"] == [a.lo, a.hi]
