@@ -8,11 +8,31 @@ G(s) = k / (s (s + a)) (Eq. 10) with sim.closed_loop_id (which says how the fins
 loop shape the fit). Timestamps are vehicle time (State.t), so a sim run faster than real time gives
 the same record.
 
-Safety: the excitation setpoint is re-sent every 0.2 s with a 1 s ttl (a crashed tuner lets the vehicle
-failsafe); the tuner announces itself as a ground station; |roll| > 45 deg, FAILSAFE or CONTACT aborts, and
-|roll| past 60 % of that halves the excitation first (down to a quarter), so poor gains are tuned, not refused.
-Abort (operator or automatic) restores the setpoint the vehicle reported before (mode and references,
-from State) and the gains read before.
+Safety:
+- Holder first: the excitation rolls the fish up to 45 deg and lets it swim, so a free-swimming fish meets
+  a wall or tumbles. identify() refuses to start unless the vehicle reports that it sits on the 2-DoF
+  holder (VehicleInfo.tethered, its `info` queryable: `boxfish sim --tethered`, the SimNode of a tethered
+  Vehicle) or the caller passes free=True (`boxfish tune --free`, the Auto-tune tab's confirm step). A
+  vehicle that does not answer `info` (or a MAVLink robot, whose bridge cannot know) counts as free.
+- During the run the excitation setpoint is re-sent every 0.2 s with a 1 s ttl (a crashed tuner lets the
+  vehicle failsafe); the tuner announces itself as a ground station; |roll| > 45 deg, FAILSAFE or CONTACT
+  aborts, and |roll| past 60 % of that halves the excitation first (down to a quarter), so poor gains are
+  tuned, not refused.
+- A successful run restores the setpoint the vehicle reported before (mode and references, from State).
+- Any abort (safety limit, lost telemetry, operator, an exception in the tuner) puts the vehicle in its
+  safe state instead, never back into the mode it flew: `safe_stop` ends in idle (u = 0: the fins beat
+  symmetrically, no excitation) and watches the State until the mode is idle and |roll| and |pitch|
+  (estimate, and truth where the simulator sends it) stay within UPRIGHT_RAD for UPRIGHT_HOLD_S, within
+  RECOVERY_S of vehicle time; the result (a `Recovery`) travels on TuneAborted and says whether the fish
+  is upright or that recovery failed. The gains read before are restored.
+  Which way to upright, measured in the simulator (docs/design.md, "Auto-tune"): a free-swimming fish
+  is idled at once: the free_swimming fish (CG 0.1 mm below CB) aborted at 45-150 deg of roll, often
+  pitched up past 80 deg, rights itself in idle in 0.1-5.6 s (24 aborted excitations, 6 start attitudes),
+  while a roll hold at 0 with the shipped gains pitches it nose-up past 80 deg, where the Z-Y-X roll the
+  PD acts on is ill-defined, and it tumbles for more than 20 s in 2 of 3 runs. Only if idle has not
+  righted it after IDLE_RIGHTING_S does a roll hold at 0 (the vehicle's own PD, gains as before the
+  run) help, then idle again. On the holder pitch is held and a neutral fish (z_b = 0) has no righting
+  moment at all (idle leaves it at whatever roll it had): the roll hold at 0 first, then idle.
 """
 
 from __future__ import annotations
@@ -46,10 +66,55 @@ RESEND_S = 0.2  # wall s between excitation setpoints
 SETPOINT_TTL_S = 1.0
 STALL_S = 3.0  # wall s without a State before giving up
 GAINS = ("ROLL_KP", "ROLL_KD")
+UPRIGHT_RAD = math.radians(20.0)  # |roll| and |pitch| within this: upright again after an abort
+UPRIGHT_HOLD_S = 0.5  # s of vehicle time upright and idle before the recovery counts as done
+IDLE_RIGHTING_S = 8.0  # s of vehicle time idle may take to right a free fish before a roll hold helps
+RECOVERY_S = 15.0  # s of vehicle time the recovery may take before it is reported as failed
+INFO_TIMEOUT_S = 2.0  # wall s to wait for the vehicle's info (is it on the holder?) ...
+INFO_TRIES = 3  # ... asked this many times: a busy vehicle (or a query right after connecting) may miss one
+
+
+@dataclass(frozen=True)
+class Recovery:
+    """How the vehicle ended after an abort: idle and upright (ok) within `seconds` of vehicle time, or not."""
+
+    ok: bool
+    seconds: float  # vehicle time from the idle command to upright (or to giving up)
+    mode: str  # last reported mode ("" if no State came)
+    roll_deg: float  # last reported |roll| / |pitch|, the larger of estimate and truth (nan: no State)
+    pitch_deg: float
+    held: bool = False  # a roll hold at 0 helped before idle (the holder, or idle alone did not right it)
+    why: str = ""  # what went wrong when not ok
+
+    def describe(self) -> str:
+        if self.ok:
+            how = ", after a roll hold at 0" if self.held else ""
+            if self.seconds < 0.05:
+                return f"the vehicle is idle and upright (it stayed upright{how})"
+            return f"the vehicle is idle and upright again ({self.seconds:.1f} s after the abort{how})"
+        return (f"RECOVERY FAILED: {self.why} (mode {self.mode or '?'}, roll {self.roll_deg:.0f} deg, "
+                f"pitch {self.pitch_deg:.0f} deg): take over the vehicle")
 
 
 class TuneAborted(RuntimeError):
-    """Identification stopped (operator abort, safety limit, lost telemetry); the vehicle was restored."""
+    """Identification stopped (operator abort, safety limit, lost telemetry); the vehicle was put in its safe
+    state (idle) and `recovery` says whether it is upright again; the gains were restored."""
+
+    def __init__(self, reason: str, recovery: Recovery | None = None) -> None:
+        super().__init__(reason)
+        self.reason = reason
+        self.recovery = recovery
+
+
+class NotOnHolder(ValueError):
+    """identify() on a vehicle that does not report the holder, without free=True: nothing was sent."""
+
+    def __init__(self, vid: str, why: str) -> None:
+        super().__init__(f"{vid} is not on the holder ({why}): the excitation rolls the fish up to 45 deg and "
+                         "lets it swim, so a free-swimming fish reaches a wall or tumbles; put it on the 2-DoF "
+                         "holder (boxfish sim --tethered) or confirm a free-swimming run")
+        self.vid = vid
+        self.why = why
 
 
 @dataclass(frozen=True)
@@ -178,16 +243,99 @@ class Tuner:
         return protocol.Setpoint(mode=s.mode, roll_ref=ref, yaw_ref=yaw)
 
     def abort(self) -> None:
-        """Ask a running identify() to stop; it restores the vehicle and raises TuneAborted."""
+        """Ask a running identify() to stop; it puts the vehicle in its safe state and raises TuneAborted."""
         self._abort.set()
+
+    # -- safety ------------------------------------------------------------------------------------------
+    def holder(self, timeout: float = INFO_TIMEOUT_S) -> tuple[bool, str]:
+        """(on the holder, why): from the vehicle's own VehicleInfo.tethered (the `info` queryable)."""
+        for _ in range(INFO_TRIES):
+            try:
+                replies = self.bus.get(protocol.info_key(self.vid), timeout=timeout)
+            except Exception as e:  # a bus that cannot ask: as unknown
+                return False, f"its info could not be read: {e}"
+            for r in replies:
+                if r.ok:
+                    try:
+                        info = r.decode(protocol.VehicleInfo)
+                    except Exception:
+                        continue
+                    if info.tethered:
+                        return True, "its info says tethered"
+                    return False, "its info says tethered: no"
+        return False, "it does not report whether it is tethered"
+
+    def check_holder(self, free: bool = False) -> bool:
+        """Whether the vehicle reports the holder; NotOnHolder if it does not and the caller did not accept a
+        free-swimming run (free=True)."""
+        on, why = self.holder()
+        if not on and not free:
+            raise NotOnHolder(self.vid, why)
+        return on
+
+    def safe_stop(self, recover_s: float = RECOVERY_S, upright: float = UPRIGHT_RAD, *,
+                  on_holder: bool = False) -> Recovery:
+        """Leave the vehicle idle and upright; watch the State until it is (module docstring, "Safety").
+
+        Free (on_holder False): idle at once (u = 0, no excitation): the swimming fish rights itself; if it is
+        still not upright after IDLE_RIGHTING_S, a roll hold at 0 helps, then idle again. On the holder
+        (pitch held, so no nose-up tumble; a neutral fish there has no righting moment at all): the roll
+        hold at 0 first, then idle. Done when the mode is idle and |roll|, |pitch| stay within `upright` for
+        UPRIGHT_HOLD_S; failed after `recover_s` of vehicle time or STALL_S without a State. The command is
+        repeated every RESEND_S (the hold with a ttl: a tuner that dies meanwhile lets the vehicle
+        failsafe). Never raises: the result says."""
+        idle = protocol.Setpoint(mode="idle")
+        hold = protocol.Setpoint(mode="roll_hold", roll_ref=0.0, ttl_s=SETPOINT_TTL_S)
+        phase = hold if on_holder else idle
+        held = on_holder
+        self._send(msgspec_copy(phase))
+        wall = last_send = time.monotonic()
+        t0: float | None = None
+        t_phase: float | None = None
+        since: float | None = None
+        while True:
+            with self._cond:
+                self._cond.wait(0.05)
+                s, seen = self._state, self._state_wall
+            now = time.monotonic()
+            if now - last_send >= RESEND_S:
+                self._send(msgspec_copy(phase))
+                last_send = now
+            if s is None or now - max(seen, wall) > STALL_S:
+                return _recovery(False, 0.0 if t0 is None or s is None else s.t - t0, s, held,
+                                 f"no telemetry for {STALL_S:g} s, idle sent but not confirmed")
+            if seen < wall:
+                continue  # only States after the first command count
+            t0 = s.t if t0 is None else t0
+            t_phase = s.t if t_phase is None else t_phase
+            up = _roll_of(s) <= upright and _pitch_of(s) <= upright
+            since = (since if since is not None else s.t) if up and s.mode == phase.mode else None
+            if since is not None and s.t - since >= UPRIGHT_HOLD_S:
+                if phase is idle:
+                    return _recovery(True, since - t0, s, held)
+                phase, t_phase, since = idle, None, None  # upright on the hold: now idle
+                self._send(msgspec_copy(phase))
+                last_send = now
+            elif phase is idle and not up and s.t - t_phase > IDLE_RIGHTING_S:
+                phase, t_phase, since, held = hold, None, None, True  # idle has not righted it: help
+                self._send(msgspec_copy(phase))
+                last_send = now
+            if s.t - t0 > recover_s:
+                if phase is not idle:
+                    self._send(msgspec_copy(idle))  # giving up: leave it idle, not on a hold that will expire
+                why = ("not idle" if s.mode != "idle" else
+                       f"not upright (|roll|, |pitch| within {math.degrees(upright):.0f} deg)")
+                return _recovery(False, s.t - t0, s, held, f"{why} after {recover_s:g} s")
 
     # -- 1. identify ---------------------------------------------------------------------------------------------
     def identify(self, sigma: float = DEFAULT_SIGMA, duration: float = DEFAULT_DURATION_S, roll_ref: float = 0.0,
                  progress: Progress | None = None, abort_event: threading.Event | None = None,
-                 settle_s: float = DEFAULT_SETTLE_S, max_roll: float = MAX_ROLL_RAD) -> Identification:
+                 settle_s: float = DEFAULT_SETTLE_S, max_roll: float = MAX_ROLL_RAD, *, free: bool = False,
+                 recover_s: float = RECOVERY_S) -> Identification:
         """Run the closed-loop excitation for `duration` s of vehicle time and fit the plant.
 
-        Raises TuneAborted (vehicle restored) on abort, a safety limit or lost telemetry."""
+        NotOnHolder (nothing sent) unless the vehicle reports the holder or free=True. Raises TuneAborted
+        on abort, a safety limit or lost telemetry, after safe_stop (its Recovery on the exception)."""
         if not 0.0 < sigma <= 0.5:
             raise ValueError("sigma must be in (0, 0.5]")
         if not duration > 0.0:
@@ -196,6 +344,7 @@ class Tuner:
             raise ValueError("roll_ref of the identification hold must be within +-30 deg")
         report = progress or (lambda f, msg: None)
         self._abort.clear()
+        on_holder = self.check_holder(free)
         s0 = self.wait_state(5.0)
         if s0.flags & Flags.CALIBRATING:
             report(0.0, "waiting for the vehicle's sensor calibration")
@@ -211,6 +360,8 @@ class Tuner:
                                 ttl_s=SETPOINT_TTL_S)
         rec: list[protocol.State] = []
         reason = ""
+        finished = False
+        recovery: Recovery | None = None
         try:
             self._send(msgspec_copy(exc))
             t_start = self.wait_state(5.0, lambda s: s.mode == "roll_hold").t
@@ -250,15 +401,24 @@ class Tuner:
                     backed = f", backed off at {math.degrees(_roll_of(s)):.0f} deg roll"
                 report(max(0.0, min(1.0, (s.t - t_start) / (t_end - t_start))),
                        f"exciting (sigma {sigma_now:g}{backed if sigma_now < sigma else ''})")
+            finished = not reason
         finally:
             with self._lock:
                 self._recording = None
-            self._send(msgspec_copy(previous_sp))
+            if finished:
+                self._send(msgspec_copy(previous_sp))
+            else:  # an abort, or an exception on its way out: never back into a mode that moves the fish
+                try:  # the progress callback may be what raised: it must not keep the vehicle from its safe state
+                    report(1.0, f"aborted: {reason or 'tuner error'}; stopping the vehicle and waiting for it to "
+                                "be idle and upright")
+                except Exception:
+                    pass
+                recovery = self.safe_stop(recover_s, on_holder=on_holder)
             self.running = False
         if reason:
             self._restore_gains(previous_gains)
-            report(1.0, f"aborted: {reason}")
-            raise TuneAborted(reason)
+            report(1.0, f"aborted: {reason}; {recovery.describe() if recovery else ''}")
+            raise TuneAborted(reason, recovery)
         data = [m for m in rec if t_rec <= m.t <= t_end and m.mode == "roll_hold"]
         report(1.0, "fitting")
         cols = np.array([(m.t, m.p, m.u, m.u_exc, *_applied_amplitudes(m)) for m in data], dtype=float).reshape(-1, 6)
@@ -328,6 +488,17 @@ def msgspec_copy(sp: protocol.Setpoint, **changes: object) -> protocol.Setpoint:
 def _roll_of(s: protocol.State) -> float:
     """|roll| the safety limit looks at: the larger of the estimate and (in the simulator) the truth."""
     return max(abs(s.roll), abs(s.true_roll) if s.true_roll is not None else 0.0)
+
+
+def _pitch_of(s: protocol.State) -> float:
+    """|pitch|, the larger of the estimate and (in the simulator) the truth."""
+    return max(abs(s.pitch), abs(s.true_pitch) if s.true_pitch is not None else 0.0)
+
+
+def _recovery(ok: bool, seconds: float, s: protocol.State | None, held: bool, why: str = "") -> Recovery:
+    if s is None:
+        return Recovery(False, seconds, "", math.nan, math.nan, held, why)
+    return Recovery(ok, seconds, s.mode, math.degrees(_roll_of(s)), math.degrees(_pitch_of(s)), held, why)
 
 
 # ----------------------------------------------------------------------------------------------------

@@ -103,6 +103,13 @@ LEARN_T0 = 5.0  # s: the first motion-bias gain is 1 / LEARN_T0, then 1 / (LEARN
 CAL_WORTH_S = 10.0  # s of motion learning a still start-up calibration is worth
 TRUST_G = 0.1  # the motion bias is not learned when |LP force| is 10 % of g away from g
 ERR_ALPHA = 0.02  # per-sample smoothing of the misalignment behind `converged`
+# Once the bias is known (T_LEARN >= CAL_WORTH_S: a still calibration, or that much learning), a still gyro
+# that reads a rate the known bias cannot explain is a slow turn, not a rest (a fish sliding along a wall
+# reads a smooth few deg/s): REST_BAND bounds the low-passed gyro's distance from the bias (the gyro's bias
+# spread, ImuParams.gyro_bias_sigma) and REST_SLEW the rate at which a rest moves the bias (2.5 x the bias
+# walk's 1 s spread), so that a turn that starts slowly cannot drag the bias along inside the band.
+REST_BAND = math.radians(1.0)  # rad/s
+REST_SLEW = math.radians(0.05)  # rad/s per s
 EPS = 1e-12
 
 
@@ -329,7 +336,8 @@ def _calibration_sample(S, C, gx, gy, gz, ax, ay, az):  # noqa: ANN001
 @njit(cache=True, error_model="numpy")
 def _rest_detect(S, C, gx, gy, gz, ax, ay, az):  # noqa: ANN001
     """Rest detection (VQF, Laidig & Seel 2023, Sec. 4.4): gyro and accelerometer within a threshold of
-    their own low-pass, and the low-passed gyro small enough to be a bias, for REST_MIN_S."""
+    their own low-pass, and the low-passed gyro small enough to be a bias (within REST_BAND of a known
+    bias), for REST_MIN_S."""
     a = C[REST_ALPHA]
     S[GLP] += a * (gx - S[GLP])
     S[GLP + 1] += a * (gy - S[GLP + 1])
@@ -340,7 +348,9 @@ def _rest_detect(S, C, gx, gy, gz, ax, ay, az):  # noqa: ANN001
     dg = (gx - S[GLP]) ** 2 + (gy - S[GLP + 1]) ** 2 + (gz - S[GLP + 2]) ** 2
     da = (ax - S[ALP]) ** 2 + (ay - S[ALP + 1]) ** 2 + (az - S[ALP + 2]) ** 2
     big = max(abs(S[GLP]), abs(S[GLP + 1]), abs(S[GLP + 2]))
-    if dg >= C[TH_GYR] * C[TH_GYR] or da >= C[TH_ACC] * C[TH_ACC] or big > C[BIAS_LIMIT]:
+    off = max(abs(S[GLP] - S[B]), abs(S[GLP + 1] - S[B + 1]), abs(S[GLP + 2] - S[B + 2]))
+    turning = S[T_LEARN] >= CAL_WORTH_S and off > REST_BAND  # a rate the known bias cannot explain
+    if dg >= C[TH_GYR] * C[TH_GYR] or da >= C[TH_ACC] * C[TH_ACC] or big > C[BIAS_LIMIT] or turning:
         S[REST_T] = 0.0
         S[REST] = 0.0
     else:
@@ -418,7 +428,8 @@ def _cascade(S, i1, ix, iv, u):  # noqa: ANN001
 
 @njit(cache=True, error_model="numpy")
 def _bias_update(S, C, qw, qx, qy, qz, crx, cry, filtered, motion_ok):  # noqa: ANN001
-    """Gyro-bias learning. At rest (VQF Sec. 4.4) the bias moves to the low-passed gyro. In motion it
+    """Gyro-bias learning. At rest (VQF Sec. 4.4) the bias moves to the low-passed gyro (a known one at
+    most REST_SLEW per s). In motion it
     is Mahony's integral term b' = -ki e on the innovation VQF uses (Sec. 4.3): the correction rate the
     filtered accelerometer asked for, plus the low-pass of R b, equals LP(R) b_true in its horizontal
     rows, whatever the filter's delay; the residual e = that - LP(R) b drives an LMS step along
@@ -435,9 +446,10 @@ def _bias_update(S, C, qw, qx, qy, qz, crx, cry, filtered, motion_ok):  # noqa: 
         _cascade(S, B1 + 1, BX + 1, BV + 1, r[3] * b0 + r[4] * b1 + r[5] * b2)
     if S[REST] != 0.0:
         g = C[REST_GAIN]
-        b0 += g * (S[GLP] - b0)
-        b1 += g * (S[GLP + 1] - b1)
-        b2 += g * (S[GLP + 2] - b2)
+        slew = REST_SLEW * C[DT] if S[T_LEARN] >= CAL_WORTH_S else math.inf  # a known bias moves slowly
+        b0 += min(slew, max(-slew, g * (S[GLP] - b0)))
+        b1 += min(slew, max(-slew, g * (S[GLP + 1] - b1)))
+        b2 += min(slew, max(-slew, g * (S[GLP + 2] - b2)))
         S[T_LEARN] += C[DT]
     elif motion_ok and filtered:
         clip = C[INNOV_CLIP]

@@ -20,10 +20,12 @@ estimation with bias estimation and magnetic disturbance rejection", Information
    The output is q = q_c (x) q_g. Slow attitude comes from the accelerometer, fast from the gyro: a
    complementary filter with crossover ~kp, as the paper's.
 4. Bias (Mahony's integral term on a trustworthy innovation): at rest (VQF's rest detection, Sec. 4.4)
-   the bias follows the low-passed gyro; in motion an LMS step b' = (ki / kp) LP(R)^T e on VQF's motion
-   innovation (Sec. 4.3: the correction rate plus LP(R b) equals LP(R) b_true, so sustained
-   translation, which the low-pass removes, does not feed the integrator), clipped, off while the
-   filtered force is not 1 g. Nothing is learned while ki = 0.
+   the bias follows the low-passed gyro; once the bias is known (a still calibration), a gyro that reads
+   more than REST_BAND from it is a slow turn, not a rest (a fish sliding along a wall turns smoothly at a
+   few deg/s: taken for a bias, it froze the heading), and a rest moves it at most REST_SLEW; in motion
+   an LMS step b' = (ki / kp) LP(R)^T e on VQF's motion innovation (Sec. 4.3: the correction rate plus
+   LP(R b) equals LP(R) b_true, so sustained translation, which the low-pass removes, does not feed the
+   integrator), clipped, off while the filtered force is not 1 g. Nothing is learned while ki = 0.
 5. Start-up (Fig. 2, 14: "between t = 0 and 1 s sensors calibration is performed"): for
    calibration_s the filter runs and also collects the current still stretch; at the end a still
    stretch of at least half the window gives the bias (mean gyro) and the attitude (mean accelerometer,
@@ -347,7 +349,10 @@ class ReferenceFilter:
         self.acc_lp = [lp + a * (v - lp) for lp, v in zip(self.acc_lp, acc, strict=True)]
         dg = sum((v - lp) ** 2 for v, lp in zip(gyr, self.gyro_lp, strict=True))
         da = sum((v - lp) ** 2 for v, lp in zip(acc, self.acc_lp, strict=True))
-        if dg >= c[fe.TH_GYR] ** 2 or da >= c[fe.TH_ACC] ** 2 or max(map(abs, self.gyro_lp)) > c[fe.BIAS_LIMIT]:
+        off = max(abs(lp - bi) for lp, bi in zip(self.gyro_lp, self.b, strict=True))
+        turning = self.t_learn >= fe.CAL_WORTH_S and off > fe.REST_BAND  # a rate the known bias cannot explain
+        if (dg >= c[fe.TH_GYR] ** 2 or da >= c[fe.TH_ACC] ** 2 or max(map(abs, self.gyro_lp)) > c[fe.BIAS_LIMIT]
+                or turning):
             self.rest_t, self.at_rest = 0.0, False
         else:
             self.rest_t += self.dt
@@ -361,7 +366,8 @@ class ReferenceFilter:
             self.rb_lp.step([sum(r[3 * j + i] * b[i] for i in range(3)) for j in range(2)], coef)
         if self.at_rest:
             g = c[fe.REST_GAIN]
-            b = [bi + g * (lp - bi) for bi, lp in zip(b, self.gyro_lp, strict=True)]
+            slew = fe.REST_SLEW * self.dt if self.t_learn >= fe.CAL_WORTH_S else math.inf  # a known bias moves slowly
+            b = [bi + min(slew, max(-slew, g * (lp - bi))) for bi, lp in zip(b, self.gyro_lp, strict=True)]
             self.t_learn += self.dt
         elif motion_ok and filtered:
             rl, clip = self.rot_lp.x, c[fe.INNOV_CLIP]

@@ -42,7 +42,7 @@ def _wait_for_telemetry(tuner: Tuner, timeout: float, stop: threading.Event) -> 
 def run(args: argparse.Namespace) -> int:
     with StopOnSignals() as stop:
         from groundstation.bus import open_session
-        from groundstation.tune import TuneAborted, Tuner
+        from groundstation.tune import NotOnHolder, TuneAborted, Tuner
 
         with open_session(bus_config(args)) as bus, Tuner(bus, args.vehicle_id) as tuner:
             try:
@@ -54,10 +54,19 @@ def run(args: argparse.Namespace) -> int:
                         print(f"\r{msg} {100 * f:5.1f} %", end="", file=sys.stderr, flush=True)
 
                 ident = tuner.identify(sigma=args.sigma, duration=args.duration, progress=progress,
-                                       abort_event=stop)
+                                       abort_event=stop, free=args.free)
                 prop = tuner.propose(ident, pm_deg=args.pm, wc=args.wc, delay=args.delay)
                 confirmed = tuner.apply(prop) if args.apply else previous
-            except (TuneAborted, TimeoutError, ValueError) as e:
+            except NotOnHolder as e:
+                raise CliError(f"{e.vid} is not on the holder ({e.why}): the excitation rolls the fish up to 45 deg "
+                               "and lets it swim into the walls; put it on the holder (boxfish sim --tethered) or "
+                               "pass --free to run it free-swimming anyway") from None
+            except TuneAborted as e:
+                if not args.json:
+                    print(file=sys.stderr)
+                after = e.recovery.describe() if e.recovery is not None else "the vehicle was told to idle"
+                raise CliError(f"aborted: {e.reason}; {after}; gains restored") from None
+            except (TimeoutError, ValueError) as e:
                 raise CliError(str(e)) from None
     out = {"vid": args.vehicle_id, "k": ident.k, "a": ident.a, "fit_percent": ident.fit_percent,
            "method": ident.method, "n_samples": ident.n_samples, "kp": prop.kp, "kd": prop.kd,
@@ -85,7 +94,9 @@ def register(sub: Subparsers) -> None:
 
     p = sub.add_parser("tune", help="identify the roll plant on the live vehicle and design the PD",
                        description="Closed-loop identification (white noise on a gentle roll hold), "
-                                   "PD design for a phase margin, optional apply.")
+                                   "PD design for a phase margin, optional apply. Runs only on a vehicle on "
+                                   "the holder unless --free; an abort leaves the vehicle idle and waits for it "
+                                   "to be upright.")
     add_bus_arguments(p)
     p.add_argument("--vehicle-id", default=DEFAULT_VID, type=vehicle_id, help="vehicle id (default boxfish1)")
     p.add_argument("--pm", type=number_in(1.0, 89.0, what="--pm"), default=45.0,
@@ -98,6 +109,9 @@ def register(sub: Subparsers) -> None:
                    help="excitation std, u units")
     p.add_argument("--duration", type=number_in(2.0, 3600.0, what="--duration"), default=DEFAULT_DURATION_S,
                    help="excitation, s of vehicle time")
+    p.add_argument("--free", action="store_true",
+                   help="run on a vehicle that does not report the 2-DoF holder (free-swimming: it may reach a "
+                        "wall or tumble; an abort leaves it idle and checks that it is upright)")
     p.add_argument("--apply", action="store_true", help="write the proposed gains to the vehicle")
     p.add_argument("--json", action="store_true", help="print the result as one JSON object")
     p.add_argument("--connect-timeout", type=number_in(0.1, 600.0, what="--connect-timeout"), default=10.0,

@@ -2,9 +2,10 @@
 
 The simulated fish sits on the 2-DoF holder of Fig. 6 (tethered: roll and yaw free, no translation), as
 the paper's identification did: free-swimming, the neutral fish swims into a wall within ~25 s even at
-rest, and with excitation it pitches up past 80 deg (docs/design.md, "Caveat"). `boxfish sim` has no
-tethered option, so the sim node runs in-process here (the real SimNode on a real zenoh session); the
-tuner runs as the `boxfish tune` CLI in a child process.
+rest, and with excitation it pitches up past 80 deg (docs/design.md, "Caveat"); the tuner refuses a
+vehicle that does not report the holder unless told --free (test_tune_recovery.py). The sim node runs
+in-process here (the real SimNode on a real zenoh session, its Vehicle tethered); the tuner runs as the
+`boxfish tune` CLI in a child process.
 """
 
 from __future__ import annotations
@@ -171,7 +172,9 @@ def test_tune_apply_from_poor_gains(rig: Rig) -> None:
 # Abort and safety: the vehicle returns to its previous mode and gains
 
 
-def test_abort_mid_run_restores_mode_and_gains(rig: Rig) -> None:
+def test_abort_mid_run_leaves_the_vehicle_idle_and_restores_gains(rig: Rig) -> None:
+    """An operator abort: the roll hold the vehicle flew before is not restored (an abort never commands
+    motion); the vehicle is idle and upright, and the tuner says so; the gains are the ones before."""
     rig.param("ROLL_KD", 0.12)
     rig.setpoint(mode="roll_hold", roll_ref=0.2)
     rig.wait_vehicle_time(0.5)
@@ -185,7 +188,7 @@ def test_abort_mid_run_restores_mode_and_gains(rig: Rig) -> None:
                 done["result"] = tuner.identify(sigma=0.15, duration=60.0,
                                                 progress=lambda f, msg: progress.append((f, msg)))
             except TuneAborted as e:
-                done["aborted"] = str(e)
+                done["aborted"] = e
 
         th = threading.Thread(target=work)
         th.start()
@@ -195,11 +198,30 @@ def test_abort_mid_run_restores_mode_and_gains(rig: Rig) -> None:
         tuner.abort()
         th.join(10.0)
         assert not th.is_alive()
-    assert "operator" in str(done.get("aborted")), done
-    assert progress and progress[-1][1].startswith("aborted")
-    assert wait_for(lambda: rig.last().u_exc == 0.0 and abs(rig.last().roll_ref - 0.2) < 1e-9, 5.0)
-    assert rig.last().mode == "roll_hold"
+    err = done.get("aborted")
+    assert isinstance(err, TuneAborted) and "operator" in err.reason, done
+    assert err.recovery is not None and err.recovery.ok and err.recovery.mode == "idle", err.recovery
+    assert err.recovery.held  # on the holder: roll hold at 0 first (a neutral fish has no righting moment)
+    assert progress and progress[-1][1].startswith("aborted") and "idle and upright" in progress[-1][1]
+    last = rig.last()
+    assert last.mode == "idle" and last.u_exc == 0.0 and last.u == 0.0, last
     assert {"ROLL_KP": rig.param("ROLL_KP"), "ROLL_KD": rig.param("ROLL_KD")} == gains
+
+
+def test_an_error_in_the_tuner_still_leaves_the_vehicle_idle(rig: Rig) -> None:
+    """The progress callback (a display) fails mid-run: the error reaches the caller, and the vehicle is
+    idle and upright first, not left exciting until its ttl runs out."""
+    rig.setpoint(mode="roll_hold", roll_ref=0.2)
+    rig.wait_vehicle_time(0.5)
+
+    def progress(f: float, msg: str) -> None:
+        if msg.startswith("exciting") and f > 0.05:
+            raise RuntimeError("the display went away")
+
+    with Tuner(rig.bus, VID) as tuner, pytest.raises(RuntimeError, match="display"):
+        tuner.identify(sigma=0.15, duration=30.0, progress=progress)
+    last = rig.last()
+    assert last.mode == "idle" and last.u_exc == 0.0 and abs(last.true_roll) < math.radians(20.0), last
 
 
 def test_the_excitation_backs_off_before_the_roll_limit(rig: Rig) -> None:

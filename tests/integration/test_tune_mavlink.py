@@ -1,7 +1,9 @@
 """`boxfish tune` through the MAVLink SITL + bridge: the same flow, unchanged, over real UDP and zenoh.
 
 The SITL runs the fish on the 2-DoF holder (--tethered, as the paper's identification) at 4x real time;
-State times are the vehicle's (ATTITUDE time_boot_ms), so the record is the same as at 1x.
+State times are the vehicle's (ATTITUDE time_boot_ms), so the record is the same as at 1x. MAVLink carries
+no "on the holder" message, so the bridge's VehicleInfo cannot say tethered and `boxfish tune` refuses
+without --free: the operator, who sees the holder, passes it (the refusal itself: test_tune_recovery.py).
 """
 
 from __future__ import annotations
@@ -48,7 +50,7 @@ def test_tune_apply_through_sitl_and_bridge() -> None:
         bus.put(protocol.setpoint_key(VID), protocol.Setpoint(gs_id=GS, mode="roll_hold"))
         n_before = len(states)
         cmd = [sys.executable, "-m", "groundstation.cli", "tune", "--connect", f"tcp/127.0.0.1:{zport}",
-               "--vehicle-id", VID, "--apply", "--json"]
+               "--vehicle-id", VID, "--apply", "--free", "--json"]
         proc = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=120)
         assert proc.returncode == 0, f"{proc.stderr}\nSITL:\n{sitl.output()}\nbridge:\n{bridge.output()}"
         res = json.loads(proc.stdout.strip().splitlines()[-1])

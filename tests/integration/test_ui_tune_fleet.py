@@ -122,7 +122,9 @@ def test_tune_identify_apply_undo(tune_rig):
     assert wait_for(lambda: panel.history_html.content.count("<tr>") == 2, 5.0)  # apply, undo rows
 
 
-def test_tune_abort_restores_mode_and_gains(tune_rig):
+def test_tune_abort_leaves_the_vehicle_idle_and_restores_gains(tune_rig):
+    """The operator's roll hold before the run is not restored after an abort: the vehicle is left idle,
+    and the tab says it is upright again (the same Tuner.safe_stop as `boxfish tune`)."""
     dash, watch, _node = tune_rig
     panel = dash.extra["Auto-tune"]
     dash.control.roll.value = 10.0  # the operator's roll hold at 10 deg
@@ -136,9 +138,57 @@ def test_tune_abort_restores_mode_and_gains(tune_rig):
     assert wait_for(lambda: not panel.running, 10.0)
     assert "aborted by the operator" in panel.last_error
     assert "aborted by the operator" in panel.progress_text.content
-    assert wait_for(lambda: (s := watch.state("tunefish")).mode == "roll_hold" and s.u_exc == 0.0
-                    and abs(s.roll_ref - math.radians(10.0)) < 1e-6, 10.0)
+    assert "idle and upright" in panel.last_error, panel.last_error
+    s = watch.state("tunefish")
+    assert s is not None and s.mode == "idle" and s.u_exc == 0.0 and s.u == 0.0, s
     assert {n: watch.param("tunefish", n) for n in gains} == gains
+
+
+@pytest.fixture(scope="module")
+def free_rig() -> Iterator[tuple[Dashboard, Watch]]:
+    """The dashboard's default fish: free_swimming, not on the holder (its info says tethered: no)."""
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    bus = open_session(BusConfig(listen=(endpoint,)))
+    node = dash = watch = None
+    try:
+        node = SimNode(bus, "freefish", seed=0, speed=2.0).start()
+        watch = Watch(endpoint)
+        dash = Dashboard(bus, GS, UiConfig(port=free_port())).start()
+        assert wait_for(lambda: dash.selection.vid == "freefish", 20.0)
+        assert wait_for(lambda: (s := watch.state("freefish")) is not None and not s.flags & Flags.CALIBRATING, 30.0)
+        yield dash, watch
+    finally:
+        if dash is not None:
+            dash.stop()
+        if node is not None:
+            node.stop()
+        if watch is not None:
+            watch.bus.close()
+        bus.close()
+
+
+def test_tune_on_a_free_swimming_fish_asks_first_and_an_abort_leaves_it_idle(free_rig):
+    dash, watch = free_rig
+    panel = dash.extra["Auto-tune"]
+    panel.duration.value = 60.0
+    panel.identify_btn.value = True
+    assert wait_for(lambda: panel.needs_confirm == "freefish", 10.0)
+    assert panel.confirm_btn.visible and not panel.running
+    assert "not on the holder" in panel.confirm_html.content and "tumble" in panel.confirm_html.content
+    assert not any(sp.excitation_sigma > 0 for sp in watch.sent_to("freefish", GS))  # nothing was sent
+
+    panel.confirm_btn.value = True  # the operator confirms the free-swimming run
+    assert wait_for(lambda: any(sp.excitation_sigma > 0 for sp in watch.sent_to("freefish", GS)), 10.0)
+    assert not panel.confirm_btn.visible and panel.needs_confirm is None
+    assert wait_for(lambda: (st := watch.state("freefish")) is not None and st.u_exc != 0.0, 10.0)
+    panel.abort_btn.value = True
+    assert wait_for(lambda: not panel.running, 20.0)
+    assert "aborted by the operator" in panel.last_error and "idle and upright" in panel.last_error, \
+        panel.last_error
+    s = watch.state("freefish")
+    assert s is not None and s.mode == "idle" and s.u_exc == 0.0
+    sent = watch.sent_to("freefish", GS)
+    assert sent[-1].mode == "idle" and sent[-1].excitation_sigma == 0.0
 
 
 # ----------------------------------------------------------------------------------------------------

@@ -7,6 +7,10 @@ selected vehicle and shows the result. Everything blocking (identify, parameter 
 design) runs on `ctx.submit`; GUI callbacks only read handles and schedule work.
 One Tuner per vehicle (created on first use, announce=False: the dashboard already announces itself
 and its gs id is the one the vehicle's failsafe watches), so each vehicle keeps its own undo history.
+
+Safety is the Tuner's, the same code path as `boxfish tune`: on a vehicle that does not report the holder
+the first Identify sends nothing and shows the risk with a confirm button ("Identify free-swimming"; the
+CLI's --free); an abort leaves the vehicle idle and the tab says whether it is upright again.
 """
 
 from __future__ import annotations
@@ -18,7 +22,7 @@ import time
 
 import numpy as np
 
-from groundstation.tune import DEFAULT_DURATION_S, DEFAULT_SIGMA, TuneAborted, Tuner
+from groundstation.tune import DEFAULT_DURATION_S, DEFAULT_SIGMA, NotOnHolder, TuneAborted, Tuner
 from groundstation.ui import assets
 from groundstation.ui.context import UiContext
 from sim.closed_loop_id import Identification, Proposal
@@ -43,17 +47,22 @@ class AutotunePanel:
         self._proposal: dict[str, Proposal] = {}
         self._design_gen = 0
         self.last_error = ""
+        self.needs_confirm: str | None = None  # vehicle whose free-swimming run waits for the operator's confirm
         self.last_confirmed: dict[str, float] = {}
         c = assets.palette()["plot"]
         gui = ctx.server.gui
-        self.status = gui.add_html(_SMALL.format("Identify the roll plant of the selected vehicle "
-                                                 "(best on the holder: the fish is excited in roll)."))
+        self.status = gui.add_html(_SMALL.format("Identify the roll plant of the selected vehicle. It runs on "
+                                                 "the holder; a free-swimming fish asks for a confirm first (it "
+                                                 "is excited in roll and swims). An abort leaves it idle."))
         with gui.add_folder("1. Identify (closed loop, Fig. 3)"):
             self.sigma = gui.add_slider("Excitation std [u]", 0.05, 0.3, 0.01, DEFAULT_SIGMA,
                                         hint="white noise added to u onboard on a roll hold at 0 deg")
             self.duration = gui.add_slider("Duration [s]", 6.0, 90.0, 1.0, DEFAULT_DURATION_S,
                                            hint="s of vehicle time recorded (75 % fit, 25 % validation)")
             self.identify_btn = gui.add_button("Identify", color="blue", icon=None)
+            self.confirm_html = gui.add_html("")
+            self.confirm_btn = gui.add_button("Identify free-swimming", color="orange", visible=False,
+                                              hint="run on a fish that is not on the holder, accepting the risk")
             self.abort_btn = gui.add_button("Abort", color="red", disabled=True)
             self.progress = gui.add_progress_bar(0.0, animated=False)
             self.progress_text = gui.add_html(_SMALL.format("idle"))
@@ -105,6 +114,7 @@ class AutotunePanel:
             self.applied_html = gui.add_html("")
             self.history_html = gui.add_html("")
         self.identify_btn.on_click(lambda _e: self.start_identify())
+        self.confirm_btn.on_click(lambda _e: self.start_identify(free=True))
         self.abort_btn.on_click(lambda _e: self.abort())
         self.pm.on_update(lambda _e: self._schedule_design())
         self.wc.on_update(lambda _e: self._schedule_design())
@@ -132,13 +142,18 @@ class AutotunePanel:
             return self._busy_vid is not None
 
     # -- 1. identify ----------------------------------------------------------------------------------
-    def start_identify(self) -> bool:
-        """Start an identification of the selected vehicle on a worker (False if busy or none)."""
+    def start_identify(self, free: bool = False) -> bool:
+        """Start an identification of the selected vehicle on a worker (False if busy or none). free: the
+        operator confirmed a run on a vehicle that does not report the holder (the confirm button)."""
         vid = self.ctx.vid
         with self._lock:
             if vid is None or self._busy_vid is not None:
                 return False
+            if free and self.needs_confirm != vid:
+                return False  # a confirm stands only for the vehicle it was shown for
             self._busy_vid = vid
+            self.needs_confirm = None
+        self._hide_confirm()
         sigma, duration = float(self.sigma.value), float(self.duration.value)
         self.identify_btn.disabled = True
         self.apply_btn.disabled = True
@@ -147,10 +162,10 @@ class AutotunePanel:
         self.progress.color = "blue"
         self.last_error = ""
         self.progress_text.content = _SMALL.format(f"starting on <b>{html.escape(vid)}</b>&hellip;")
-        self.ctx.submit(self._identify, vid, sigma, duration)
+        self.ctx.submit(self._identify, vid, sigma, duration, free)
         return True
 
-    def _identify(self, vid: str, sigma: float, duration: float) -> None:
+    def _identify(self, vid: str, sigma: float, duration: float, free: bool = False) -> None:
         last = [0.0]
 
         def progress(f: float, msg: str) -> None:
@@ -163,9 +178,13 @@ class AutotunePanel:
                                                        f"({100.0 * f:.0f} %)")
 
         try:
-            ident = self.tuner(vid).identify(sigma=sigma, duration=duration, progress=progress)
+            ident = self.tuner(vid).identify(sigma=sigma, duration=duration, progress=progress, free=free)
+        except NotOnHolder as e:
+            self._ask_confirm(vid, e)
+            return
         except TuneAborted as e:
-            self._failed(vid, f"Aborted: {e}. Setpoint and gains restored.")
+            after = e.recovery.describe() if e.recovery is not None else "the vehicle was told to idle"
+            self._failed(vid, f"Aborted: {e.reason}. {after[:1].upper()}{after[1:]}. Gains restored.")
             return
         except (TimeoutError, ValueError) as e:
             self._failed(vid, f"Identification failed: {e}")
@@ -195,12 +214,33 @@ class AutotunePanel:
                                       f'{html.escape(text)}</div>')
         self._finish_buttons()
 
+    def _ask_confirm(self, vid: str, e: NotOnHolder) -> None:
+        """Nothing was sent: show the risk and the confirm button for this vehicle."""
+        with self._lock:
+            self._busy_vid = None
+            self.needs_confirm = vid
+        self.progress.value = 0.0
+        self.progress_text.content = _SMALL.format("waiting for a confirm")
+        self.confirm_html.content = (
+            '<div style="font-size:0.85em;color:#e65100;border-left:3px solid #e65100;padding-left:6px">'
+            f'<b>{html.escape(vid)} is not on the holder</b> ({html.escape(e.why)}). The excitation rolls the '
+            'fish up to 45&deg; while it swims: a free-swimming fish may reach a wall or tumble, and the run '
+            'is then aborted. On an abort the fish is left idle and the tab says whether it is upright again. '
+            'Put it on the holder (<code>boxfish sim --tethered</code>), or confirm below.</div>')
+        self.confirm_btn.visible = True
+        self._finish_buttons()
+
+    def _hide_confirm(self) -> None:
+        self.confirm_html.content = ""
+        self.confirm_btn.visible = False
+
     def _finish_buttons(self) -> None:
         self.identify_btn.disabled = False
         self.abort_btn.disabled = True
 
     def abort(self) -> None:
-        """Stop a running identification (the Tuner restores setpoint and gains, then reports why)."""
+        """Stop a running identification (the Tuner leaves the vehicle idle, checks that it is upright,
+        restores the gains, then reports why)."""
         with self._lock:
             vid = self._busy_vid
             t = self._tuners.get(vid) if vid is not None else None
@@ -350,6 +390,12 @@ class AutotunePanel:
         else:
             self.proposal_html.content = _SMALL.format("identify first")
         self.apply_btn.disabled = prop is None or self.running
+        with self._lock:
+            stale_confirm = self.needs_confirm is not None and self.needs_confirm != vid
+            if stale_confirm:
+                self.needs_confirm = None
+        if stale_confirm:
+            self._hide_confirm()  # the confirm was for the vehicle no longer selected
         if known and vid is not None:
             self._show_history(vid)
         else:

@@ -1,6 +1,7 @@
 """The Auto-tune tab in real headless Chromium: Identify, then Apply, changes the vehicle's parameters (seen
 on the bus from the test's own zenoh peer); Undo restores them. The Fleet tab is shown afterwards
-(screenshot) with a second vehicle drawn as a marker.
+(screenshot) with a second vehicle drawn as a marker. On a free-swimming fish Identify first shows the risk
+and a confirm button (nothing is sent); confirmed and aborted, the tab says the fish is idle and upright.
 
 The dashboard runs in this process (as `boxfish ui` would, minus the CLI) because identification wants
 the fish on the holder (tethered), which `boxfish ui`'s in-process simulator does not offer.
@@ -94,5 +95,59 @@ def test_identify_apply_undo_from_the_browser(chromium, rig, artifacts):
         undo_btn.click()
         assert wait_for(lambda: abs(_param(watch, "ROLL_KP") - before["ROLL_KP"]) < 1e-9, 10.0)
         assert _param(watch, "ROLL_KD") == pytest.approx(before["ROLL_KD"])
+    finally:
+        page.close()
+
+
+@pytest.fixture(scope="module")
+def free_rig() -> Iterator[tuple[Dashboard, Any, dict[str, protocol.State]]]:
+    """The dashboard's default fish: free_swimming, not on the holder."""
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    bus = open_session(BusConfig(listen=(endpoint,)))
+    watch = open_session(BusConfig(connect=(endpoint,)))
+    node = dash = None
+    latest: dict[str, protocol.State] = {}
+    try:
+        node = SimNode(bus, VID, seed=0, speed=2.0).start()
+        watch.subscribe(protocol.state_key(VID), protocol.State, lambda m, _k: latest.__setitem__(m.vid, m))
+        dash = Dashboard(bus, "gs-tunefree", UiConfig(port=free_port(), pose_hz=25.0, plot_hz=5.0)).start()
+        assert wait_for(lambda: dash.selection.vid == VID, 20.0)
+        assert wait_for(lambda: VID in latest and not latest[VID].flags & Flags.CALIBRATING, 30.0)
+        yield dash, watch, latest
+    finally:
+        if dash is not None:
+            dash.stop()
+        if node is not None:
+            node.stop()
+        watch.close()
+        bus.close()
+
+
+def test_free_swimming_identify_asks_first_then_abort_leaves_it_idle(chromium, free_rig, artifacts):
+    dash, watch, latest = free_rig
+    panel = dash.extra["Auto-tune"]
+    page = open_dashboard(chromium, dash.url)
+    try:
+        page.get_by_role("tab", name="Auto-tune").click()
+        confirm = page.get_by_role("button", name="Identify free-swimming")
+        assert confirm.count() == 0 or not confirm.is_visible()
+        page.get_by_role("button", name="Identify", exact=True).click()
+        assert wait_js(page, lambda: page.get_by_text("is not on the holder").count() > 0, 15.0), \
+            panel.progress_text.content
+        assert wait_js(page, lambda: confirm.count() > 0 and confirm.is_visible(), 10.0)
+        assert latest[VID].u_exc == 0.0 and not panel.running  # nothing sent yet
+        confirm.scroll_into_view_if_needed()
+        page.screenshot(path=str(artifacts / "ui_tune_free_confirm.png"))
+        # the idle fish has swum to a wall meanwhile (a contact would abort the run at once): start it afresh
+        watch.put(protocol.sim_cmd_key(VID), protocol.SimCommand(action="reset", gs_id="gs-tunefree-test"))
+        assert wait_for(lambda: latest[VID].t < 2.0 and not latest[VID].flags & Flags.CONTACT, 10.0)
+        confirm.click()
+        assert wait_for(lambda: latest[VID].u_exc != 0.0, 15.0)
+        page.get_by_role("button", name="Abort").click()
+        assert wait_js(page, lambda: page.get_by_text("idle and upright").count() > 0, 30.0), \
+            panel.progress_text.content
+        assert latest[VID].mode == "idle" and latest[VID].u_exc == 0.0
+        page.get_by_role("button", name="Abort").scroll_into_view_if_needed()  # (the message is re-rendered)
+        page.screenshot(path=str(artifacts / "ui_tune_free_aborted.png"))
     finally:
         page.close()
