@@ -106,6 +106,27 @@ class TuneAborted(RuntimeError):
         self.recovery = recovery
 
 
+def vehicle_on_holder(bus: Bus, vid: str, timeout: float = INFO_TIMEOUT_S) -> tuple[bool, str]:
+    """(on the holder, why), from the vehicle's own VehicleInfo.tethered (its `info` queryable). Every
+    experiment that moves the vehicle asks this first: a vehicle that does not say it is on the holder (a
+    MAVLink robot cannot) counts as free-swimming."""
+    for _ in range(INFO_TRIES):
+        try:
+            replies = bus.get(protocol.info_key(vid), timeout=timeout)
+        except Exception as e:  # a bus that cannot ask: as unknown
+            return False, f"its info could not be read: {e}"
+        for r in replies:
+            if r.ok:
+                try:
+                    info = r.decode(protocol.VehicleInfo)
+                except Exception:
+                    continue
+                if info.tethered:
+                    return True, "its info says tethered"
+                return False, "its info says tethered: no"
+    return False, "it does not report whether it is tethered"
+
+
 class NotOnHolder(ValueError):
     """identify() on a vehicle that does not report the holder, without free=True: nothing was sent."""
 
@@ -249,21 +270,7 @@ class Tuner:
     # -- safety ------------------------------------------------------------------------------------------
     def holder(self, timeout: float = INFO_TIMEOUT_S) -> tuple[bool, str]:
         """(on the holder, why): from the vehicle's own VehicleInfo.tethered (the `info` queryable)."""
-        for _ in range(INFO_TRIES):
-            try:
-                replies = self.bus.get(protocol.info_key(self.vid), timeout=timeout)
-            except Exception as e:  # a bus that cannot ask: as unknown
-                return False, f"its info could not be read: {e}"
-            for r in replies:
-                if r.ok:
-                    try:
-                        info = r.decode(protocol.VehicleInfo)
-                    except Exception:
-                        continue
-                    if info.tethered:
-                        return True, "its info says tethered"
-                    return False, "its info says tethered: no"
-        return False, "it does not report whether it is tethered"
+        return vehicle_on_holder(self.bus, self.vid, timeout)
 
     def check_holder(self, free: bool = False) -> bool:
         """Whether the vehicle reports the holder; NotOnHolder if it does not and the caller did not accept a

@@ -171,9 +171,18 @@ def test_sine_and_sysid_controls(rig):
     assert wait_for(lambda: obs.last_setpoint("boxfish1").sine_freq == pytest.approx(0.5), 5.0)
     assert obs.last_setpoint("boxfish1").mode == "roll_sine"
     dash.control.sysid_sigma.value = 0.2
+    sent = obs.count("boxfish1")
+    # boxfish1 swims free (it does not report the holder): the excitation waits for the operator's confirm
     dash.control.mode.value = MODE_LABELS["sysid"]
+    assert wait_for(lambda: dash.control.free_btn.visible, 5.0)
+    assert "not on the holder" in dash.control.free_note.content
+    assert dash.control.mode.value == MODE_LABELS["roll_sine"]  # the list still says what the fish does
+    time.sleep(0.5)
+    assert obs.last_setpoint("boxfish1").mode == "roll_sine" and obs.count("boxfish1") == sent
+    dash.control.confirm_free()  # the "Start excitation free-swimming" button
     assert wait_for(lambda: obs.last_setpoint("boxfish1").mode == "sysid", 5.0)
     assert obs.last_setpoint("boxfish1").sysid_sigma == pytest.approx(0.2)
+    assert not dash.control.free_btn.visible
     dash.control.mode.value = MODE_LABELS["idle"]
 
 

@@ -7,16 +7,19 @@ slider selects "Yaw hold" (the slider is the operator's intent); the sine slider
 sine". The readout underneath shows what the vehicle itself reports, not what we asked for. Until the
 operator commands anything, the Mode list follows the vehicle's own mode (the in-process simulator
 starts circling the tank by itself, docs/design.md "The first minute"), so it never claims "Idle"
-while the fish loops.
+while the fish loops. The System ID excitation moves the fish as the Auto-tune tab's does: on a vehicle that
+does not report the holder it is sent only after the operator confirms (groundstation.tune.vehicle_on_holder).
 """
 
 from __future__ import annotations
 
+import html
 import math
 import threading
 from typing import Any
 
 from groundstation.telemetry import TelemetrySnapshot, references
+from groundstation.tune import vehicle_on_holder
 from groundstation.ui.context import UiContext
 from groundstation.ui.gateway import Desired
 
@@ -45,6 +48,10 @@ class ControlPanel:
         gui = ctx.server.gui
         self.mode = gui.add_dropdown("Mode", tuple(MODE_LABELS.values()), initial_value=MODE_LABELS["idle"],
                                      hint="What the vehicle's controller does")
+        self.free_note = gui.add_html("", visible=False)
+        self.free_btn = gui.add_button("Start excitation free-swimming", color="orange", visible=False,
+                                       hint="send the System ID excitation to a fish that is not on the holder")
+        self._free_ok: str | None = None  # the vehicle whose free-swimming excitation the operator confirmed
         self.roll = gui.add_slider("Roll setpoint [deg]", -90.0, 90.0, 1.0, 0.0,
                                    marks=((-90, "-90"), (-45, "-45"), (0, "0"), (45, "45"), (90, "90")),
                                    hint="Roll hold reference; moving it selects Roll hold")
@@ -67,6 +74,7 @@ class ControlPanel:
                                                          mode="roll_sine"))
         self.sine_freq.on_update(lambda _e: self._changed(sine_freq=float(self.sine_freq.value), mode="roll_sine"))
         self.sysid_sigma.on_update(lambda _e: self._changed(sysid_sigma=float(self.sysid_sigma.value)))
+        self.free_btn.on_click(lambda _e: self.confirm_free())
         ctx.selection.on_change(self._on_select)
         if ctx.vid is not None:
             self._on_select(ctx.vid)
@@ -80,20 +88,52 @@ class ControlPanel:
         """A GUI value changed (browser or Python): update the desired setpoint and publish it."""
         if getattr(self._quiet, "on", False):
             return
+        vid = self.ctx.vid
         with self._lock:
             d = self._desired.with_(**changes)
+            starts_excitation = d.mode == "sysid" and self._desired.mode != "sysid"
+        if starts_excitation and vid is not None and not self._may_excite(vid):
+            self._show_mode(self.desired.mode)  # nothing sent: the list shows what the vehicle still does
+            return
+        with self._lock:
             self._desired = d
             self._touched = True
-        label = MODE_LABELS[d.mode]
+        self._show_mode(d.mode)
+        if vid is not None:
+            self.ctx.link.send_setpoint(vid, d)
+
+    def _show_mode(self, mode: str) -> None:
+        label = MODE_LABELS[mode]
         if self.mode.value != label:
             self._quiet.on = True
             try:
                 self.mode.value = label
             finally:
                 self._quiet.on = False
-        vid = self.ctx.vid
-        if vid is not None:
-            self.ctx.link.send_setpoint(vid, d)
+
+    def _may_excite(self, vid: str) -> bool:
+        """Whether the System ID excitation may go to `vid`: it reports the holder, or the operator confirmed
+        a free-swimming run of it. If not, the risk and the confirm button are shown."""
+        if self._free_ok == vid:
+            return True
+        on, why = vehicle_on_holder(self.ctx.link.bus, vid, timeout=1.0)
+        if on:
+            return True
+        self.free_note.content = (
+            '<div style="font-size:0.85em;color:#f0a040;padding:2px 0">'
+            f'<b>{html.escape(vid)} is not on the holder</b> ({html.escape(why)}): the white-noise excitation '
+            'rolls a free-swimming fish into walls or over. Nothing was sent. Put it on the holder '
+            '(<code>boxfish sim --tethered</code>), or confirm below.</div>')
+        self.free_note.visible = True
+        self.free_btn.visible = True
+        return False
+
+    def confirm_free(self) -> None:
+        """The operator accepts a free-swimming excitation of the selected vehicle: send it."""
+        self._free_ok = self.ctx.vid
+        self.free_note.visible = False
+        self.free_btn.visible = False
+        self._changed(mode="sysid")
 
     def stop_now(self) -> None:
         """STOP (button, Space, Esc): mode idle to the selected vehicle."""
@@ -127,6 +167,9 @@ class ControlPanel:
     def _on_select(self, vid: str | None) -> None:
         """A new vehicle: show its current setpoint (from its telemetry) without commanding anything."""
         self._touched = False
+        self._free_ok = None
+        self.free_note.visible = False
+        self.free_btn.visible = False
         self._adopt(vid)
 
     def _adopt(self, vid: str | None) -> None:
