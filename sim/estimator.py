@@ -20,18 +20,17 @@ estimation with bias estimation and magnetic disturbance rejection", Information
    The output is q = q_c (x) q_g. Slow attitude comes from the accelerometer, fast from the gyro: a
    complementary filter with crossover ~kp, as the paper's.
 4. Bias (Mahony's integral term on a trustworthy innovation): at rest (VQF's rest detection, Sec. 4.4)
-   the bias follows the low-passed gyro; once the bias is known (a still calibration), a gyro that reads
-   more than REST_BAND from it is a slow turn, not a rest (a fish sliding along a wall turns smoothly at a
-   few deg/s: taken for a bias, it froze the heading), and a rest moves it at most REST_SLEW; in motion
-   an LMS step b' = (ki / kp) LP(R)^T e on VQF's motion innovation (Sec. 4.3: the correction rate plus
+   the bias follows the low-passed gyro; once it is known (a still calibration), a gyro more than
+   REST_BAND from it is a slow turn, not a rest (a fish sliding along a wall turns at a few deg/s: taken
+   for a bias, it froze the heading), and a rest moves it at most REST_SLEW per second; in motion an
+   LMS step b' = (ki / kp) LP(R)^T e on VQF's motion innovation (Sec. 4.3: the correction rate plus
    LP(R b) equals LP(R) b_true, so sustained translation, which the low-pass removes, does not feed the
    integrator), clipped, off while the filtered force is not 1 g. Nothing is learned while ki = 0.
 5. Start-up (Fig. 2, 14: "between t = 0 and 1 s sensors calibration is performed"): for
    calibration_s the filter runs and also collects the current still stretch; at the end a still
    stretch of at least half the window gives the bias (mean gyro) and the attitude (mean accelerometer,
-   yaw 0); a body that moved just keeps the running estimate. `calibrating` ends on time either way.
-   The low-pass starts fast (1 / kp_boost for boost_s, the paper's "first half second") and its memory
-   then grows by one second per second up to tau.
+   yaw 0); a body that moved keeps the running estimate; `calibrating` ends on time either way. The low-pass
+   starts fast (1 / kp_boost for boost_s, the paper's "first half second"), then its memory grows 1 s/s to tau.
 
 Gains, as the vehicle parameters CF_KP and CF_KI (settable live):
 - ``kp`` (1/s): accelerometer correction gain = 1 / tau of the low-pass, i.e. the crossover of the
@@ -46,8 +45,8 @@ Baselines of Fig. 7: :class:`GyroOnly` (the calibrated gyro integrated alone) an
 wraps the published VQF (PyPI ``vqf``) behind the same interface; :func:`make_estimator` builds any of
 them by name. All but VQF run the compiled kernel of `sim._fastestimator` (flat state and configuration
 arrays, callable from other numba code); :class:`ReferenceFilter` is the same filter in plain Python.
-Sample by sample, the kernel runs as Python until sim._jit has loaded it (the same numbers; the first
-sample starts that load); a whole record (`run`) waits for the compiled kernel.
+Sample by sample, the kernel runs as Python until sim._jit has loaded it (the same numbers; the first sample
+starts that load); a whole record (`run`) waits for the compiled kernel.
 """
 
 from __future__ import annotations

@@ -19,7 +19,7 @@ from groundstation.bus import BusConfig, open_session, wait_for
 from groundstation.cli.common import bus_config
 from groundstation.cli.parser import build_parser
 from tests.support.child import Child, wait_until
-from tests.support.ports import free_port, free_udp_port
+from tests.support.ports import free_port, free_udp_port, port_is_free
 
 LINE_RE = re.compile(r"^boxfish bridge: vehicle (\S+) on zenoh (\w+), listening on (\S+); MAVLink (\S+), "
                      r"(\w+) control, waiting for the vehicle's heartbeat$")
@@ -28,16 +28,6 @@ SIM_LINE_RE = re.compile(r"^boxfish sim: vehicle (\S+) on zenoh (\w+), listening
 
 def _default_listen(command: list[str]) -> list[str]:
     return bus_config(build_parser().parse_args(command)).listen_endpoints()
-
-
-def _tcp_free(port: int) -> bool:
-    with socket.socket() as s:
-        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        try:
-            s.bind(("127.0.0.1", port))
-        except OSError:
-            return False
-    return True
 
 
 def _owner_at(endpoint: str, vid: str) -> bool:
@@ -65,7 +55,7 @@ def test_bridge_and_sim_take_the_same_default_listener() -> None:
 def test_bridge_prints_its_default_endpoint_and_a_dashboard_finds_it_there() -> None:
     endpoint = _default_listen(["bridge"])[0]
     port = int(endpoint.rsplit(":", 1)[1])
-    if not wait_until(lambda: _tcp_free(port), 20.0, interval=0.5):
+    if not wait_until(lambda: port_is_free(port), 20.0, interval=0.5):
         pytest.skip(f"the default zenoh port {port} is held by another process on this machine")
     mavlink = f"udpin:127.0.0.1:{free_udp_port()}"
     bridge = Child.boxfish("bridge", "--mavlink", mavlink, name="bridge")

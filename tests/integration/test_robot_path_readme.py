@@ -38,7 +38,7 @@ from groundstation import protocol
 from groundstation.bus import BusConfig, open_session
 from tests.support.bus import StateLog
 from tests.support.child import Child, wait_until
-from tests.support.ports import PYTHON, ROOT
+from tests.support.ports import PYTHON, ROOT, port_is_free
 
 pytestmark = [pytest.mark.slow, pytest.mark.timeout(900)]
 
@@ -48,6 +48,7 @@ ADDR_RE = re.compile(r"127\.0\.0\.1:(\d+)")
 WARMUP_S = 600.0  # compiling every numba kernel on a loaded 2-core machine
 LINE_S = 240.0  # a printed line (the sitl's first heartbeat waits for its kernels to load)
 CHROMIUM = "/usr/bin/chromium"
+BOTH = (socket.SOCK_STREAM, socket.SOCK_DGRAM)  # README's ports: zenoh and the dashboard TCP, MAVLink UDP
 
 
 @dataclass
@@ -81,17 +82,6 @@ def robot_path(readme: str) -> dict[str, list[Step]]:
                 assert steps, f"README robot path: output line before any command: {line!r}"
                 steps[-1].expect.append(line_pattern(line))
     return out
-
-
-def _port_free(port: int) -> bool:
-    for kind in (socket.SOCK_STREAM, socket.SOCK_DGRAM):
-        with socket.socket(socket.AF_INET, kind) as s:
-            s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-            try:
-                s.bind(("127.0.0.1", port))
-            except OSError:
-                return False
-    return True
 
 
 def fresh_checkout(dest: Path) -> Path:
@@ -184,9 +174,9 @@ def test_robot_path_from_a_fresh_checkout(readme_path: dict[str, list[Step]], tm
     steps = readme_path["sim"]
     ports = sorted({int(p) for s in steps for p in ADDR_RE.findall(s.command + " ".join(r.pattern for r in s.expect))})
     assert ports, "README's robot path names no loopback port"
-    if not wait_until(lambda: all(_port_free(p) for p in ports), 30.0, interval=1.0):
+    if not wait_until(lambda: all(port_is_free(p, BOTH) for p in ports), 30.0, interval=1.0):
         pytest.skip(f"README's commands need 127.0.0.1 ports {ports} free; held: "
-                    f"{[p for p in ports if not _port_free(p)]}")
+                    f"{[p for p in ports if not port_is_free(p, BOTH)]}")
     checkout = fresh_checkout(tmp_path / "checkout")
     walk = Walk(checkout)
     probe = subprocess.run(walk.argv([PYTHON, "-c", "import groundstation; print(groundstation.__file__)"]),

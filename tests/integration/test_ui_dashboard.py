@@ -170,7 +170,8 @@ def test_sine_and_sysid_controls(rig):
     dash.control.sine_freq.value = 0.5
     assert wait_for(lambda: obs.last_setpoint("boxfish1").sine_freq == pytest.approx(0.5), 5.0)
     assert obs.last_setpoint("boxfish1").mode == "roll_sine"
-    dash.control.sysid_sigma.value = 0.2
+    dash.control.sysid_sigma.value = 0.2  # sent at once, in the mode it flies (roll_sine)
+    assert wait_for(lambda: obs.last_setpoint("boxfish1").sysid_sigma == pytest.approx(0.2), 5.0)
     sent = obs.count("boxfish1")
     # boxfish1 swims free (it does not report the holder): the excitation waits for the operator's confirm
     dash.control.mode.value = MODE_LABELS["sysid"]

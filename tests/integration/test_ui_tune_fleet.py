@@ -7,9 +7,10 @@ Fleet: two vehicles fish1/fish2 and a second, dashboard-less ground station send
 
 from __future__ import annotations
 
+import contextlib
 import math
 import threading
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 
 import pytest
 
@@ -64,17 +65,18 @@ class Watch:
 # Tune
 
 
-@pytest.fixture(scope="module")
-def tune_rig() -> Iterator[tuple[Dashboard, Watch, SimNode]]:
+@contextlib.contextmanager
+def dashboard_on(vid: str, make_node: Callable[[Bus], SimNode]) -> Iterator[tuple[Dashboard, Watch, SimNode]]:
+    """A dashboard and a watching peer on one simulated vehicle, its start-up calibration over."""
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     bus = open_session(BusConfig(listen=(endpoint,)))
     node = dash = watch = None
     try:
-        node = SimNode(bus, "tunefish", Vehicle(neutral(), VehicleConfig(seed=0, tethered=True)), speed=SPEED).start()
+        node = make_node(bus).start()
         watch = Watch(endpoint)
         dash = Dashboard(bus, GS, UiConfig(port=free_port())).start()
-        assert wait_for(lambda: dash.selection.vid == "tunefish", 20.0)
-        assert wait_for(lambda: (s := watch.state("tunefish")) is not None and not s.flags & Flags.CALIBRATING, 30.0)
+        assert wait_for(lambda: dash.selection.vid == vid, 20.0)
+        assert wait_for(lambda: (s := watch.state(vid)) is not None and not s.flags & Flags.CALIBRATING, 30.0)
         yield dash, watch, node
     finally:
         if dash is not None:
@@ -84,6 +86,13 @@ def tune_rig() -> Iterator[tuple[Dashboard, Watch, SimNode]]:
         if watch is not None:
             watch.bus.close()
         bus.close()
+
+
+@pytest.fixture(scope="module")
+def tune_rig() -> Iterator[tuple[Dashboard, Watch, SimNode]]:
+    with dashboard_on("tunefish", lambda bus: SimNode(
+            bus, "tunefish", Vehicle(neutral(), VehicleConfig(seed=0, tethered=True)), speed=SPEED)) as rig:
+        yield rig
 
 
 def test_tune_identify_apply_undo(tune_rig):
@@ -147,24 +156,8 @@ def test_tune_abort_leaves_the_vehicle_idle_and_restores_gains(tune_rig):
 @pytest.fixture(scope="module")
 def free_rig() -> Iterator[tuple[Dashboard, Watch]]:
     """The dashboard's default fish: free_swimming, not on the holder (its info says tethered: no)."""
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
-    bus = open_session(BusConfig(listen=(endpoint,)))
-    node = dash = watch = None
-    try:
-        node = SimNode(bus, "freefish", seed=0, speed=2.0).start()
-        watch = Watch(endpoint)
-        dash = Dashboard(bus, GS, UiConfig(port=free_port())).start()
-        assert wait_for(lambda: dash.selection.vid == "freefish", 20.0)
-        assert wait_for(lambda: (s := watch.state("freefish")) is not None and not s.flags & Flags.CALIBRATING, 30.0)
+    with dashboard_on("freefish", lambda bus: SimNode(bus, "freefish", seed=0, speed=2.0)) as (dash, watch, _node):
         yield dash, watch
-    finally:
-        if dash is not None:
-            dash.stop()
-        if node is not None:
-            node.stop()
-        if watch is not None:
-            watch.bus.close()
-        bus.close()
 
 
 def test_tune_on_a_free_swimming_fish_asks_first_and_an_abort_leaves_it_idle(free_rig):

@@ -23,3 +23,16 @@ def free_udp_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind(("127.0.0.1", 0))
         return int(s.getsockname()[1])
+
+
+def port_is_free(port: int, kinds: tuple[socket.SocketKind, ...] = (socket.SOCK_STREAM,)) -> bool:
+    """Whether 127.0.0.1:`port` can be bound now for every socket kind in `kinds` (a fixed port a command
+    takes by default, such as zenoh's 7447, may be held by another process)."""
+    for kind in kinds:
+        with socket.socket(socket.AF_INET, kind) as s:
+            s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            try:
+                s.bind(("127.0.0.1", port))
+            except OSError:
+                return False
+    return True
