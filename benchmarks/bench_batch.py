@@ -3,7 +3,7 @@
 - batch_64_vs_single_runs: 64 roll-step runs of 8 s (Fig. 10-11 on the holder; each its own seed and
   ROLL_KP), flown one by one through the scenario runner (sim.scenarios.run_plan: what `boxfish run` and a
   sweep without batching do) and then side by side (sim.batch.run_plans): the same metrics; the throughput
-  of each in vehicle-seconds simulated per wall second, and their ratio (issue: >= 3x). Medians of 3.
+  of each in vehicle-seconds simulated per wall second, and their ratio (target: >= 3x). Medians of 3.
 - batch_loop_64_vs_single_loops: the bare loop, 64 Vehicles each `advance(0.02)` + `snapshot()` against one
   VehicleBatch `advance(0.02)` + `outputs()`.
 - batch_64_peak_rss_mb: peak RSS of a child process that flies the 64 runs as one batch, and of the same

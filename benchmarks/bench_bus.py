@@ -3,7 +3,7 @@
 Figures (medians over repeats):
 - state_latency_p50_ms / state_latency_p99_ms: `boxfish sim` in a child process publishing tel/state
   at 50 Hz, a subscriber here; latency = arrival wall clock - State.stamp_ns (same host, same clock).
-  Aim (issue 4): p99 <= 2 ms on loopback.
+  Aim: p99 <= 2 ms on loopback.
 - udp_baseline_p50_ms / udp_baseline_p99_ms: the same 50 Hz pattern with plain UDP datagrams between two
   Python processes, no zenoh: the machine's own scheduling noise, for comparison.
 - state_rate_hz: States received per second of wall time.

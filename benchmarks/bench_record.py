@@ -3,7 +3,7 @@
 - recorder: State messages pushed as fast as a BLOCK publisher goes, through loopback zenoh, until the
   recorder has written them all (messages/s), and the writer's own cost per message (convert + write).
 - replay at --speed 0 into a subscriber (messages/s); CSV export (rows/s); bytes per State in the file.
-- `boxfish paper` full and --quick, in a subprocess (the issue's budget: under 2 minutes on 2 cores).
+- `boxfish paper` full and --quick, in a subprocess (budget: under 2 minutes on 2 cores).
 Medians over repeats; shared, noisy machines: compare ratios, not absolutes.
 """
 

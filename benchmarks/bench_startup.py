@@ -3,9 +3,9 @@
 - boxfish_run_roll_step_200s_sim_s_per_s: `boxfish run roll-step --duration 200` (its CSV on stdout) in a
   child process, simulated seconds per wall second of the whole process (median of 3, after one run that
   writes the bytecode and numba cache a user's second run finds); against PythonVehicleSimulator's whole
-  process (benchmarks/pvs.py, the same 200 s; issue: >= 1.0x).
+  process (benchmarks/pvs.py, the same 200 s; target: >= 1.0x).
 - time_to_first_step_s: wall time from the interpreter's start to the first Vehicle.advance of that command
-  (median of 5; issue: <= 1 s), and the CPU time of the process by then.
+  (median of 5; target: <= 1 s), and the CPU time of the process by then.
 - compiled_ready_s: in the same child (`boxfish run roll-step --duration 1`), when sim._jit's loader had the
   compiled kernels installed, from the interpreter's start (median of 5): until then the vehicle flies its
   kernels as Python (sim._jit), which is how the first step can come before numba's floor; and

@@ -2,7 +2,7 @@
 
 - sweep_2_vs_1_workers: runs per second of the same sweep (roll-step 8 s, 256 Monte Carlo seeds) on a
   LocalCluster of 1 and of 2 worker processes, the workers' kernels loaded first (DaskRunner.warm), timed
-  from the submission to the last row (groundstation.sweep.DaskRunner.run); issue: >= 1.7x. Both clusters
+  from the submission to the last row (groundstation.sweep.DaskRunner.run); target: >= 1.7x. Both clusters
   are up at once and measured in turn: one round each that is not counted (the first sweep on a fresh
   cluster also pays Dask's own first-task costs: the scheduler learns the task durations, the workers
   deserialise the function), then three rounds: the median of the rounds' ratios.

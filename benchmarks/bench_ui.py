@@ -15,11 +15,11 @@ Latency of a key press on the roll slider, per stage (all stamps on the same wal
   ws        the worker wrote it on the websocket
   bus       the resulting Setpoint arrived on ``cmd/setpoint`` (the benchmark's own zenoh peer)
   vehicle   the vehicle's State first reported the new roll reference
-`slider_to_bus_*` is input -> bus (what the operator feels); `handler_to_bus_*` is the earlier
-benchmark's definition (from the listener), kept for comparison; ws -> bus is network + server.
+`slider_to_bus_*` is input -> bus (what the operator feels); `handler_to_bus_*` starts at the
+server's listener instead (the server-side share alone); ws -> bus is network + server.
 
 The page's rendering is reported too (3D frames per second and the main thread's long tasks), since
-that is where the time went before (docs/design.md "Rendering budget": a page rendering software WebGL
+that is where the time goes when it is not throttled (docs/design.md "Rendering budget": a page rendering software WebGL
 frames of ~1 s handled key presses seconds late). The dashboard throttles its 3D scene for that: it
 re-sends nothing that did not visibly change (a still fish makes the browser render nothing), sends
 the pose at 25 Hz and draws a scene of lines and ~2k triangles (so a frame takes tens of ms).

@@ -2,7 +2,7 @@
 simulated seconds per wall second, driven as the sim server and the scenarios drive it (advance 20 ms, then
 a snapshot), compiled and readable, free swimming and on the holder; and the same figure of Fossen's
 PythonVehicleSimulator (remus100, benchmarks/pvs.py) measured in the same run, as the yardstick
-(issue: the compiled loop >= 5x it). Medians of 5 runs."""
+(target: the compiled loop >= 5x it). Medians of 5 runs."""
 
 from __future__ import annotations
 

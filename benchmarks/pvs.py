@@ -5,7 +5,7 @@ Where it comes from: never this repository (its code is not committed here), onl
 checkout of PVS_REPO (the folder holding `src/python_vehicle_simulator`, or that `src` folder itself). It
 runs in a child process with this venv's Python (its dependencies, numpy and matplotlib, are ours too)
 and that folder on PYTHONPATH. Without it the benchmark says how to get it (HOW_TO_GET) and reports the
-figure recorded when the speed issue was written (RECORDED_SIM_S_PER_S, start-up included) with
+figure recorded once on the 2-core reference machine (RECORDED_SIM_S_PER_S, start-up included) with
 `source` "recorded, not measured ...", so a ratio against it is never mistaken for a measurement.
 """
 
@@ -23,8 +23,8 @@ ENV = "BOXFISH_PVS_SRC"
 PVS_REPO = "https://github.com/cybergalactic/PythonVehicleSimulator"
 HOW_TO_GET = (f"git clone {PVS_REPO} /some/folder && export {ENV}=/some/folder (it runs with this venv's "
               "Python: numpy and matplotlib are already here)")
-RECORDED_SIM_S_PER_S = 40.4  # remus100, N = 10000 steps of 20 ms, on the 2-core machine of the speed issue
-RECORDED = f"recorded, not measured ({RECORDED_SIM_S_PER_S} sim s/s from the speed issue's machine)"
+RECORDED_SIM_S_PER_S = 40.4  # remus100, N = 10000 steps of 20 ms, on the 2-core reference machine
+RECORDED = f"recorded, not measured ({RECORDED_SIM_S_PER_S} sim s/s on the 2-core reference machine)"
 N_STEPS = 10_000
 SAMPLE_TIME = 0.02
 

@@ -173,10 +173,6 @@ class Request:
         self._query.reply(key, protocol.encode(msg))
         self.replies += 1
 
-    def reply_raw(self, key: str, payload: bytes) -> None:
-        self._query.reply(key, payload)
-        self.replies += 1
-
     def reply_err(self, reason: str) -> None:
         self._query.reply_err(reason.encode("utf-8"))
         self.replies += 1

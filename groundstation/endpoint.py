@@ -8,7 +8,7 @@ and the `GroundStationWatch` that decides the link-loss failsafe. What to *do* w
 command or a parameter belongs to the vehicle behind it (`sim_node` drives a simulated vehicle, the
 bridge a MAVLink one), handed in as callbacks and a `ParamBackend`.
 
-Ground-station presence (the failsafe of the bus issue). A ground station counts as present while its
+Ground-station presence (what the vehicle's link-loss failsafe watches). A ground station counts as present while its
 liveliness token ``boxfish/gs/<gsid>/alive`` exists; if it also sends `GsHeartbeat`s it counts only while
 they are fresh, so a *hung* ground station is noticed after FAILSAFE_S of silence instead of the zenoh lease
 plus FAILSAFE_S; a heartbeat without a token is a sign of life too. A token-only station that leaves was

@@ -35,7 +35,7 @@ if TYPE_CHECKING:
 
 log = logging.getLogger(__name__)
 
-TELEMETRY_LOST_AFTER_S = 1.0  # no State for this long (or liveliness gone): LINK LOST (issue: <= 1.5 s)
+TELEMETRY_LOST_AFTER_S = 1.0  # no State for this long (or liveliness gone): LINK LOST (shown within 1.5 s)
 REORDER_WINDOW = 50  # a State at most this far behind the last is a duplicate/reordered; further: a restart
 RATE_WINDOW_S = 2.0
 LATENCY_DISPLAY = 100  # the displayed latency is the median of the last this many States
@@ -219,9 +219,6 @@ class VehicleTelemetry:
                 self._owners[rec.nonce] = rec
             else:
                 self._owners.pop(rec.nonce, None)
-
-    def reset_history(self) -> None:
-        self.ring.clear()
 
     def reset_stats(self) -> None:
         """Start the rate, latency and loss counters afresh (e.g. at the start of a measurement)."""

@@ -1,4 +1,4 @@
-"""One-click model-based tuning (issue 8): closed-loop identification on the live vehicle, PD design on
+"""One-click model-based tuning: closed-loop identification on the live vehicle, PD design on
 the identified plant, apply with undo. `Tuner` is the flow as a reusable class (the dashboard's Auto-tune tab
 drives it); `boxfish tune` is its headless twin.
 
@@ -206,10 +206,6 @@ class Tuner:
             if self._recording is not None:
                 self._recording.append(m)
             self._cond.notify_all()
-
-    def latest_state(self) -> protocol.State | None:
-        with self._lock:
-            return self._state
 
     def wait_state(self, timeout: float = 5.0,
                    pred: Callable[[protocol.State], bool] | None = None) -> protocol.State:

@@ -6,7 +6,7 @@ both give the same trajectories. Parameters travel as one flat float64 vector `P
 index constants below (`sim.dynamics.pack_constants` fills it); the state is
 x = (x, y, z world; q_w, q_x, q_y, q_z body->world; u, v, w; p, q, r body).
 
-Speed (issue #13): each kernel's body is a plain function (`*_py`) compiled with `inline="always"`, and the
+Speed: each kernel's body is a plain function (`*_py`) compiled with `inline="always"`, and the
 public dispatchers are thin wrappers around it. Why: a call from one compiled function to another that numba
 does not inline increments and decrements the reference count of every array argument on entry and exit,
 atomic operations that cost more than a derivative's arithmetic (RK4 calls it four times per 1 ms step);
@@ -20,8 +20,6 @@ first call compiles (a few seconds) unless `cache=True` has the machine code in 
 from __future__ import annotations
 
 import math
-
-import numpy as np
 
 from sim._jit import kernels
 
@@ -350,13 +348,3 @@ _holder = _inline(_holder_py)
 _rk4_inline = _inline(_rk4_py)
 inline_step_n = _inline(_step_n_py)  # for sim._fastloop (module docstring)
 
-
-def warm_up() -> None:
-    """Compile (or load from cache) both kernels on dummy data."""
-    x = np.zeros(N_STATE)
-    x[3] = 1.0
-    P = np.zeros(N_PARAMS)
-    for i in range(6):
-        P[MINV + 7 * i] = 1.0
-    buf = [np.zeros(N_STATE) for _ in range(5)]
-    step_n(x, 0.0, 0.0, 0.0, 1.0, 1.0, 1, 1e-3, P, np.zeros(6), np.zeros(1), *buf)

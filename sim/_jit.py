@@ -16,7 +16,7 @@ run as Python they give the same numbers to the bit, only slower (~2.5x real tim
   miss) resolves its callees in those globals, so the install goes callees first: any dispatcher that can
   be reached has compiled callees, and a Python function that meets a dispatcher just calls it (same bits).
   A missing or stale cache (sim._jitcache drops stale ones) loads nothing: the dispatchers are installed
-  all the same and the first call compiles, as it did before this module.
+  all the same and the first call compiles.
 - `start_background_load()` runs `load()` once in a daemon thread. The objects that call kernels from
   Python step by step start it: sim.loopstate.LoopState (a compiled vehicle) and sim.dynamics.Plant (numba
   backend) when built, sim.estimator's kernel filters at their first sample (sim.flight builds a probe
@@ -77,7 +77,7 @@ _started = False
 # Who flies the Python phase (python_phase_wanted): the main thread of a process that opted in
 # (allow_python_phase: `boxfish run`, a run as fast as possible whose result comes at its end). Everyone else
 # (a sim node, the SITL, the dashboard's simulator, a pool; they pace themselves at real time) waits once for
-# the compiled kernels, as before the Python phase existed: sharing the GIL with the loader, a sim node fell
+# the compiled kernels instead: flying the Python phase while sharing the GIL with the loader, a sim node fell
 # from 50 Hz to 33-40 Hz on a loaded machine and the SITL's telemetry to 21-29 Hz, and a service that has
 # started to answer must not then run below its rate. Opting in is explicit because guessing it (from the
 # thread, from gaps between calls) misjudged the SITL, whose catch-up ticks look like a flat-out run.

@@ -409,12 +409,6 @@ class Plant:
         """Anchor of the 2-DoF holder, None when swimming freely."""
         return self._holder
 
-    def set_fin_mode(self, fin_mode: str) -> None:
-        if fin_mode not in FIN_MODES:
-            raise ValueError(f"fin_mode must be one of {FIN_MODES}, got {fin_mode!r}")
-        self.fin_mode = fin_mode
-        self.set_params(self.params)
-
     def set_state(self, position: npt.ArrayLike | None = None, attitude_wxyz: npt.ArrayLike | None = None,
                   velocity_body: npt.ArrayLike | None = None, omega_body: npt.ArrayLike | None = None) -> None:
         """Overwrite parts of the state (None keeps that part)."""

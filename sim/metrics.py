@@ -2,10 +2,10 @@
 
 Why one module: the Bode design (sim/design.py, the linear step of Fig. 4), the closed-loop scenarios
 (sim/scenarios.py, the roll steps of Fig. 10-11) and the paper report (the yaw tries of Fig. 13 and the
-estimator's convergence time of Fig. 7) all ask "when did the record enter its band for good?". They
-used to answer it three times; `settling_time` is that answer and `step_metrics` builds on it.
+estimator's convergence time of Fig. 7) all ask "when did the record enter its band for good?".
+`settling_time` is the one answer and `step_metrics` builds on it, so they cannot disagree.
 
-Definitions (the ones both former implementations used):
+Definitions:
 - overshoot (%): max(0, max z - 1) * 100 with z = (y - initial) / (target - initial);
 - settling: the first sample after the last one outside +-band * |target - initial| around target;
   inf if the record ends outside; if it is never outside, the start of the record;
@@ -14,11 +14,11 @@ Definitions (the ones both former implementations used):
 - a step smaller than ZERO_STEP (a "hold still" reference such as phi_ref = 0) has no overshoot,
   settling or rise to speak of: they are 0, and max_deviation says how far the record strayed.
 
-Deliberate differences from the two former copies, where they did not agree:
-- the band test is |y - target| > band * |span| (the scenarios' form). sim/design.py used to test the
-  normalised |z - 1| > band, which is the same comparison up to the last bit of rounding;
-- a step smaller than ZERO_STEP (1e-6, in y's units) is a zero step. sim/design.py used to raise
-  ValueError only for a step of exactly 0 (its wrapper still does) and measure any other step.
+Two choices a reader might expect the other way:
+- the band test is |y - target| > band * |span|, not the normalised |z - 1| > band (the same comparison
+  up to the last bit of rounding, and defined for a zero step);
+- a step smaller than ZERO_STEP (1e-6, in y's units) is a zero step; sim/design.py's wrapper raises
+  ValueError for a step of exactly 0 and measures any other step here.
 """
 
 from __future__ import annotations

@@ -27,7 +27,6 @@ OPEN_LOOP_UNITS = {"t": "s", "u": "1 (amplitude split, Eq. 8)",
                    "u_applied": "1 (u the fins execute, latched at stroke reversals)", "roll": "rad", "pitch": "rad",
                    "yaw": "rad", "p": "rad/s", "q": "rad/s", "r": "rad/s", "x": "m", "y": "m",
                    "z": "m (down)", "u_body": "m/s", "beta_l": "rad", "beta_r": "rad"}
-AOA_COLUMNS = ("aoa_rad", "aoa_deg", "forward_speed_m_s", "roll_authority")
 
 # A tank large enough that no wall is met within a run ("open water").
 OPEN_WATER = TankParams(length=1.0e4, width=1.0e4, depth=1.0e4)

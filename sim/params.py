@@ -125,7 +125,7 @@ class PressureParams:
 
 @dataclass(frozen=True)
 class TankParams:
-    """The lab tank (Fig. 15): 2 m x 1 m footprint (issue: configurable)."""
+    """The lab tank (Fig. 15): 2 m x 1 m footprint by default; every dimension can be set."""
 
     length: float = 2.0  # m, along world x
     width: float = 1.0  # m, along world y
@@ -287,8 +287,8 @@ def roll_damping_split() -> tuple[float, float]:
     flapping response (torque k_f u (1 + cos 2 omega t) per half-beat, u latched at the reversals)
     returns k and a about 3 % below k_f / J and -k_p / J even for an all-linear plant (averaged fins:
     within 0.3 %). The paper's numbers are what its identification returned, so the fish is the one
-    whose identification returns them. The latch makes one record far more repeatable than u
-    changing mid-stroke did (then sigma_a was 7 %).
+    whose identification returns them. The latch also makes one record far more repeatable: with u
+    changing mid-stroke, sigma_a is about 7 %.
     Why k_|p| = -1.0e-5: the face-drag estimate of docs/design.md (C_d = 1 on the four faces rotating as
     independent plates) gives -8.3e-5, but the paper found the linear model good for both the
     white-noise and the slow-sinusoid validation (Fig. 3); the larger the quadratic share, the

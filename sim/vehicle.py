@@ -130,7 +130,6 @@ class Vehicle:
         c = self.config
         tank = self._params.tank
         start = c.start_position or (0.5 * tank.length, 0.5 * tank.width, 0.5 * tank.depth)
-        self._anchor = start
         self._plant = Plant(self._params, fin_mode=c.fin_mode, dt=self._dt_physics,
                             position=start, attitude_wxyz=c.start_attitude, seed=c.seed,
                             holder=start if c.tethered else None)
@@ -149,11 +148,6 @@ class Vehicle:
         if self._fast is not None:
             self._fast.pack(plant=self._plant, imu=self._imu, pressure=self._pressure, flight=self.flight,
                             steps_per_imu=self._steps_per_imu, ticks_per_depth=self._ticks_per_depth)
-
-    @property
-    def depth_reading(self) -> float:
-        """The depth sensor's last reading (m, NaN before the first)."""
-        return self.snapshot().depth if self._fast is not None else self._depth_reading
 
     @property
     def compiled(self) -> bool:

@@ -102,7 +102,6 @@ class Bridge:
         self.link_up = False
         self._last_frame = -math.inf
         # latest telemetry pieces
-        self._att: d.MAVLink_attitude_message | None = None
         self._target: tuple[float, float] = (0.0, 0.0)
         self._act: list[float] = [0.0] * v.ACT_COUNT
         self._act_active = 0  # ACTUATOR_OUTPUT_STATUS.active: the slots the vehicle fills
@@ -236,7 +235,6 @@ class Bridge:
             handler(self, m, r.t)
 
     def _h_attitude(self, m: d.MAVLink_attitude_message, now: float) -> None:
-        self._att = m
         if not self.ground:
             self._publish_state(m.time_boot_ms * 1e-3, (m.roll, m.pitch, m.yaw, m.rollspeed, m.pitchspeed,
                                                         m.yawspeed))

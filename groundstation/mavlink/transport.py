@@ -13,7 +13,6 @@ from __future__ import annotations
 import select
 import socket
 from dataclasses import dataclass
-from typing import Protocol
 
 Address = tuple[str, int] | str  # UDP (host, port), or the serial device path
 MAX_DATAGRAM = 65535
@@ -53,18 +52,6 @@ def parse_endpoint(text: str) -> Endpoint:
         device, _, baud = text.partition(",")
         return Endpoint("serial", device=device, baud=int(baud) if baud.isdigit() else DEFAULT_BAUD)
     raise ValueError(f"bad MAVLink endpoint {text!r}: use udpin:HOST:PORT, udpout:HOST:PORT or serial:DEVICE[:BAUD]")
-
-
-class Transport(Protocol):
-    datagram: bool  # True: each received chunk is one whole datagram
-
-    def fileno(self) -> int: ...
-
-    def receive(self, timeout: float) -> list[tuple[bytes, Address]]: ...
-
-    def send(self, data: bytes, addr: Address) -> None: ...
-
-    def close(self) -> None: ...
 
 
 def _resolve(host: str, port: int) -> tuple[str, int]:

@@ -10,7 +10,7 @@ an unfinished file this way, and each says so in one line.
 
 What is read is the bus traffic: the channels the recorder derived for Foxglove (codec.is_derived) are
 left out of `read_messages` (unless asked for) and of `recording_span`'s counts, so export, replay and
-every analysis see exactly what the bus carried, as before those channels existed.
+every analysis see exactly what the bus carried and nothing the recorder added.
 """
 
 from __future__ import annotations

@@ -2,8 +2,10 @@
 
 Why it is a vehicle: the dashboard, the tuner and any other tool then work on recorded data exactly as on
 a live one. Only vehicle telemetry is replayed: commands in a recording are never re-sent (they could
-drive a real vehicle), nor is an earlier replay's own status. Every replayed message is validated again
-before it is sent, so a recording never puts an invalid message on the bus.
+drive a real vehicle), nor is an earlier replay's own status. Every replayed message on a contract key is
+decoded and validated again, like any bus payload, before it is sent (one that is not valid is skipped and
+counted), so a recording never puts an invalid contract message on the bus. Telemetry on a key outside the
+contract has no rules to check and is replayed as recorded.
 
 Control: the dashboard sends `ReplayCommand` on boxfish/<vid>/cmd/replay (typed subscription: a command
 that does not decode or validate is counted and dropped by the bus, never acted on) and follows the
@@ -27,7 +29,7 @@ from groundstation import protocol
 from groundstation.bus import BusOrSession, Declared, TypedPublisher
 from groundstation.protocol import MAX_REPLAY_SPEED as MAX_SPEED
 from groundstation.protocol import ProtocolError, ReplayCommand, ReplayStatus, replay_cmd_key, replay_status_key
-from groundstation.recording.codec import is_derived
+from groundstation.recording.codec import is_derived, message_type
 from groundstation.recording.reader import (
     OnUnfinished,
     RecordedMessage,
@@ -50,13 +52,25 @@ def _replayable(topic: str) -> bool:
             and topic != replay_status_key(parts[1]))
 
 
+def _contract_message(m: RecordedMessage) -> protocol.Message | None:
+    """The recorded message as its contract type, or None on a key outside the contract. A sample the
+    recorder kept verbatim on a contract key (not a canonical contract message) is decoded and validated
+    strictly, as the bus does: ProtocolError if it is not a valid message."""
+    msg = m.message()
+    if msg is not None:
+        return msg
+    cls = message_type(m.topic)
+    return None if cls is None else protocol.decode(m.payload(), cls)
+
+
 def _retarget(m: RecordedMessage, vid_map: dict[str, str]) -> tuple[str, protocol.Message | bytes]:
     """(topic, message or raw payload) to publish: the topic under the replayed vehicle id, State
-    marked source = "replay" and vid fields renamed (so re-encoded)."""
+    marked source = "replay" and vid fields renamed (so re-encoded); ProtocolError for an invalid
+    sample on a contract key (_contract_message)."""
     parts = m.topic.split("/")
     parts[1] = vid_map.get(parts[1], parts[1])
     topic = "/".join(parts)
-    msg = m.message()
+    msg = _contract_message(m)
     if msg is None:
         return topic, m.payload()
     changes: dict[str, str] = {}
@@ -125,7 +139,7 @@ class Replayer:
         self._playing = not paused
         self._finished = False
         self.sent = 0
-        self.skipped = 0  # recorded messages that no longer validate (never sent)
+        self.skipped = 0  # recorded contract messages that do not validate (never sent)
         self.rejected = 0  # commands from the bus that did not decode or validate (dropped)
         self._cmds: deque[ReplayCommand] = deque()
         self._wake = threading.Event()
@@ -148,9 +162,6 @@ class Replayer:
 
     def seek(self, position_s: float) -> None:
         self.command(ReplayCommand(action="seek", position_s=position_s))
-
-    def set_speed(self, speed: float) -> None:
-        self.command(ReplayCommand(action="speed", speed=speed))
 
     def _queue(self, cmd: ReplayCommand) -> None:
         self._cmds.append(cmd)
@@ -279,17 +290,17 @@ class Replayer:
             self._done.set()
 
     def _send(self, m: RecordedMessage) -> None:
-        topic, msg = _retarget(m, self.vid_map)
-        pub = self._publisher(topic)
-        if isinstance(msg, bytes):
-            pub.put_raw(msg)
-        else:
-            try:
-                pub.put(msg)  # validated again: a recording never puts an invalid message on the bus
-            except ProtocolError as exc:
-                self.skipped += 1
-                log.warning("replay: skipped a recorded message on %s: %s", m.topic, exc)
-                return
+        try:
+            topic, msg = _retarget(m, self.vid_map)  # decoded and validated (contract keys)
+            pub = self._publisher(topic)
+            if isinstance(msg, bytes):
+                pub.put_raw(msg)  # a key outside the contract: no rules to check
+            else:
+                pub.put(msg)  # validated again on encoding
+        except ProtocolError as exc:
+            self.skipped += 1
+            log.warning("replay: skipped a recorded message on %s: %s", m.topic, exc)
+            return
         self.sent += 1
 
     def _sleep(self, seconds: float) -> None:

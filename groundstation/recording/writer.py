@@ -245,11 +245,6 @@ class Recorder:
                 return
 
     @property
-    def backlog(self) -> int:
-        """Samples received but not yet written."""
-        return len(self._queue)
-
-    @property
     def closed(self) -> bool:
         return self._closed
 

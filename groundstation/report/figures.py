@@ -1,5 +1,6 @@
 """The paper report's figures: one function per paper figure (Fig. 1-4, 7 here; Fig. 10-15 in
-figures_flight, the robustness figure in figures_robust), and make_all, which draws them all.
+figures_flight, the robustness figure in figures_robust), and `draw`, which draws one by key in the report's
+style (build_report draws each as soon as its fields are in, on the runner's workers).
 
 Each `figNN(..., path)` draws paper figure NN from the typed results of groundstation.report.results
 (the experiment it shows, over its seeds, nothing else) and writes a PNG; the look is figstyle's.
@@ -21,8 +22,6 @@ from groundstation.report.results import (
     AoaResult,
     DesignResult,
     EstimatorsResult,
-    ExperimentResults,
-    FigureInfo,
     RollRun,
     SysidResult,
 )
@@ -204,8 +203,3 @@ def draw(key: str, args: Sequence[Any], path: Path) -> Path:
     with plt.rc_context(sty.STYLE):  # type: ignore[arg-type]  # matplotlib types rc keys as a Literal
         return DRAW[key](*args, path)
 
-
-def make_all(results: ExperimentResults, out: Path, figures: Mapping[str, FigureInfo]) -> dict[str, Path]:
-    """Every figure of finished results into `out`, in this process (e.g. to redraw them); returns key -> path.
-    build_report draws each figure as soon as its fields are in, on the runner's workers."""
-    return {key: draw(key, [getattr(results, f) for f in info.draws], out / info.file) for key, info in figures.items()}

@@ -18,7 +18,7 @@ for every row. They are computed from the Monte Carlo numbers (groundstation.rep
 - a heading is held in truth when the true error's upper end is below HEADING_TOL_DEG (the IMU heading
   is reached when its error's upper end is below HOLD_TOL_DEG);
 - loops are "several, in the plane" with at least SEVERAL_LOOPS loops flown free, contact below
-  CONTACT_LIMIT of the samples and a depth band below DEPTH_BAND_M (the must-show of the loops issue);
+  CONTACT_LIMIT of the samples and a depth band below DEPTH_BAND_M (what the loops experiment must show);
   the count is set beside the most the run allows (its loop ramp, LOOP_RATE, over the time it flew the
   loops mode), and a run whose ceiling is below SEVERAL_LOOPS (the quick one) is said to be too short to
   show "several" rather than to have failed; it flew all it could at FULL_FRACTION of the ceiling (the

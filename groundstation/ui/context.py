@@ -1,6 +1,6 @@
 """What every panel gets: the viser server, the bus link, the fleet, the one vehicle selection.
 
-Why: panels are separate modules (later issues add Analysis, Tune, fleet and replay tabs) and must
+Why: panels are separate modules (Control, Gains, Sim, View, Auto-tune, Fleet, Record, Analysis) and must
 all follow the same selection; passing one context keeps their constructors uniform. Blocking bus
 work (parameter queries) goes to `submit`, never to the UI loop or a zenoh callback.
 """

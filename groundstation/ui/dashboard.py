@@ -13,8 +13,6 @@ browser render, and a page that renders handles no key press.
 
 from __future__ import annotations
 
-import importlib
-import importlib.util
 import logging
 import math
 import threading
@@ -31,9 +29,13 @@ from groundstation.ui import page_script
 from groundstation.ui.context import UiContext
 from groundstation.ui.gateway import VehicleLink
 from groundstation.ui.origin_guard import OriginGuard, is_all_interfaces, make_server
+from groundstation.ui.panels.analysis import AnalysisPanel
+from groundstation.ui.panels.autotune import AutotunePanel
 from groundstation.ui.panels.control import ControlPanel
+from groundstation.ui.panels.fleet import FleetPanel
 from groundstation.ui.panels.gains import GainsPanel
 from groundstation.ui.panels.quick import QuickPanel, nudge_of
+from groundstation.ui.panels.recording import RecordPanel
 from groundstation.ui.panels.simtab import SimPanel
 from groundstation.ui.panels.status import StatusPanel
 from groundstation.ui.panels.view import RATE_LIGHT, ViewPanel
@@ -53,12 +55,13 @@ warnings.filterwarnings("ignore", message=r"Queued a .* on a closed connection")
 
 TITLE = "Boxfish ground station"
 PLOT_HEIGHT = 125  # px per chart: three charts under the tank overview fill a 800 px high window
-# (tab label, module, class taking a UiContext): panels added by later issues, shown when present.
-EXTRA_TABS: tuple[tuple[str, str, str], ...] = (
-    ("Auto-tune", "groundstation.ui.panels.autotune", "AutotunePanel"),
-    ("Fleet", "groundstation.ui.panels.fleet", "FleetPanel"),
-    ("Record", "groundstation.ui.panels.recording", "RecordPanel"),
-    ("Analysis", "groundstation.ui.panels.analysis", "AnalysisPanel"),
+# The tabs after Control, Gains, Sim and View: (label, panel class built from the UiContext). Each may
+# have a close() that Dashboard.stop calls (e.g. to abort a running identification).
+EXTRA_TABS: tuple[tuple[str, Callable[[UiContext], object]], ...] = (
+    ("Auto-tune", AutotunePanel),
+    ("Fleet", FleetPanel),
+    ("Record", RecordPanel),
+    ("Analysis", AnalysisPanel),
 )
 T = TypeVar("T")
 
@@ -151,10 +154,7 @@ class Dashboard:
         with tabs.add_tab("View"):
             self.view = ViewPanel(ctx, self.scene)
         self.tabs = tabs
-        self.extra: dict[str, object] = {}  # label -> panel (each its own class)
-        for label, module, cls in EXTRA_TABS:  # later issues' tabs, each in its own module
-            if importlib.util.find_spec(module) is not None:
-                self.extra[label] = self.add_tab(label, getattr(importlib.import_module(module), cls))
+        self.extra: dict[str, object] = {label: self.add_tab(label, build) for label, build in EXTRA_TABS}
         self.tuning.on_confirmed(self._on_param)
         self.sim.on_action.append(self._on_sim_action)
         self.selection.on_change(self._on_select)
@@ -170,7 +170,7 @@ class Dashboard:
             self.scene.forget_client(client.client_id)
 
     def add_tab(self, label: str, build: Callable[[UiContext], T]) -> T:
-        """Add a tab to the control panel (later panels: analysis, tune, fleet, replay); `build(ctx)`
+        """Add a tab to the control panel (EXTRA_TABS, or a tool's own panel); `build(ctx)`
         creates its GUI elements and follows `ctx.selection` like every other panel."""
         with self.tabs.add_tab(label):
             return build(self.ctx)

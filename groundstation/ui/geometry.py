@@ -39,11 +39,6 @@ def fin_quats(aoa: float, beta_l: float, beta_r: float) -> tuple[Quat, Quat]:
     return quat_mul(tilt, axis_quat(0, -beta_l)), quat_mul(tilt, axis_quat(0, beta_r))
 
 
-def yaw_of(q: Quat) -> float:
-    w, x, y, z = q
-    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-
-
 def quat_angle(a: Quat, b: Quat) -> float:
     """Rotation angle between two unit quaternions (rad); NaN if either is NaN."""
     dot = abs(sum(x * y for x, y in zip(a, b, strict=True)))

@@ -1,6 +1,6 @@
 """Live uPlot charts of the selected vehicle over a scrolling 10 s window, in degrees.
 
-Three charts (the issue's three groups): roll & pitch (estimate solid, truth dashed in a lighter
+Three charts, one per group of signals: roll & pitch (estimate solid, truth dashed in a lighter
 shade of the estimate's colour, setpoint dotted); yaw with the yaw rate on a second axis; the roll
 command u with the two fin amplitudes on a second axis. A vehicle that sends no truth (the robot,
 `boxfish sitl --no-truth`) has NaN truth columns: its charts draw the estimates and leave the truth

@@ -1,4 +1,4 @@
-"""The zenoh helpers (issue 4): safe defaults checked on real sockets, guarded callbacks, queries,
+"""The zenoh helpers: safe defaults checked on real sockets, guarded callbacks, queries,
 liveliness, heartbeats and the client/router modes."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""The link-loss failsafe (issue 4), with the sim and each ground station in their own processes.
+"""The link-loss failsafe, with the sim and each ground station in their own processes.
 
 A ground station (tests/procs/gs_proc.py) connects, announces itself and sends a roll setpoint; the
 test kills or freezes it and times, from this process's subscription to tel/state, when the vehicle
@@ -55,12 +55,6 @@ def ground_station(port: int, log: StateLog, *extra: str):
         gs.close()
         raise
     return gs, gid
-
-
-def time_to_failsafe(log: StateLog, timeout: float) -> float | None:
-    t0 = time.monotonic()
-    hit = log.wait(has(Flags.FAILSAFE), timeout)
-    return None if hit is None else hit[0] - t0
 
 
 def test_killed_ground_station_triggers_failsafe_within_1_5_s(sim) -> None:

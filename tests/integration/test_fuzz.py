@@ -1,4 +1,4 @@
-"""Fuzzing the command surface (issue 4): 10,000 malformed payloads on cmd/setpoint, cmd/sim and
+"""Fuzzing the command surface: 10,000 malformed payloads on cmd/setpoint, cmd/sim and
 parameter sets, sent from this process to `boxfish sim` in a child process.
 
 Each payload is checked here to be malformed before it is sent (it fails `protocol.decode`, or names

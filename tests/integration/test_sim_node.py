@@ -1,4 +1,4 @@
-"""The sim node (issue 4): `boxfish sim` in a child process, driven from this process over zenoh.
+"""The sim node: `boxfish sim` in a child process, driven from this process over zenoh.
 
 Rate and sequence of tel/state, a 30 deg roll setpoint, the parameter protocol, the sim commands and
 the in-process use that the dashboard makes of SimNode.

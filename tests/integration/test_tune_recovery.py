@@ -1,4 +1,4 @@
-"""A safe auto-tune on a free-swimming fish (issue 29): the holder check, and the safe state after an abort.
+"""A safe auto-tune on a free-swimming fish: the holder check, and the safe state after an abort.
 
 The abort test rolls the free-swimming default fish past 125 deg while the tuner excites it (roll-rate
 kicks through the simulator's `cmd/sim`, as an unlucky excitation or a bump would), so the tuner's own roll
@@ -187,7 +187,7 @@ def test_a_tethered_sim_reports_the_holder() -> None:
         bus = client(port)
         try:
             with Tuner(bus, VID, announce=False) as tuner:
-                assert wait_for(lambda: tuner.latest_state() is not None, 30.0)
+                tuner.wait_state(30.0)  # TimeoutError if no telemetry
                 assert tuner.holder() == (True, "its info says tethered")
                 tuner.check_holder()  # no NotOnHolder
         finally:

@@ -2,7 +2,7 @@
 vehicle that comes later. (The busy --port refusal: tests/integration/test_ui_cli.py.)
 
 zenoh opens a peer session whatever its connect endpoints do and retries them in the background, so the
-only sign of a mistyped --connect used to be a dashboard that waits in silence; the warning comes from the
+only sign of a mistyped --connect would be a dashboard that waits in silence; the warning comes from the
 session's own links (groundstation.ui.gateway.VehicleLink.unanswered; the matching and the card's
 wording: tests/unit/test_connect_check.py).
 """

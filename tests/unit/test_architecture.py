@@ -1,4 +1,5 @@
-"""The layout rules of docs/design.md, checked on the source: import direction, no cycles, module size.
+"""The layout rules of docs/design.md, checked on the source: import direction, no cycles, module size, and
+its layout table naming exactly the modules there are.
 
 Every import counts, also the ones inside functions (lazy imports): a cycle that only closes at run time
 is still a cycle. The graph is built from the source with `ast`, nothing is imported.
@@ -187,3 +188,76 @@ def test_the_machine_path_rule_finds_what_it_must_and_only_that() -> None:
         assert _MACHINE_PATH.search(bad), bad
     for fine in ["https://github.com/root/x", "tests/work/x", "a/home/b/c", "~/src/x", "/tmp/x", "/usr/bin/chromium"]:
         assert not _MACHINE_PATH.search(fine), fine
+
+
+# -- docs/design.md "Layout: where things are" ------------------------------------------------------------
+# The block: an entry's name column (a file, `a.py, b.py`, or a folder ending in `/`) under the folder entry
+# it is indented below, its description from DESC_COL on (continuation lines start there). File names in a
+# description are relative to the entry's folder (a folder entry: that folder), unless they start with a
+# top-level folder of the repository (`tests/unit/test_dynamics.py`).
+DESC_COL = 26
+_FILE_NAME = re.compile(r"(?<![\w./@-])([\w-]+(?:/[\w.-]+)*\.(?:py|mjs|json|md|png))(?!\w)")
+
+
+def _layout_block(text: str) -> str:
+    section = text.split("## Layout: where things are", 1)
+    assert len(section) == 2, 'docs/design.md has no "Layout: where things are" section'
+    parts = section[1].split("```", 2)
+    assert len(parts) == 3, "the layout section has no code block"
+    return parts[1]
+
+
+def _layout_paths(block: str, top: set[str]) -> list[str]:
+    """Every path the layout block names, relative to the repository (folders end with `/`)."""
+    named: list[str] = []
+    stack: list[tuple[int, str]] = []  # the folder entries the current line may be indented below
+    folder = ""  # the folder a description's file names are relative to
+    for line in block.splitlines():
+        indent = len(line) - len(line.lstrip())
+        if not line.strip():
+            continue
+        desc = line
+        if indent < DESC_COL:
+            head, _, desc = line.strip().partition("  ")
+            while stack and stack[-1][0] >= indent:
+                stack.pop()
+            parent = stack[-1][1] if stack else ""
+            names = [parent + n for n in head.split(", ")]
+            named += names
+            folder = names[0] if len(names) == 1 and names[0].endswith("/") else parent
+            if folder != parent:
+                stack.append((indent, folder))
+        for m in _FILE_NAME.finditer(desc):
+            name = m.group(1)
+            named.append(name if name.split("/", 1)[0] in top else folder + name)
+    return named
+
+
+def _top_level() -> set[str]:
+    return {p.name for p in ROOT.iterdir() if p.is_dir()}
+
+
+def test_the_layout_parser_reads_entries_folders_and_descriptions() -> None:
+    block = ("\nsim/                      x\n  a.py                    uses b.py and tests/t.py\n"
+             "groundstation/            y\n  ui/                     c.py\n    panels/               d.py,\n"
+             "                          e.py\n  f.py, g.py              h.py\n")
+    assert _layout_paths(block, {"sim", "tests", "groundstation"}) == [
+        "sim/", "sim/a.py", "sim/b.py", "tests/t.py", "groundstation/", "groundstation/ui/", "groundstation/ui/c.py",
+        "groundstation/ui/panels/", "groundstation/ui/panels/d.py", "groundstation/ui/panels/e.py",
+        "groundstation/f.py", "groundstation/g.py", "groundstation/h.py"]
+
+
+def test_every_path_the_design_layout_names_exists() -> None:
+    named = _layout_paths(_layout_block((ROOT / "docs" / "design.md").read_text(encoding="utf-8")), _top_level())
+    assert len(named) > 100, f"read only {len(named)} paths from the layout block"
+    missing = [p for p in named if not ((ROOT / p).is_dir() if p.endswith("/") else (ROOT / p).is_file())]
+    assert not missing, "docs/design.md names what does not exist: " + ", ".join(missing)
+
+
+def test_the_design_layout_names_every_module() -> None:
+    named = set(_layout_paths(_layout_block((ROOT / "docs" / "design.md").read_text(encoding="utf-8")),
+                              _top_level()))
+    modules = [str(p.relative_to(ROOT)) for pkg in PACKAGES for p in sorted((ROOT / pkg).rglob("*.py"))
+               if p.name != "__init__.py" and "__pycache__" not in p.parts]
+    unnamed = [m for m in modules if m not in named]
+    assert not unnamed, 'modules docs/design.md "Layout: where things are" does not name: ' + ", ".join(unnamed)

@@ -1,5 +1,5 @@
 """Depth in the steering plane (sim/depth.py): the pressure sensor, the banked-turn trim, the depth hold, and
-that the paper's roll experiments fly exactly as before."""
+that the paper's roll experiments fly the same with the depth features off."""
 
 from __future__ import annotations
 

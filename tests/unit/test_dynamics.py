@@ -97,7 +97,7 @@ def test_flapping_fins_latch_u_at_stroke_reversals_and_keep_beta_continuous():
         assert to_reversal <= omega * 1e-3 + 1e-9
     # beta never jumps: its change per 1 ms step stays below the fastest stroke, amp * omega * dt
     assert worst_jump <= amp * omega * 1e-3 * 1.0001
-    # while a command that changed mid-stroke (the old model) would have jumped it by up to amp * du
+    # while a command that changed mid-stroke (no latch) would jump it by up to amp * du
     assert amp * 0.5 > 10 * worst_jump
 
 

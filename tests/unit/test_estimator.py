@@ -1,4 +1,5 @@
-"""The attitude estimators (issue 3, issue 12) on IMU-model data with known truth (sim.motion_library).
+"""The attitude estimators (the complementary filter, VQF, the baselines) on IMU-model data with known truth
+(sim.motion_library).
 
 Tilt error = angle between the true and the estimated gravity direction in the sensor frame (heading
 free). The accelerometer offset of a sensor draw tilts every estimate by offset / g, unobservably, so

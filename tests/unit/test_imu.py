@@ -1,4 +1,4 @@
-"""The IMU model (issue 2): 1 g at rest, quantisation, noise level, bias, bias walk, saturation, seeding."""
+"""The IMU model: 1 g at rest, quantisation, noise level, bias, bias walk, saturation, seeding."""
 
 from __future__ import annotations
 

@@ -15,11 +15,6 @@ from groundstation.mavlink.transport import parse_endpoint
 from tests.support.mavlink import encoder as _encoder
 from tests.support.mavlink import frames as _frames
 
-
-def _ids(frames) -> list[tuple[str, int]]:
-    return [(f.msg.get_type(), f.msg.get_seq()) for f in frames]
-
-
 # -- framing -------------------------------------------------------------------------------------------
 
 def test_garbage_datagrams_never_cost_the_valid_frames_of_the_next() -> None:

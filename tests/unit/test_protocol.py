@@ -1,4 +1,4 @@
-"""The wire contract (issue 4): keys, round trips, State size, strict decoding with clear errors."""
+"""The wire contract: keys, round trips, State size, strict decoding with clear errors."""
 
 from __future__ import annotations
 

@@ -178,7 +178,7 @@ def test_the_scenes_draw_the_vehicle_tank_and_the_fish(report: RecordingReport) 
     assert [e["id"] for e in r1_model["entities"]] == ["r1/fish"]  # no truth: no ghost
 
 
-# -- the bus channels, export and replay are as before ------------------------------------------------------
+# -- the bus channels, export and replay ignore the derived channels -----------------------------------------
 def test_bus_traffic_export_and_replay_selection_are_unchanged(recording: Path, tmp_path: Path) -> None:
     plain = _write(tmp_path / "plain.mcap", foxglove=False)
     fields = lambda m: (m.topic, m.encoding, m.log_time, m.publish_time, m.sequence, m.data)  # noqa: E731
@@ -258,7 +258,7 @@ def test_the_foxglove_layout_shows_channels_a_recording_has(tmp_path: Path) -> N
 
 
 def test_an_unfinished_recording_still_reads_its_bus_traffic(recording: Path, tmp_path: Path) -> None:
-    """A recorder killed before its summary: the bus messages come back as before, the derived ones on request."""
+    """A recorder killed before its summary: the bus messages come back alone, the derived ones on request."""
     cut = tmp_path / "killed.mcap"
     cut.write_bytes(recording.read_bytes()[:-64])
     assert [(m.log_time, m.topic, m.payload()) for m in read_messages(cut, partial=True)] == _samples()

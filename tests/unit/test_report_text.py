@@ -33,7 +33,7 @@ def test_a_plain_number_is_never_in_scientific_notation() -> None:
 
 
 def test_no_interval_from_two_seeds_says_n_too_small_and_how_many_gave_a_value() -> None:
-    """The issue's "8.71 +- 67 (3 of 5 never)": a t-interval from two seeds."""
+    """A t-interval from two seeds ("8.71 +- 67 (3 of 5 never)") would mislead: the text says n is too small."""
     two = t_interval([3.44, 13.98, math.inf, math.inf, math.inf])
     assert text.stat(two, unit=" s") == "8.71 s (n too small: 2 of 5 seeds gave a value)"
     assert "±" not in text.stat(two)
@@ -45,7 +45,7 @@ def test_no_interval_from_two_seeds_says_n_too_small_and_how_many_gave_a_value()
 
 
 def test_a_range_of_two_means_reads_as_a_range_with_one_half_width() -> None:
-    """The issue's "depth 0.3 +- 0.0012-0.3 +- 0.001 m"."""
+    """Two means read as one range with one half-width, never as "depth 0.3 +- 0.0012-0.3 +- 0.001 m"."""
     lo = t_interval([0.2962, 0.2950, 0.2975, 0.2960, 0.2965])
     hi = t_interval([0.3016, 0.3010, 0.3020, 0.3015, 0.3019])
     assert text.value_range(lo, hi, unit=" m") == "0.2962-0.3016 m (± 0.0011)"
@@ -64,7 +64,7 @@ def test_robustness_labels_say_what_was_varied() -> None:
 
 
 def test_the_methods_text_gives_the_durations_the_run_flew() -> None:
-    """The issue: a quick run's methods said 60 s and 240 s where it flew 20 s and 45 s."""
+    """A quick run's methods give the 20 s and 45 s it flew, not the full run's 60 s and 240 s."""
     quick = "\n".join(choices(durations(True), 5, True))
     assert "for 20 s on the holder" in quick and "the loops mode for 45 s" in quick
     assert "60 s" not in quick and "240 s" not in quick and "over 5 seeds (quick run" in quick

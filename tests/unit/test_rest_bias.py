@@ -1,13 +1,14 @@
-"""The rest detector does not take a slow turn for a gyro bias (issue 29: after an aborted auto-tune the onboard
-gyro_bias_z read 0.0852 rad/s and the heading froze while the fish turned ~4.8 deg/s along a wall).
+"""The rest detector does not take a slow turn for a gyro bias (the scene: after an aborted auto-tune, a fish
+turning ~4.8 deg/s along a wall, where an unguarded rest learner reads gyro_bias_z 0.0852 rad/s and freezes the
+heading).
 
-Why it happened: the paper's gyro (IDG300, sim.params.ImuParams) has a 0.0426 rad/s step, so a fish turning
-steadily at 4.8 deg/s (0.084 rad/s) reads a constant 2 steps = 0.0852 rad/s; the gyro then stays within the
-rest threshold of its own low-pass and below BIAS_LIMIT (5 deg/s), the accelerometer is steady, and the
-rest learner moved the bias to the turn rate. Now, once the bias is known (a still start-up calibration), a
-low-passed gyro more than REST_BAND from it is not a rest, and a rest moves a known bias at most REST_SLEW
-per second (sim/_fastestimator.py). Both twins of the filter (the kernel behind ComplementaryFilter and the
-readable ReferenceFilter) are checked, and the whole vehicle on the issue's wall slide.
+Why an unguarded learner does that: the paper's gyro (IDG300, sim.params.ImuParams) has a 0.0426 rad/s step,
+so a fish turning steadily at 4.8 deg/s (0.084 rad/s) reads a constant 2 steps = 0.0852 rad/s; the gyro then
+stays within the rest threshold of its own low-pass and below BIAS_LIMIT (5 deg/s), the accelerometer is
+steady, and the rest learner moves the bias to the turn rate. The guard: once the bias is known (a still
+start-up calibration), a low-passed gyro more than REST_BAND from it is not a rest, and a rest moves a known
+bias at most REST_SLEW per second (sim/_fastestimator.py). Both twins of the filter (the kernel behind
+ComplementaryFilter and the readable ReferenceFilter) are checked, and the whole vehicle on that wall slide.
 """
 
 from __future__ import annotations
@@ -27,7 +28,7 @@ from sim.params import ImuParams, free_swimming
 from sim.vehicle import Vehicle, VehicleConfig
 
 FS = 200.0
-TURN = math.radians(4.8)  # rad/s, the true heading rate of the issue
+TURN = math.radians(4.8)  # rad/s, the true heading rate of the wall slide
 
 
 def _turning_record(seed: int, still_s: float = 2.0, turn_s: float = 60.0, rate: float = TURN,
@@ -63,9 +64,9 @@ def test_a_steady_slow_turn_is_not_learned_as_bias(twin: type, sensor: str, seed
     assert abs(cf.rate[2] - TURN) < 0.5 * ImuParams().gyro_resolution  # the turn is seen, not cancelled
 
 
-def test_the_reference_without_the_band_learns_the_issue_s_number(monkeypatch: pytest.MonkeyPatch) -> None:
-    """The same record through the readable filter with the band and slew removed (the filter as it was):
-    the bias becomes the quantised turn rate, 0.0852 rad/s, the issue's reading. The test above can fail."""
+def test_the_reference_without_the_band_learns_the_turn_rate_as_bias(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The same record through the readable filter with the band and slew removed (an unguarded learner):
+    the bias becomes the quantised turn rate, 0.0852 rad/s. The test above can fail."""
     gyr, acc, true_bz = _turning_record(0)
     monkeypatch.setattr(fe, "REST_BAND", math.inf)
     monkeypatch.setattr(fe, "REST_SLEW", math.inf)
@@ -99,9 +100,9 @@ def test_the_twins_agree_on_the_turn() -> None:
 
 
 def test_a_fish_sliding_along_a_wall_keeps_its_bias() -> None:
-    """The issue's scene on the whole vehicle (compiled loop): the free-swimming fish idles into the far wall,
+    """The wall slide on the whole vehicle (compiled loop): the free-swimming fish idles into the far wall,
     then holds roll 0 there after an excitation that touched the wall; it slides along the wall turning up
-    to ~10 deg/s. Measured before the band: the bias moved by 0.026 rad/s; now it stays put."""
+    to ~10 deg/s. Measured without the band: the bias moves by 0.026 rad/s; with it, it stays put."""
     v = Vehicle(free_swimming(), VehicleConfig(seed=0))
     v.advance(1.2)
     b0 = v.snapshot().gyro_bias[2]

@@ -1,5 +1,5 @@
 """The paper's closed-loop experiments on the full vehicle (6-DOF plant + IMU + complementary filter +
-PD controller at their real rates), judged against the flight-software issue's bounds."""
+PD controller at their real rates), judged against the bounds the flight software must meet."""
 
 from __future__ import annotations
 

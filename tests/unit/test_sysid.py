@@ -141,7 +141,7 @@ def test_closed_loop_iv_is_consistent_where_plain_methods_are_biased(biased: str
             except ValueError:  # an unstable identified pole is as wrong as it gets
                 errs[method].append((math.inf, math.inf))
     for ek, ea in errs["iv"]:
-        assert ek < 0.05 and ea < 0.10  # the tuning issue's bounds
+        assert ek < 0.05 and ea < 0.10  # the accuracy auto-tune needs
     mean_a = {m: float(np.mean([e[1] for e in v])) for m, v in errs.items()}
     assert mean_a[biased] > 0.10
     assert mean_a[biased] > 2.0 * mean_a["iv"]

@@ -383,11 +383,6 @@ class GainsPanel:
     def _render_table(self) -> None:
         self.table.content = self.table_html()
 
-    def set_plant(self, k: float, a: float, label: str) -> None:
-        """Predict on another identified plant (the Auto-tune tab calls this)."""
-        self._plant = (k, a, label)
-        self._update_prediction()
-
     def _update_prediction(self) -> None:
         with self._predict_lock:
             self._predict()

@@ -9,7 +9,7 @@ state changing, i.e. within TELEMETRY_LOST_AFTER_S (groundstation.telemetry) + 0
 A replayed vehicle that is paused (or at its end) sends no State, which alone would read as LINK LOST;
 while its replayer's ReplayStatus keeps arriving (5 Hz, ui/gateway.py keeps the latest) and says it is
 not playing, the card and the banner say REPLAY PAUSED (or REPLAY FINISHED) instead. A live vehicle has
-no replayer: its link loss shows as before, and so does a replay whose replayer is gone.
+no replayer: its link loss shows as LINK LOST, and so does a replay whose replayer is gone.
 """
 
 from __future__ import annotations
@@ -17,7 +17,6 @@ from __future__ import annotations
 import html
 import math
 import threading
-from typing import Any
 
 from groundstation.protocol import Flags, ReplayStatus
 from groundstation.telemetry import TelemetrySnapshot
@@ -125,7 +124,7 @@ def status_html(link: TelemetrySnapshot | None, replay: ReplayStatus | None = No
 class StatusPanel:
     """Vehicle picker + status card (main panel) and the banner window (over the 3D view)."""
 
-    def __init__(self, ctx: UiContext, banner_gui: Any | None = None) -> None:
+    def __init__(self, ctx: UiContext) -> None:
         self.ctx = ctx
         self._lock = threading.Lock()
         self._quiet = threading.local()

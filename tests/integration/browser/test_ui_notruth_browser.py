@@ -1,7 +1,7 @@
 """The dashboard on a vehicle that sends no truth, as a lab meets its robot: `boxfish sitl --no-truth` (MAVLink
 over UDP) behind `boxfish bridge`, and `boxfish ui --connect` to the bridge, each its own process, the page
 in real headless Chromium. Every chart must draw the vehicle's estimate with at least three y ticks (an
-all-NaN truth series used to make uPlot's range NaN: no curve, no tick), the top tick labels inside the
+all-NaN truth series can make uPlot's range NaN: no curve, no tick), the top tick labels inside the
 canvas, the tank views must say that there is no position, and a setpoint is drawn only while the mode
 uses it (Idle draws none)."""
 
