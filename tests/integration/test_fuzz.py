@@ -199,8 +199,10 @@ def test_fuzz_nothing_acted_on_everything_counted_rate_kept(sim) -> None:
     during = [s for _, s in log.snapshot() if w0 <= s.stamp_ns <= w1]
     span = (w1 - w0) * 1e-9
     rate = len(during) / span
-    print(f"fuzz: {N_TOTAL} payloads in {span:.1f} s, tel/state at {rate:.1f} Hz meanwhile")
-    assert span > 1.0 and rate >= 47.0, (rate, span)
+    print(f"fuzz: {N_TOTAL} payloads in {span:.2f} s, tel/state at {rate:.1f} Hz meanwhile")
+    # at least 47 Hz over the fuzz, whatever its length (a quiet machine sends it all in under a second):
+    # one sample of slack for where the window's edges fall between two 20 ms states
+    assert span > 0.2 and len(during) >= 47.0 * span - 1.0, (len(during), span)
     seqs = [s.seq for _, s in log.snapshot()]
     assert seqs == list(range(seqs[0], seqs[0] + len(seqs)))
     speed = (end.t - start.t) / ((end.stamp_ns - start.stamp_ns) * 1e-9)
