@@ -300,6 +300,12 @@ def _robust_name(option: str) -> str:
     return "nominal" if option == "nominal" else f"{OPTIONS[option]} (`{option}`)"
 
 
+def table_head(*cells: str) -> list[str]:
+    """A Markdown table's header and delimiter rows, with as many delimiter cells as header cells (a table
+    whose two rows disagree is not a table to a Markdown renderer)."""
+    return ["| " + " | ".join(cells) + " |", "|" + "---|" * len(cells)]
+
+
 def summary_markdown(s: Summary, table: Sequence[Sequence[str]], choices: Sequence[str]) -> str:
     """summary.md: the table, the robustness section, then how the experiments were run (`choices`)."""
     from groundstation.report.robustness import change_text
@@ -311,15 +317,15 @@ def summary_markdown(s: Summary, table: Sequence[Sequence[str]], choices: Sequen
              f"{s.monte_carlo.seeds} seeds. Ours: mean ± half-width of the {s.monte_carlo.interval}. "
              f"Figures: {s.monte_carlo.band}. Truth first: every metric on the simulator's truth.", "",
              f"Figures: {figs}", "",
-             "| quantity | paper | ours | verdict | how |", "|---|---|---|---|---|"]
+             *table_head("quantity", "paper", "ours", "verdict", "how")]
     for row in table:
         lines.append("| " + " | ".join(c.replace("|", "\\|") for c in row) + " |")
     lines += ["", "## Which PD the vehicle ships", "", s.shipped_pd + ".", "", "## Robustness", "",
               "One plant parameter at a time (a factor of its nominal value, z_b an offset from each preset's "
               "own), the PD gains kept; flown over the seeds beside the linear model (lin.).", "",
-              "| parameter | change | PM lin. (deg) | overshoot flown (%) | lin. | settling flown (s) | lin. "
-              "| final error flown (deg) | lin. | sine RMS flown (deg) | lin. | sine contact (%) |",
-              "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+              *table_head("parameter", "change", "PM lin. (deg)", "overshoot flown (%)", "lin.", "settling flown (s)",
+                          "lin.", "final error flown (deg)", "lin.", "sine RMS flown (deg)", "lin.",
+                          "sine contact (%)")]
     for r in s.robustness:
         change = "-" if r.option == "nominal" else change_text(r.option, r.relative)
         lines.append(f"| {_robust_name(r.option)} | {change} | "

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import struct
 import subprocess
 import time
@@ -104,6 +105,28 @@ def test_summary_holds_the_keys_both_phase_margins_and_monte_carlo_intervals(rep
     assert len(s["table"]) >= 20 and all(len(row) == 5 and row[3] for row in s["table"])
     for row in s["table"]:
         assert "| " + " | ".join(c.replace("|", "\\|") for c in row) + " |" in md
+    assert_tables_well_formed(md)
+
+
+def _cells(line: str) -> int:
+    """The cells of one Markdown table row (an escaped \\| is text, not a border)."""
+    return len(re.split(r"(?<!\\)\|", line.strip())) - 2
+
+
+def assert_tables_well_formed(md: str) -> None:
+    """Every table of summary.md renders: its delimiter row and each body row have the header's cell count."""
+    lines = md.splitlines()
+    tables = 0
+    for i, line in enumerate(lines[:-1]):
+        if line.startswith("|") and re.fullmatch(r"\|(\s*:?-+:?\s*\|)+", lines[i + 1].strip()):
+            tables += 1
+            width = _cells(line)
+            assert _cells(lines[i + 1]) == width, f"delimiter of {line!r}: {lines[i + 1]!r}"
+            for body in lines[i + 2:]:
+                if not body.startswith("|"):
+                    break
+                assert _cells(body) == width, f"{body!r} has {_cells(body)} cells, the header {width}"
+    assert tables >= 2, "summary.md has its results and robustness tables"
 
 
 def test_the_pipeline_reproduces_what_the_paper_claims(report) -> None:
