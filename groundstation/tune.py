@@ -127,13 +127,18 @@ def vehicle_on_holder(bus: Bus, vid: str, timeout: float = INFO_TIMEOUT_S) -> tu
     return False, "it does not report whether it is tethered"
 
 
+# Why an experiment that moves the fish asks first, in one wording for the CLI and the dashboard's tabs.
+FREE_SWIMMING_RISK = ("the excitation rolls the fish up to 45 deg while it swims, so a free-swimming fish may reach "
+                      "a wall or tumble")
+HOLDER_REMEDY = "put it on the 2-DoF holder (boxfish sim --tethered)"
+
+
 class NotOnHolder(ValueError):
     """identify() on a vehicle that does not report the holder, without free=True: nothing was sent."""
 
     def __init__(self, vid: str, why: str) -> None:
-        super().__init__(f"{vid} is not on the holder ({why}): the excitation rolls the fish up to 45 deg and "
-                         "lets it swim, so a free-swimming fish reaches a wall or tumbles; put it on the 2-DoF "
-                         "holder (boxfish sim --tethered) or confirm a free-swimming run")
+        super().__init__(f"{vid} is not on the holder ({why}): {FREE_SWIMMING_RISK}; {HOLDER_REMEDY} or confirm "
+                         "a free-swimming run")
         self.vid = vid
         self.why = why
 

@@ -42,7 +42,7 @@ def _wait_for_telemetry(tuner: Tuner, timeout: float, stop: threading.Event) -> 
 def run(args: argparse.Namespace) -> int:
     with StopOnSignals() as stop:
         from groundstation.bus import open_session
-        from groundstation.tune import NotOnHolder, TuneAborted, Tuner
+        from groundstation.tune import FREE_SWIMMING_RISK, HOLDER_REMEDY, NotOnHolder, TuneAborted, Tuner
 
         with open_session(bus_config(args)) as bus, Tuner(bus, args.vehicle_id) as tuner:
             try:
@@ -58,8 +58,7 @@ def run(args: argparse.Namespace) -> int:
                 prop = tuner.propose(ident, pm_deg=args.pm, wc=args.wc, delay=args.delay)
                 confirmed = tuner.apply(prop) if args.apply else previous
             except NotOnHolder as e:
-                raise CliError(f"{e.vid} is not on the holder ({e.why}): the excitation rolls the fish up to 45 deg "
-                               "and lets it swim into the walls; put it on the holder (boxfish sim --tethered) or "
+                raise CliError(f"{e.vid} is not on the holder ({e.why}): {FREE_SWIMMING_RISK}; {HOLDER_REMEDY} or "
                                "pass --free to run it free-swimming anyway") from None
             except TuneAborted as e:
                 if not args.json:

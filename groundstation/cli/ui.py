@@ -26,6 +26,7 @@ from typing import TYPE_CHECKING
 
 from groundstation.cli.common import Subparsers, add_bus_arguments, bus_config, number_in, port_number
 from groundstation.cli.errors import CliError, UsageError
+from groundstation.cli.parser import print_warning
 from groundstation.cli.signals import StopOnSignals
 from groundstation.cli.sim import vehicle_id
 from groundstation.protocol import DEFAULT_VID, PRESET_NAMES, is_valid_id
@@ -162,9 +163,8 @@ def _serve(dash: Dashboard, stop: threading.Event, duration: float) -> None:
         stop.wait(min(0.5, left))
         unanswered = set(dash.link.unanswered())
         for ep in sorted(unanswered - warned):
-            print(f"boxfish ui: warning: nothing answers at {ep}: no zenoh link after {CONNECT_GRACE_S:g} s "
-                  "(is `boxfish bridge`, `boxfish sim` or a router running there?); still trying",
-                  file=sys.stderr, flush=True)
+            print_warning("ui", f"nothing answers at {ep}: no zenoh link after {CONNECT_GRACE_S:g} s "
+                          "(is `boxfish bridge`, `boxfish sim` or a router running there?); still trying")
         for ep in sorted(warned - unanswered):
             print(f"boxfish ui: {ep} answers now", file=sys.stderr, flush=True)
         warned = unanswered

@@ -22,7 +22,15 @@ import time
 
 import numpy as np
 
-from groundstation.tune import DEFAULT_DURATION_S, DEFAULT_SIGMA, NotOnHolder, TuneAborted, Tuner
+from groundstation.tune import (
+    DEFAULT_DURATION_S,
+    DEFAULT_SIGMA,
+    FREE_SWIMMING_RISK,
+    HOLDER_REMEDY,
+    NotOnHolder,
+    TuneAborted,
+    Tuner,
+)
 from groundstation.ui import assets
 from groundstation.ui.context import UiContext
 from sim.closed_loop_id import Identification, Proposal
@@ -223,10 +231,10 @@ class AutotunePanel:
         self.progress_text.content = _SMALL.format("waiting for a confirm")
         self.confirm_html.content = (
             '<div style="font-size:0.85em;color:#e65100;border-left:3px solid #e65100;padding-left:6px">'
-            f'<b>{html.escape(vid)} is not on the holder</b> ({html.escape(e.why)}). The excitation rolls the '
-            'fish up to 45&deg; while it swims: a free-swimming fish may reach a wall or tumble, and the run '
-            'is then aborted. On an abort the fish is left idle and the tab says whether it is upright again. '
-            'Put it on the holder (<code>boxfish sim --tethered</code>), or confirm below.</div>')
+            f'<b>{html.escape(vid)} is not on the holder</b> ({html.escape(e.why)}): '
+            f'{html.escape(FREE_SWIMMING_RISK)}, and the run is then aborted. On an abort the fish is left idle '
+            f'and the tab says whether it is upright again. To tune: {html.escape(HOLDER_REMEDY)}, or confirm '
+            'below.</div>')
         self.confirm_btn.visible = True
         self._finish_buttons()
 

@@ -19,7 +19,7 @@ import threading
 from typing import Any
 
 from groundstation.telemetry import TelemetrySnapshot, references
-from groundstation.tune import vehicle_on_holder
+from groundstation.tune import FREE_SWIMMING_RISK, HOLDER_REMEDY, vehicle_on_holder
 from groundstation.ui.context import UiContext
 from groundstation.ui.gateway import Desired
 
@@ -121,9 +121,8 @@ class ControlPanel:
             return True
         self.free_note.content = (
             '<div style="font-size:0.85em;color:#f0a040;padding:2px 0">'
-            f'<b>{html.escape(vid)} is not on the holder</b> ({html.escape(why)}): the white-noise excitation '
-            'rolls a free-swimming fish into walls or over. Nothing was sent. Put it on the holder '
-            '(<code>boxfish sim --tethered</code>), or confirm below.</div>')
+            f'<b>{html.escape(vid)} is not on the holder</b> ({html.escape(why)}): {html.escape(FREE_SWIMMING_RISK)}. '
+            f'Nothing was sent: {html.escape(HOLDER_REMEDY)}, or confirm below.</div>')
         self.free_note.visible = True
         self.free_btn.visible = True
         return False
