@@ -1,7 +1,7 @@
 """Many vehicles per call (sim.batch) against the same runs one by one, on one core.
 
 - batch_64_vs_single_runs: 64 roll-step runs of 8 s (Fig. 10-11 on the holder; each its own seed and
-  ROLL_KP), flown one by one through the scenario runner (sim.scenarios.run_plan: what `boxfish run` and a
+  ROLL_KP), flown one by one through the scenario runner (sim.experiments.scenarios.run_plan: what `boxfish run` and a
   sweep without batching do) and then side by side (sim.batch.run_plans): the same metrics; the throughput
   of each in vehicle-seconds simulated per wall second, and their ratio (target: >= 3x). Medians of 3.
 - batch_loop_64_vs_single_loops: the bare loop, 64 Vehicles each `advance(0.02)` + `snapshot()` against one
@@ -24,8 +24,8 @@ from pathlib import Path
 
 from sim.batch import VehicleBatch, run_plans
 from sim.control import Setpoint
+from sim.experiments.scenarios import PLANS, run_plan
 from sim.params import neutral
-from sim.scenarios import PLANS, run_plan
 from sim.vehicle import Vehicle, VehicleConfig
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -34,7 +34,7 @@ N, DURATION = 64, 8.0
 _RSS = r"""
 import sys
 from pathlib import Path
-from sim.scenarios import PLANS
+from sim.experiments.scenarios import PLANS
 from sim.batch import run_plans
 if sys.argv[1] == "batch":
     run_plans([PLANS["roll-step"](8.0, {"seed": i}, {"ROLL_KP": 0.4 + 0.01 * i}) for i in range(64)])

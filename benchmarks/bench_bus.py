@@ -26,8 +26,8 @@ from pathlib import Path
 
 import numpy as np
 
-from groundstation import protocol as P
-from groundstation.bus import BusConfig, open_session, wait_for
+from groundstation.infra import protocol as P
+from groundstation.infra.bus import BusConfig, open_session, wait_for
 
 ROOT = Path(__file__).resolve().parent.parent
 REPEATS = 3

@@ -3,8 +3,8 @@
 Processes (all on loopback, all zenoh clients of the one router): the router
 (`boxfish router`), SIM_PROCESSES simulator processes with VEHICLES / SIM_PROCESSES
 `SimNode`s each (one vehicle per process would need 20 interpreters on a 2-core machine), and one
-headless dashboard process (the dashboard's bus side, `groundstation.ui.gateway.VehicleLink`: presence, heartbeats
-and the fleet view of groundstation.telemetry) that
+headless dashboard process (the dashboard's bus side, `groundstation.ground.ui.gateway.VehicleLink`: presence,
+heartbeats and the fleet view of groundstation.ground.telemetry) that
 measures. The measurement is WINDOWS windows of WINDOW_S seconds; every figure is the median over the
 windows.
 
@@ -62,8 +62,8 @@ def _free_port() -> int:
 
 
 def _sims_main(args: argparse.Namespace) -> int:
-    from groundstation.bus import BusConfig, open_session
-    from groundstation.sim_node import SimNode
+    from groundstation.infra.bus import BusConfig, open_session
+    from groundstation.vehicle.sim_node import SimNode
 
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
@@ -80,8 +80,8 @@ def _sims_main(args: argparse.Namespace) -> int:
 
 
 def _dashboard_main(args: argparse.Namespace) -> int:
-    from groundstation.bus import BusConfig, open_session
-    from groundstation.ui.gateway import VehicleLink
+    from groundstation.ground.ui.gateway import VehicleLink
+    from groundstation.infra.bus import BusConfig, open_session
 
     vids = args.vids.split(",")
     other = [int(p) for p in args.pids.split(",") if p]

@@ -20,10 +20,10 @@ import statistics
 import threading
 import time
 
-from groundstation.mavlink import dialect as d
-from groundstation.mavlink.framing import DatagramParser
-from groundstation.mavlink.link import MavLink
-from groundstation.mavlink.signing import Verifier, wall_timestamp
+from groundstation.vehicle.mavlink import dialect as d
+from groundstation.vehicle.mavlink.framing import DatagramParser
+from groundstation.vehicle.mavlink.link import MavLink
+from groundstation.vehicle.mavlink.signing import Verifier, wall_timestamp
 
 REPEATS = 7
 
@@ -95,9 +95,9 @@ def _rtt_figure() -> float:
 
 
 def _bridge_latency_ms() -> float:
-    from groundstation import protocol
-    from groundstation.bus import BusConfig, open_session
-    from groundstation.mavlink.bridge import Bridge, BridgeConfig
+    from groundstation.infra import protocol
+    from groundstation.infra.bus import BusConfig, open_session
+    from groundstation.vehicle.mavlink.bridge import Bridge, BridgeConfig
 
     with socket.socket() as s:  # a free loopback TCP port for the subscriber's zenoh peer
         s.bind(("127.0.0.1", 0))

@@ -20,9 +20,9 @@ from pathlib import Path
 import zenoh
 from mcap.writer import Writer
 
-from groundstation import protocol as P
-from groundstation.bus import BusConfig, open_session, wait_for
-from groundstation.recording import Recorder, Replayer, encode_for_storage, export_csv
+from groundstation.infra import protocol as P
+from groundstation.infra.bus import BusConfig, open_session, wait_for
+from groundstation.offline.recording import Recorder, Replayer, encode_for_storage, export_csv
 
 ROOT = Path(__file__).resolve().parent.parent
 N = 20_000

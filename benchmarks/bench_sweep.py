@@ -2,7 +2,7 @@
 
 - sweep_2_vs_1_workers: runs per second of the same sweep (roll-step 8 s, 256 Monte Carlo seeds) on a
   LocalCluster of 1 and of 2 worker processes, the workers' kernels loaded first (DaskRunner.warm), timed
-  from the submission to the last row (groundstation.sweep.DaskRunner.run); target: >= 1.7x. Both clusters
+  from the submission to the last row (groundstation.offline.sweep.DaskRunner.run); target: >= 1.7x. Both clusters
   are up at once and measured in turn: one round each that is not counted (the first sweep on a fresh
   cluster also pays Dask's own first-task costs: the scheduler learns the task durations, the workers
   deserialise the function), then three rounds: the median of the rounds' ratios.
@@ -26,7 +26,7 @@ from pathlib import Path
 
 import psutil
 
-from groundstation import sweep
+from groundstation.offline import sweep
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -57,7 +57,7 @@ def _scaling(rounds: int = 3) -> tuple[float, float, float, float]:
 _PLAIN = r"""
 import time
 from sim.batch import run_plans
-from sim.scenarios import PLANS
+from sim.experiments.scenarios import PLANS
 run_plans([PLANS["roll-step"](1.2, {}, {})])
 t0 = time.perf_counter()
 run_plans([PLANS["roll-step"](8.0, {"seed": i}, {}) for i in range(64)])

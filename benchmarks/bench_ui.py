@@ -101,8 +101,8 @@ def run_once() -> dict[str, float]:
     """One run: fresh simulator, dashboard and browser."""
     from playwright.sync_api import sync_playwright
 
-    from groundstation import protocol
-    from groundstation.bus import BusConfig, open_session, wait_for
+    from groundstation.infra import protocol
+    from groundstation.infra.bus import BusConfig, open_session, wait_for
 
     zenoh_ep = f"tcp/127.0.0.1:{free_port()}"
     sim = Child.boxfish("sim", "--listen", zenoh_ep)

@@ -1,6 +1,6 @@
 """Fly a scenario in the simulator, judge it on the truth and plot it.
 
-Shows the batch API behind `boxfish run`: `sim.scenarios.roll_step` flies the paper's roll step (Fig. 10-11)
+Shows the batch API behind `boxfish run`: `sim.experiments.scenarios.roll_step` flies the paper's roll step (Fig. 10-11)
 on the full vehicle (plant, IMU, complementary filter, PD roll loop) on the 2-DoF holder, as fast as the
 machine allows; `sim.metrics.step_metrics` measures overshoot, settling and final error on the simulator's
 true roll (the estimate is what the controller sees, the truth what the fish did). The figure shows true roll,
@@ -23,8 +23,8 @@ from pathlib import Path
 import matplotlib
 import numpy as np
 
+from sim.experiments.scenarios import CALIBRATION_S, ScenarioResult, roll_step
 from sim.metrics import StepMetrics, step_metrics
-from sim.scenarios import CALIBRATION_S, ScenarioResult, roll_step
 
 
 def fly(target_deg: float, duration_s: float, seed: int) -> ScenarioResult:

@@ -1,6 +1,6 @@
 """Read a recording made by `boxfish record`: its channels, how many messages each, and the range of the roll.
 
-Shows the recording API that `boxfish export` and `boxfish replay` use: `groundstation.recording.read_messages`
+Shows the recording API that `boxfish export` and `boxfish replay` use: `groundstation.offline.recording.read_messages`
 yields the bus messages of an MCAP file in log-time order (the Foxglove channels the recorder derived for its
 3D panel are left out), and `RecordedMessage.message()` decodes one back to the contract's type
 (`protocol.State`, `protocol.Imu`, ...). An unfinished file (a killed recorder) is read up to its last complete
@@ -21,8 +21,8 @@ import sys
 from collections import Counter
 from pathlib import Path
 
-from groundstation import protocol
-from groundstation.recording import RecordingError, Unfinished, read_messages
+from groundstation.infra import protocol
+from groundstation.offline.recording import RecordingError, Unfinished, read_messages
 
 
 def warn(info: Unfinished) -> None:

@@ -1,6 +1,6 @@
 """Connect to a running vehicle over zenoh, step its roll setpoint and time how long it takes to get there.
 
-Shows the bus API: `groundstation.bus.open_session` joins, `Bus.announce_ground_station` makes the script a
+Shows the bus API: `groundstation.infra.bus.open_session` joins, `Bus.announce_ground_station` makes the script a
 ground station the vehicle's link-loss failsafe sees, the first `protocol.State` on `protocol.STATE_SELECTOR`
 finds the vehicle, a validated `protocol.Setpoint` (roll_hold, this gs_id, a rising seq, a 1 s ttl re-sent at
 5 Hz: a script that dies leaves the vehicle in failsafe within a second, docs/design.md "Failsafe") commands it;
@@ -22,10 +22,10 @@ import sys
 import threading
 import time
 
-from groundstation import protocol
-from groundstation.bus import Bus, BusConfig, new_gs_id, open_session
 from groundstation.cli.common import endpoint, number_in
 from groundstation.cli.signals import StopOnSignals
+from groundstation.infra import protocol
+from groundstation.infra.bus import Bus, BusConfig, new_gs_id, open_session
 
 RESEND_S = 0.2  # the hold is re-sent this often ...
 TTL_S = 1.0  # ... and expires after this long without a refresh (the vehicle then enters failsafe)

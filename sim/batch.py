@@ -6,8 +6,8 @@ and setpoints, into one array per kind and advances them all with one compiled c
 the full loop of Eq. 1-12 for every vehicle, no Python per vehicle per tick). Each vehicle stays a whole
 `sim.vehicle.Vehicle` on its row: set_setpoint, set_param, kick, snapshot ... work on it between advances.
 
-`run_plans` flies scenario plans (sim.scenarios.Plan: a vehicle, its setpoints over time, its metrics) side by
-side: every control period it gives each vehicle the setpoint its plan asks for, advances the batch and keeps
+`run_plans` flies scenario plans (sim.experiments.scenarios.Plan: a vehicle, its setpoints over time, its metrics) side
+by side: every control period it gives each vehicle the setpoint its plan asks for, advances the batch and keeps
 the output block (sim._fastloop.OUT_NAMES, VehicleSnapshot's numbers) in one array; at the end each plan's
 columns (sim.recorded.RecordedColumns: lists made only when read) and metrics are made from its rows. A vehicle is
 advanced only while its plan runs.
@@ -25,9 +25,9 @@ import numpy.typing as npt
 
 from sim import _fastloop as fl
 from sim import _jit
+from sim.experiments.scenarios import Plan, ScenarioResult, run_plan
 from sim.loopstate import LoopState, new_arrays
 from sim.recorded import RecordedColumns
-from sim.scenarios import Plan, ScenarioResult, run_plan
 from sim.vehicle import Vehicle
 
 

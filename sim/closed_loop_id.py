@@ -1,5 +1,5 @@
 """Closed-loop identification of the roll plant from telemetry, and the PD proposal for it (the numeric
-half of one-click tuning; groundstation.tune drives it on the live vehicle).
+half of one-click tuning; groundstation.ground.tune drives it on the live vehicle).
 
 Identification (Fig. 3, closed loop). The vehicle is held at a gentle roll_hold with white noise added to
 u; from its telemetry this fits G(s) = k / (s (s + a)) (Eq. 10) with sim.sysid. Two facts shape the fit:
@@ -7,7 +7,7 @@ u; from its telemetry this fits G(s) = k / (s (s + a)) (Eq. 10) with sim.sysid. 
   sample-and-hold of the command, not the 50 Hz u. The differential amplitudes amp_l/amp_r of the
   telemetry are those of the latched u (amp (0.5 +- u_applied)), so the applied input is read back from
   them and its switch times are located on the half-beat grid (phase fitted to the observed changes).
-  The fit uses the mean applied u over each telemetry interval, the convention of sim/experiments.py.
+  The fit uses the mean applied u over each telemetry interval, the convention of sim/experiments/identification.py.
 - The data are closed loop: u depends on the noisy measurements. The fit is sim.sysid's output error
   ("oe") on the measured applied input (the direct closed-loop method): the one-step model prediction
   depends on past inputs only, and the measurement noise of the fed-back rate is white, so it stays

@@ -1,7 +1,7 @@
 """Step-response metrics: overshoot, settling time, rise time, final error (pure numpy, no I/O).
 
 Why one module: the Bode design (sim/design.py, the linear step of Fig. 4), the closed-loop scenarios
-(sim/scenarios.py, the roll steps of Fig. 10-11) and the paper report (the yaw tries of Fig. 13 and the
+(sim/experiments/scenarios.py, the roll steps of Fig. 10-11) and the paper report (the yaw tries of Fig. 13 and the
 estimator's convergence time of Fig. 7) all ask "when did the record enter its band for good?".
 `settling_time` is the one answer and `step_metrics` builds on it, so they cannot disagree.
 
@@ -46,7 +46,7 @@ class StepMetrics:
     zero_step: bool
 
     def as_deg_dict(self) -> dict[str, float]:
-        """The metrics of a roll step with y in rad, errors in degrees (sim.scenarios' ScenarioResult
+        """The metrics of a roll step with y in rad, errors in degrees (sim.experiments.scenarios' ScenarioResult
         keys): final_error_deg, overshoot_percent, settling_s, rise_s, and max_deviation_deg for a
         zero step only."""
         out = {"final_error_deg": math.degrees(self.final_error), "overshoot_percent": self.overshoot_percent,

@@ -345,10 +345,10 @@ PAPER_EXPERIMENTS = ("fig07_estimator_compare", "fig11_roll_steps", "fig14_roll_
 def paper_record(name: str, seed: int = 0, duration: float | None = None) -> MotionRecord:
     """The IMU of the simulated vehicle (plant + paper sensor + onboard loop) through one of the paper's
     experiments, with the plant's true attitude at every IMU sample: Fig. 7 (roll sine pi/4 at 0.2 Hz on
-    the holder, as sim.scenarios.estimator_compare), Fig. 11 (roll steps 0 -> pi/4 -> pi/2 -> 0 on the
+    the holder, as sim.experiments.scenarios.estimator_compare), Fig. 11 (roll steps 0 -> pi/4 -> pi/2 -> 0 on the
     holder), Fig. 14 (roll sine pi/2 at 0.2 Hz, swimming freely)."""
     from sim.control import Setpoint
-    from sim.scenarios import CALIBRATION_S, make_vehicle
+    from sim.experiments.scenarios import CALIBRATION_S, make_vehicle
 
     if name == "fig07_estimator_compare":
         veh = make_vehicle({"seed": seed}, tethered=True)

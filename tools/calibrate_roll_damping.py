@@ -33,7 +33,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from sim.openloop import identify_roll_plant, run_open_loop  # noqa: E402
+from sim.experiments.openloop import identify_roll_plant, run_open_loop  # noqa: E402
 from sim.params import PAPER_A, PAPER_K, derive_c_lift, neutral, trim_ballast  # noqa: E402
 
 

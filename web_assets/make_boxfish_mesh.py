@@ -20,7 +20,7 @@ Outputs, all in this folder:
   boxfish.json          manifest: part files, fin root positions, dimensions
   colours.json          the dashboard palette (fish, tank, plot series), single source of colour
 The GLB writer is a small glTF 2.0 subset (one mesh per file, float32 positions/normals/colours,
-uint32 indices; groundstation/ui/lowpoly.py pack_glb, shared with the dashboard's low-polygon copies);
+uint32 indices; groundstation/ground/ui/lowpoly.py pack_glb, shared with the dashboard's low-polygon copies);
 no third-party dependency.
 """
 
@@ -320,9 +320,9 @@ def _merge(parts: list[tuple[npt.NDArray[np.float64], npt.NDArray[np.int64], npt
 
 def glb_bytes(v: npt.NDArray[np.float64], f: npt.NDArray[np.int64], rgb: npt.NDArray[np.float64], *,
               alpha: float = 1.0, roughness: float = 0.55, double_sided: bool = False) -> bytes:
-    """One vertex-coloured mesh as a binary glTF 2.0 file (the container: groundstation/ui/lowpoly.py,
+    """One vertex-coloured mesh as a binary glTF 2.0 file (the container: groundstation/ground/ui/lowpoly.py,
     which also writes the dashboard's low-polygon copies)."""
-    from groundstation.ui.lowpoly import pack_glb
+    from groundstation.ground.ui.lowpoly import pack_glb
 
     # glTF vertex colours are linear; the palette is sRGB.
     lin = np.where(rgb <= 0.04045, rgb / 12.92, ((np.clip(rgb, 0, 1) + 0.055) / 1.055) ** 2.4)

@@ -15,9 +15,9 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import TypeAlias
 
-from groundstation.bus import DEFAULT_PORT, BusConfig
-from groundstation.bus import MODES as BUS_MODES
 from groundstation.cli.errors import UsageError
+from groundstation.infra.bus import DEFAULT_PORT, BusConfig
+from groundstation.infra.bus import MODES as BUS_MODES
 
 __all__ = ["DEFAULT_PORT", "add_bus_arguments", "bus_config", "endpoint", "input_file", "number_in",
            "output_dir", "output_file", "port_number"]

@@ -23,7 +23,7 @@ def load_record(path: str | Path, p_column: str | None = None, fs: float | None 
                 ) -> tuple[np.ndarray, np.ndarray, float, np.ndarray | None]:
     """(u, p, fs, excitation or None) from a CSV with a header (t, u, p[, u_exc]) or a JSON object
     {"t"|"fs", "u", "p"[, "u_exc"]} / list of such records. fs comes from t unless given."""
-    from groundstation.tables import numeric, read_columns
+    from groundstation.offline.tables import numeric, read_columns
 
     path = input_file(path, "record")
     cols = read_columns(path)
@@ -54,7 +54,7 @@ def load_record(path: str | Path, p_column: str | None = None, fs: float | None 
 
 def run_sysid(args: argparse.Namespace) -> Mapping[str, object]:
     from sim import sysid
-    from sim.experiments import sysid_experiment, sysid_validation_experiment
+    from sim.experiments.identification import sysid_experiment, sysid_validation_experiment
 
     exc = None
     validation = None
@@ -110,7 +110,7 @@ def run_design(args: argparse.Namespace) -> Mapping[str, object]:
 
 
 def _print(result: Mapping[str, object], as_json: bool) -> None:
-    from groundstation.tables import jsonable
+    from groundstation.offline.tables import jsonable
 
     if as_json:
         print(json.dumps(jsonable(result), allow_nan=False))

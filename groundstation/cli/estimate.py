@@ -15,8 +15,8 @@ ESTIMATORS = ("cf", "vqf", "gyro", "accel")  # = sim.estimator.ESTIMATORS (not i
 def run(args: argparse.Namespace) -> int:
     input_file(args.from_path, "--from file")
     output_file(args.out, "--out")
-    from groundstation.offline_estimate import EstimateError
-    from groundstation.offline_estimate import run as estimate
+    from groundstation.offline.estimate import EstimateError
+    from groundstation.offline.estimate import run as estimate
 
     try:
         return estimate(args, warn=lambda text: print_warning("estimate", text))

@@ -14,10 +14,10 @@ from groundstation.cli.common import Subparsers, add_bus_arguments, bus_config, 
 from groundstation.cli.errors import CliError, UsageError
 from groundstation.cli.signals import StopOnSignals
 from groundstation.cli.sim import SERVER_LISTEN, bus_summary, vehicle_id
-from groundstation.protocol import DEFAULT_VID, PRESET_NAMES
+from groundstation.infra.protocol import DEFAULT_VID, PRESET_NAMES
 
 if TYPE_CHECKING:
-    from groundstation.mavlink.bridge import Bridge
+    from groundstation.vehicle.mavlink.bridge import Bridge
 
 ENDPOINT_HELP = "udpin:HOST:PORT, udpout:HOST:PORT or serial:DEVICE[:BAUD]"
 KEY_HELP = ("MAVLink 2 signing key file: 32 raw bytes, 64 hex digits, or a passphrase (sha256 of it, as "
@@ -26,7 +26,7 @@ KEY_HELP = ("MAVLink 2 signing key file: 32 raw bytes, 64 hex digits, or a passp
 
 def mavlink_endpoint(text: str) -> str:
     """An argparse type: a MAVLink endpoint whose host is an address (or a name that resolves)."""
-    from groundstation.mavlink.transport import parse_endpoint
+    from groundstation.vehicle.mavlink.transport import parse_endpoint
 
     try:
         ep = parse_endpoint(text)
@@ -50,7 +50,7 @@ def mavlink_endpoint(text: str) -> str:
 def _key(path: str | None) -> bytes | None:
     if not path:
         return None
-    from groundstation.mavlink.signing import load_key
+    from groundstation.vehicle.mavlink.signing import load_key
 
     try:
         return load_key(input_file(path, "--signing-key file"))
@@ -67,7 +67,7 @@ def _open_link_error(e: OSError, endpoint: str) -> CliError:
 
 def _serve(args: argparse.Namespace, start: Callable[[threading.Event], object]) -> int:
     """Run `start(stop_event)` until a signal; the link's and the bus's failures in the operator's terms."""
-    from groundstation.fleet import VehicleIdTaken
+    from groundstation.ground.fleet import VehicleIdTaken
 
     with StopOnSignals() as stop:
         try:
@@ -80,7 +80,7 @@ def _serve(args: argparse.Namespace, start: Callable[[threading.Event], object])
 
 
 def run_sitl(args: argparse.Namespace) -> int:
-    from groundstation.mavlink.sitl import SitlConfig, run_sitl
+    from groundstation.vehicle.mavlink.sitl import SitlConfig, run_sitl
 
     cfg = SitlConfig(mavlink=args.mavlink, system_id=args.sysid, control=args.control, key=_key(args.signing_key),
                      preset=args.preset, seed=args.seed, speed=args.speed, truth=not args.no_truth,
@@ -89,7 +89,7 @@ def run_sitl(args: argparse.Namespace) -> int:
 
 
 def run_bridge(args: argparse.Namespace) -> int:
-    from groundstation.mavlink.bridge import BridgeConfig, run_bridge
+    from groundstation.vehicle.mavlink.bridge import BridgeConfig, run_bridge
 
     if args.estimator != "cf" and args.control != "ground":
         raise UsageError(f"--estimator {args.estimator} runs only with --control ground (onboard, the vehicle "

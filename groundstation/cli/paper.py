@@ -11,7 +11,7 @@ def run(args: argparse.Namespace) -> int:
     out = output_dir(args.out, "--out folder")
     from tqdm import tqdm
 
-    from groundstation.report import build_report
+    from groundstation.offline.report import build_report
 
     bar = tqdm(total=1000, desc="paper", unit="", bar_format="{l_bar}{bar}| {elapsed} {postfix}")
 

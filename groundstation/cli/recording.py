@@ -21,17 +21,17 @@ from groundstation.cli.errors import CliError, UsageError
 from groundstation.cli.parser import print_warning
 from groundstation.cli.signals import StopOnSignals
 from groundstation.cli.sim import vehicle_id
-from groundstation.protocol import MAX_REPLAY_SPEED
+from groundstation.infra.protocol import MAX_REPLAY_SPEED
 
 if TYPE_CHECKING:
-    from groundstation.recording import RecorderStats, Unfinished
+    from groundstation.offline.recording import RecorderStats, Unfinished
 
 DEFAULT_SELECTOR = "boxfish/**"
 
 
 def _recording(path: str) -> str:
     """An existing MCAP file (its magic checked, so a wrong file is one clear line)."""
-    from groundstation.recording import check_mcap
+    from groundstation.offline.recording import check_mcap
 
     p = input_file(path, "recording")
     try:
@@ -70,8 +70,8 @@ def run_record(args: argparse.Namespace) -> int:
     _selector(args.selector)
     out = output_file(args.out, "--out", suffixes=(".mcap",))
     with StopOnSignals() as stop:
-        from groundstation.bus import open_session
-        from groundstation.recording import Recorder
+        from groundstation.infra.bus import open_session
+        from groundstation.offline.recording import Recorder
 
         with open_session(bus_config(args)) as bus:
             rec = Recorder(bus, out, args.selector, foxglove=not args.no_foxglove)
@@ -94,8 +94,8 @@ def run_record(args: argparse.Namespace) -> int:
 def run_replay(args: argparse.Namespace) -> int:
     path = _recording(args.file)
     with StopOnSignals() as stop:
-        from groundstation.bus import open_session
-        from groundstation.recording import Replayer
+        from groundstation.infra.bus import open_session
+        from groundstation.offline.recording import Replayer
 
         with open_session(bus_config(args)) as bus:
             try:
@@ -129,7 +129,7 @@ def _warn_unfinished(command: str) -> Callable[[Unfinished], None]:
 def run_export(args: argparse.Namespace) -> int:
     path = _recording(args.file)
     out = output_dir(args.csv, "--csv folder", create=False)  # export_csv creates it once the file reads
-    from groundstation.recording import export_csv
+    from groundstation.offline.recording import export_csv
 
     files = export_csv(path, out, on_unfinished=_warn_unfinished("export"))
     for topic, p in files.items():

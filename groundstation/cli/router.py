@@ -11,7 +11,7 @@ from groundstation.cli.signals import StopOnSignals
 
 
 def register(sub: Subparsers) -> None:
-    from groundstation.router import DEFAULT_LISTEN
+    from groundstation.infra.router import DEFAULT_LISTEN
 
     p = sub.add_parser(
         "router", help="run a zenoh router (the hub of a multi-host fleet)",
@@ -29,7 +29,7 @@ def register(sub: Subparsers) -> None:
 
 def run(args: argparse.Namespace) -> int:
     with StopOnSignals() as stop:
-        from groundstation.router import DEFAULT_LISTEN, AclError, RouterOptions, run_router
+        from groundstation.infra.router import DEFAULT_LISTEN, AclError, RouterOptions, run_router
 
         acl = input_file(args.acl, "--acl file") if args.acl else None
         opts = RouterOptions(listen=tuple(args.listen or [DEFAULT_LISTEN]), connect=tuple(args.connect or []),

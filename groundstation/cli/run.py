@@ -6,17 +6,17 @@ import argparse
 import json
 import sys
 
-from groundstation.batch import AOA_UNITS, CLOSED_LOOP_COLUMNS, OPEN_LOOP_SCENARIOS, SCENARIOS
 from groundstation.cli.common import Subparsers, number_in, output_file
 from groundstation.cli.errors import UsageError
-from groundstation.protocol import PRESET_NAMES
+from groundstation.infra.protocol import PRESET_NAMES
+from groundstation.offline.batch import AOA_UNITS, CLOSED_LOOP_COLUMNS, OPEN_LOOP_SCENARIOS, SCENARIOS
 
 FIN_MODES = ("flapping", "averaged")
 
 
 def run(args: argparse.Namespace) -> int:
-    from groundstation.batch import RunSpec, parse_sets, run_closed_loop, run_open_loop
-    from groundstation.tables import write_table
+    from groundstation.offline.batch import RunSpec, parse_sets, run_closed_loop, run_open_loop
+    from groundstation.offline.tables import write_table
     from sim import _jit
 
     _jit.allow_python_phase()  # flat out, the result at the end: fly as Python while numba loads (sim._jit)

@@ -11,10 +11,10 @@ from typing import TYPE_CHECKING
 from groundstation.cli.common import DEFAULT_PORT, Subparsers, add_bus_arguments, bus_config, number_in
 from groundstation.cli.errors import CliError, UsageError
 from groundstation.cli.signals import StopOnSignals
-from groundstation.protocol import DEFAULT_VID, PRESET_NAMES, is_valid_vid
+from groundstation.infra.protocol import DEFAULT_VID, PRESET_NAMES, is_valid_vid
 
 if TYPE_CHECKING:
-    from groundstation.bus import BusConfig
+    from groundstation.infra.bus import BusConfig
 
 # Where a vehicle server (`boxfish sim`, `boxfish bridge`) listens unless told --listen or --connect: one
 # known loopback endpoint, so `boxfish ui --connect tcp/127.0.0.1:7447` finds it without reading any log.
@@ -59,13 +59,13 @@ def register(sub: Subparsers) -> None:
 
 def run(args: argparse.Namespace) -> int:
     with StopOnSignals() as stop:
-        from groundstation.bus import open_session
-        from groundstation.fleet import VehicleIdTaken, claim_vehicle_id
-        from groundstation.sim_node import SimNode
+        from groundstation.ground.fleet import VehicleIdTaken, claim_vehicle_id
+        from groundstation.infra.bus import open_session
+        from groundstation.vehicle.sim_node import SimNode
 
         cfg = bus_config(args)
         with open_session(cfg) as bus:
-            try:  # one vehicle per id on the network (groundstation.fleet)
+            try:  # one vehicle per id on the network (groundstation.ground.fleet)
                 claim = claim_vehicle_id(bus, args.vehicle_id, source="sim")
             except VehicleIdTaken as e:
                 raise CliError(str(e)) from None

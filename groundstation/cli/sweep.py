@@ -1,5 +1,5 @@
 """`boxfish sweep SCENARIO`: a grid of parameter values x N Monte Carlo seeds of a closed-loop scenario on
-Dask, one CSV row per run (groundstation.sweep has the logic and says why)."""
+Dask, one CSV row per run (groundstation.offline.sweep has the logic and says why)."""
 
 from __future__ import annotations
 
@@ -7,11 +7,11 @@ import argparse
 import re
 import sys
 
-from groundstation.batch import CLOSED_LOOP_SCENARIOS
 from groundstation.cli.common import Subparsers, number_in, output_file
 from groundstation.cli.errors import EXIT_INTERRUPTED, CliError, UsageError
 from groundstation.cli.parser import print_error
 from groundstation.cli.signals import StopOnSignals
+from groundstation.offline.batch import CLOSED_LOOP_SCENARIOS
 
 _SCHEDULER_RE = re.compile(r"^tcp://(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9.\-]+):(\d{1,5})$")
 
@@ -26,7 +26,7 @@ def scheduler_address(text: str) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    from groundstation import sweep
+    from groundstation.offline import sweep
 
     if args.scheduler and args.workers is not None:
         raise UsageError("--workers sizes the local cluster; with --scheduler the cluster's own workers run")

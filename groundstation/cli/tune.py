@@ -14,10 +14,10 @@ from groundstation.cli.common import Subparsers, add_bus_arguments, bus_config, 
 from groundstation.cli.errors import CliError
 from groundstation.cli.signals import StopOnSignals
 from groundstation.cli.sim import vehicle_id
-from groundstation.protocol import DEFAULT_VID
+from groundstation.infra.protocol import DEFAULT_VID
 
 if TYPE_CHECKING:
-    from groundstation.tune import Tuner
+    from groundstation.ground.tune import Tuner
 
 
 def _jsonable(v: object) -> object:
@@ -41,8 +41,8 @@ def _wait_for_telemetry(tuner: Tuner, timeout: float, stop: threading.Event) -> 
 
 def run(args: argparse.Namespace) -> int:
     with StopOnSignals() as stop:
-        from groundstation.bus import open_session
-        from groundstation.tune import FREE_SWIMMING_RISK, HOLDER_REMEDY, NotOnHolder, TuneAborted, Tuner
+        from groundstation.ground.tune import FREE_SWIMMING_RISK, HOLDER_REMEDY, NotOnHolder, TuneAborted, Tuner
+        from groundstation.infra.bus import open_session
 
         with open_session(bus_config(args)) as bus, Tuner(bus, args.vehicle_id) as tuner:
             try:
@@ -88,7 +88,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def register(sub: Subparsers) -> None:
-    from groundstation.tune import DEFAULT_DURATION_S, DEFAULT_SIGMA
+    from groundstation.ground.tune import DEFAULT_DURATION_S, DEFAULT_SIGMA
     from sim.control import DEFAULT_DELAY_S
 
     p = sub.add_parser("tune", help="identify the roll plant on the live vehicle and design the PD",

@@ -29,12 +29,12 @@ from groundstation.cli.errors import CliError, UsageError
 from groundstation.cli.parser import print_warning
 from groundstation.cli.signals import StopOnSignals
 from groundstation.cli.sim import vehicle_id
-from groundstation.protocol import DEFAULT_VID, PRESET_NAMES, is_valid_id
+from groundstation.infra.protocol import DEFAULT_VID, PRESET_NAMES, is_valid_id
 
 if TYPE_CHECKING:
-    from groundstation.bus import Bus
-    from groundstation.sim_node import SimNode, Start
-    from groundstation.ui.dashboard import Dashboard
+    from groundstation.ground.ui.dashboard import Dashboard
+    from groundstation.infra.bus import Bus
+    from groundstation.vehicle.sim_node import SimNode, Start
 
 
 def gs_id(text: str) -> str:
@@ -118,7 +118,7 @@ def _start(args: argparse.Namespace) -> Start | None:
     On the holder (--tethered) the fish cannot translate: nothing to keep clear of, it starts idle."""
     if args.start != "loops" or args.tethered:
         return None
-    from groundstation.sim_node import circling_start
+    from groundstation.vehicle.sim_node import circling_start
     from sim.params import PRESETS
 
     return circling_start(PRESETS[args.preset]().tank)
@@ -136,7 +136,7 @@ def _open_bus(args: argparse.Namespace) -> Bus:
     --connect; zenoh says "Unable to connect to any of [...]", said here in the operator's terms."""
     import zenoh
 
-    from groundstation.bus import open_session
+    from groundstation.infra.bus import open_session
 
     cfg = bus_config(args)
     try:
@@ -152,7 +152,7 @@ def _serve(dash: Dashboard, stop: threading.Event, duration: float) -> None:
     """Run until a signal or `duration`, saying on stderr when a --connect endpoint answers nothing (and
     when it answers after all): zenoh opens the session either way and keeps retrying, so without this a
     mistyped --connect starts a dashboard that waits in silence. The page's link card says the same."""
-    from groundstation.ui.gateway import CONNECT_GRACE_S
+    from groundstation.ground.ui.gateway import CONNECT_GRACE_S
 
     end = time.monotonic() + duration if duration > 0 else math.inf
     warned: set[str] = set()
@@ -174,8 +174,8 @@ def run(args: argparse.Namespace) -> int:
     with StopOnSignals() as stop:
         port = _web_port(args)
         _check_bindable(args.host, port)
-        from groundstation.bus import new_gs_id
-        from groundstation.ui.dashboard import Dashboard, UiConfig
+        from groundstation.ground.ui.dashboard import Dashboard, UiConfig
+        from groundstation.infra.bus import new_gs_id
 
         connect = list(args.connect or [])
         with_sim = not connect and not args.no_sim
@@ -184,7 +184,7 @@ def run(args: argparse.Namespace) -> int:
         dash: Dashboard | None = None
         try:
             if with_sim:
-                from groundstation.sim_node import SimNode
+                from groundstation.vehicle.sim_node import SimNode
 
                 node = SimNode(bus, args.vehicle_id, speed=args.speed, preset=args.preset,
                                tethered=args.tethered, start=_start(args)).start()

@@ -14,10 +14,10 @@ import socket
 
 import pytest
 
-from groundstation import protocol
-from groundstation.bus import BusConfig, open_session, wait_for
 from groundstation.cli.common import bus_config
 from groundstation.cli.parser import build_parser
+from groundstation.infra import protocol
+from groundstation.infra.bus import BusConfig, open_session, wait_for
 from tests.support.child import Child, wait_until
 from tests.support.ports import free_port, free_udp_port, port_is_free
 

@@ -12,8 +12,8 @@ import time
 
 import pytest
 
-from groundstation import protocol as P
-from groundstation.bus import BusConfig, Request, is_loopback, new_gs_id, open_session, wait_for
+from groundstation.infra import protocol as P
+from groundstation.infra.bus import BusConfig, Request, is_loopback, new_gs_id, open_session, wait_for
 from tests.support.child import Child
 from tests.support.ports import free_port
 
@@ -65,7 +65,7 @@ def sockets_of_child(code: str) -> list[tuple[str, str, str]]:
 
 
 def test_default_session_listens_on_loopback_only_without_multicast() -> None:
-    socks = sockets_of_child("import time\nfrom groundstation.bus import open_session\n"
+    socks = sockets_of_child("import time\nfrom groundstation.infra.bus import open_session\n"
                              "b = open_session()\nprint('ready', flush=True)\ntime.sleep(30)\n")
     assert any(s[2] == "0A" for s in socks), socks  # it does listen (so the check below means something)
     assert exposed(socks) == [], socks
@@ -137,7 +137,7 @@ def test_typed_subscribe_drops_bad_payloads_and_survives_callback_errors(pair, c
     pub = a.publisher("t/sp")
     assert wait_for(lambda: (pub.put(P.Setpoint(seq=0)) and False) or bool(got), 10.0)
     c0 = b.counts().get("callback_errors", 0)
-    with caplog.at_level(logging.WARNING, logger="groundstation.bus"):
+    with caplog.at_level(logging.WARNING, logger="groundstation.infra.bus"):
         pub.put_raw(b"\x00garbage")
         pub.put_raw(P.encode(P.Imu(vid="b1", seq=0, t0=0.0, dt=0.01, gyro=[], accel=[])))
         pub.put(P.Setpoint(seq=7, mode="roll_hold"))

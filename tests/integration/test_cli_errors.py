@@ -211,8 +211,8 @@ def _dead_ep() -> str:
 
 def _recording(tmp: Path) -> str:
     """A short recording of one synthetic vehicle (2 s of State at 50 Hz), as `boxfish record` writes it."""
-    from groundstation import protocol
-    from groundstation.recording import RecordingFile
+    from groundstation.infra import protocol
+    from groundstation.offline.recording import RecordingFile
     from tests.support.synth import STAMP0, synth_state
 
     path = tmp / "short.mcap"
@@ -268,6 +268,6 @@ def test_every_server_exits_on_a_signal_within_two_seconds(tmp_path: Path, what:
     finally:
         child.stop(kill=True)
     if what.startswith("record"):  # the file is finished and readable
-        from groundstation.recording import recording_span
+        from groundstation.offline.recording import recording_span
 
         recording_span(tmp_path / "r.mcap")

@@ -11,7 +11,7 @@ import sys
 import numpy as np
 import pytest
 
-from sim.openloop import OPEN_LOOP_COLUMNS, run_open_loop
+from sim.experiments.openloop import OPEN_LOOP_COLUMNS, run_open_loop
 from sim.params import bottom_heavy
 
 EXPECTED_COLUMNS = "t,u,u_applied,roll,pitch,yaw,p,q,r,x,y,z,u_body,beta_l,beta_r".split(",")

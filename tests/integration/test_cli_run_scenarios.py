@@ -9,7 +9,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from groundstation.batch import CLOSED_LOOP_COLUMNS
+from groundstation.offline.batch import CLOSED_LOOP_COLUMNS
 
 
 def _boxfish(*args: str, env: dict[str, str]) -> subprocess.CompletedProcess[str]:

@@ -108,7 +108,7 @@ def test_the_local_cluster_workers_run_with_rarer_housekeeping() -> None:
     import dask
     import dask.distributed  # noqa: F401 - its defaults in dask.config
 
-    from groundstation.sweep import QUIET_LOCAL_CLUSTER, DaskRunner
+    from groundstation.offline.sweep import QUIET_LOCAL_CLUSTER, DaskRunner
 
     before = dask.config.get("distributed.admin.tick.interval")
     with DaskRunner(None, 1) as runner:

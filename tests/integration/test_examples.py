@@ -20,9 +20,9 @@ import pytest
 from mcap.reader import make_reader
 from PIL import Image
 
-from groundstation import protocol as P
-from groundstation.bus import Bus
-from sim.scenarios import roll_step
+from groundstation.infra import protocol as P
+from groundstation.infra.bus import Bus
+from sim.experiments.scenarios import roll_step
 from tests.support.bus import StateLog, client, start_sim
 from tests.support.child import Child, child_env
 from tests.support.ports import PYTHON, ROOT, free_port

@@ -13,9 +13,9 @@ import time
 
 import pytest
 
-from groundstation import protocol as P
-from groundstation.bus import new_gs_id
-from groundstation.protocol import Flags
+from groundstation.infra import protocol as P
+from groundstation.infra.bus import new_gs_id
+from groundstation.infra.protocol import Flags
 from tests.support.bus import StateLog, client, has, start_gs, start_sim
 from tests.support.ports import free_port
 

@@ -10,8 +10,8 @@ Topology (each host joined to the router host by its own veth pair, its own 10.2
 Every process connects in zenoh client mode to the router address on its own link, so everything
 goes through the router and its access control. The "dashboard" is a headless ground station (the
 agent below, run as `python tests/test_fleet_netns.py agent ...`): it announces itself
-(boxfish/gs/<id>/alive + heartbeats), follows the fleet with the dashboard's VehicleLink (groundstation.ui.gateway) and
-answers JSON commands on stdin, one JSON line per command on stdout.
+(boxfish/gs/<id>/alive + heartbeats), follows the fleet with the dashboard's VehicleLink
+(groundstation.ground.ui.gateway) and answers JSON commands on stdin, one JSON line per command on stdout.
 
 These tests need root (ip netns); they skip, saying why, only where a namespace cannot be created.
 """
@@ -53,9 +53,9 @@ FIGURES: dict[str, Any] = {}  # measured here, written to test-artifacts/fleet_n
 
 
 def agent_main(argv: list[str]) -> int:
-    from groundstation import protocol
-    from groundstation.bus import BusConfig, open_session
-    from groundstation.ui.gateway import VehicleLink
+    from groundstation.ground.ui.gateway import VehicleLink
+    from groundstation.infra import protocol
+    from groundstation.infra.bus import BusConfig, open_session
 
     ap = argparse.ArgumentParser(prog="fleet-agent")
     ap.add_argument("--connect", required=True)

@@ -17,7 +17,7 @@ import msgspec
 import pytest
 import zenoh
 
-from groundstation import protocol as P
+from groundstation.infra import protocol as P
 from tests.support.bus import StateLog, client, start_sim
 from tests.support.ports import free_port
 

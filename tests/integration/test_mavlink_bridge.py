@@ -10,12 +10,12 @@ import time
 
 import pytest
 
-from groundstation import protocol
-from groundstation.bus import BusConfig, open_session
-from groundstation.mavlink import dialect as d
-from groundstation.mavlink import vocab
-from groundstation.mavlink.link import MavLink
-from groundstation.protocol import Flags
+from groundstation.infra import protocol
+from groundstation.infra.bus import BusConfig, open_session
+from groundstation.infra.protocol import Flags
+from groundstation.vehicle.mavlink import dialect as d
+from groundstation.vehicle.mavlink import vocab
+from groundstation.vehicle.mavlink.link import MavLink
 from sim.control import MODES
 from tests.support.bus import Watch
 from tests.support.child import Child, wait_until

@@ -6,9 +6,9 @@ import os
 import socket
 import time
 
-from groundstation.mavlink import dialect as d
-from groundstation.mavlink.framing import DatagramParser
-from groundstation.mavlink.link import MavLink
+from groundstation.vehicle.mavlink import dialect as d
+from groundstation.vehicle.mavlink.framing import DatagramParser
+from groundstation.vehicle.mavlink.link import MavLink
 from tests.support.mavlink import encoder as _encoder
 from tests.support.mavlink import frames as _frames
 

@@ -9,11 +9,11 @@ import time
 
 import pytest
 
-from groundstation import protocol
-from groundstation.bus import BusConfig, open_session
-from groundstation.mavlink import dialect as d
-from groundstation.mavlink import vocab as v
-from groundstation.mavlink.signing import parse_key
+from groundstation.infra import protocol
+from groundstation.infra.bus import BusConfig, open_session
+from groundstation.vehicle.mavlink import dialect as d
+from groundstation.vehicle.mavlink import vocab as v
+from groundstation.vehicle.mavlink.signing import parse_key
 from tests.support.bus import Watch
 from tests.support.child import Child, wait_until
 from tests.support.mavlink import Client

@@ -7,8 +7,8 @@ from collections import Counter
 
 import pytest
 
-from groundstation.mavlink import dialect as d
-from groundstation.mavlink import vocab as v
+from groundstation.vehicle.mavlink import dialect as d
+from groundstation.vehicle.mavlink import vocab as v
 from sim.frames import quat_to_euler
 from tests.support.child import Child
 from tests.support.mavlink import Client

@@ -11,8 +11,8 @@ import time
 
 import pytest
 
-from groundstation import protocol
-from groundstation.bus import BusConfig, open_session, wait_for
+from groundstation.infra import protocol
+from groundstation.infra.bus import BusConfig, open_session, wait_for
 from tests.support.child import Child, child_env
 from tests.support.ports import ROOT, free_port
 

@@ -44,8 +44,8 @@ def test_every_output_file_gets_the_users_usual_permissions(tmp_path: Path) -> N
     rec = tmp_path / "rec.mcap"
     boxfish_under_umask("record", "--out", str(rec), "--duration", "0.5", "--listen", f"tcp/127.0.0.1:{free_port()}")
 
-    from groundstation import protocol
-    from groundstation.recording import RecordingFile
+    from groundstation.infra import protocol
+    from groundstation.offline.recording import RecordingFile
     from tests.support.synth import STAMP0, synth_imu, synth_state
 
     data = tmp_path / "data.mcap"  # some telemetry to export (the recording above has no publisher)

@@ -20,11 +20,11 @@ from typing import Any
 import numpy as np
 import pytest
 
-from groundstation.report.experiments import cold_start_convergence
-from groundstation.report.results import FIGURES, STEP_TARGETS_DEG, SUMMARY_KEYS, YAW_TARGETS_DEG
-from groundstation.report.robustness import FACTORS, OPTIONS
-from groundstation.report.stats import ci95_keys
-from groundstation.report.summary import yaw_rate_fit
+from groundstation.offline.report.results import FIGURES, STEP_TARGETS_DEG, SUMMARY_KEYS, YAW_TARGETS_DEG
+from groundstation.offline.report.robustness import FACTORS, OPTIONS
+from groundstation.offline.report.stats import ci95_keys
+from groundstation.offline.report.summary import yaw_rate_fit
+from groundstation.offline.report.trials import cold_start_convergence
 from sim.control import DEFAULT_DELAY_S, DEFAULT_KD, DEFAULT_KP
 from sim.design import loop_margins
 from sim.params import PAPER_A, PAPER_K

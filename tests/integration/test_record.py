@@ -17,9 +17,9 @@ import pytest
 import zenoh
 from mcap.reader import make_reader
 
-from groundstation import protocol as P
-from groundstation.bus import BusConfig, open_session, wait_for
-from groundstation.recording import (
+from groundstation.infra import protocol as P
+from groundstation.infra.bus import BusConfig, open_session, wait_for
+from groundstation.offline.recording import (
     Recorder,
     encode_for_storage,
     export_csv,

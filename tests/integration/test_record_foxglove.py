@@ -20,9 +20,9 @@ import pytest
 import zenoh
 from mcap.writer import Writer
 
-from groundstation import protocol as P
-from groundstation.bus import BusConfig, Request, open_session, wait_for
-from groundstation.recording import Recorder, read_messages, recording_span
+from groundstation.infra import protocol as P
+from groundstation.infra.bus import BusConfig, Request, open_session, wait_for
+from groundstation.offline.recording import Recorder, read_messages, recording_span
 from tests.support.bus import start_sim
 from tests.support.foxglove_check import read_recording
 from tests.support.ports import ROOT, free_port

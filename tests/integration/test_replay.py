@@ -15,10 +15,10 @@ from pathlib import Path
 import msgspec
 import pytest
 
-from groundstation import protocol as P
-from groundstation.bus import BusConfig, open_session, wait_for
-from groundstation.protocol import ReplayCommand, ReplayStatus, replay_cmd_key, replay_status_key
-from groundstation.recording import Recorder, RecordingFile, Replayer, read_messages, recording_span
+from groundstation.infra import protocol as P
+from groundstation.infra.bus import BusConfig, open_session, wait_for
+from groundstation.infra.protocol import ReplayCommand, ReplayStatus, replay_cmd_key, replay_status_key
+from groundstation.offline.recording import Recorder, RecordingFile, Replayer, read_messages, recording_span
 from tests.support.bus import StateLog, client, start_sim
 from tests.support.child import Child, child_env
 from tests.support.ports import PYTHON, ROOT, free_port

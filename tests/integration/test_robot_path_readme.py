@@ -34,8 +34,8 @@ from pathlib import Path
 
 import pytest
 
-from groundstation import protocol
-from groundstation.bus import BusConfig, open_session
+from groundstation.infra import protocol
+from groundstation.infra.bus import BusConfig, open_session
 from tests.support.bus import StateLog
 from tests.support.child import Child, wait_until
 from tests.support.ports import PYTHON, ROOT, port_is_free

@@ -11,9 +11,9 @@ from pathlib import Path
 
 import pytest
 
-from groundstation import protocol
-from groundstation.bus import Bus, BusConfig, open_session, wait_for
-from groundstation.router import (
+from groundstation.infra import protocol
+from groundstation.infra.bus import Bus, BusConfig, open_session, wait_for
+from groundstation.infra.router import (
     DEFAULT_LISTEN,
     AclError,
     RouterOptions,
@@ -22,7 +22,7 @@ from groundstation.router import (
     router_config,
     run_router,
 )
-from groundstation.sim_node import SimNode
+from groundstation.vehicle.sim_node import SimNode
 from tests.support.ports import PYTHON, ROOT, free_port
 
 pytestmark = pytest.mark.timeout(120)

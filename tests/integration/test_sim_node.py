@@ -12,9 +12,9 @@ import time
 import msgspec
 import pytest
 
-from groundstation import protocol as P
-from groundstation.bus import BusConfig, Reply, new_gs_id, open_session, wait_for
-from groundstation.protocol import Flags
+from groundstation.infra import protocol as P
+from groundstation.infra.bus import BusConfig, Reply, new_gs_id, open_session, wait_for
+from groundstation.infra.protocol import Flags
 from tests.support.bus import StateLog, client, start_sim
 from tests.support.ports import free_port
 
@@ -190,7 +190,7 @@ def test_sim_commands_pause_speed_reset(sim, gs) -> None:
 
 
 def test_in_process_node_for_the_dashboard() -> None:
-    from groundstation.sim_node import SimNode
+    from groundstation.vehicle.sim_node import SimNode
 
     port = free_port()
     host = open_session(BusConfig(listen=(f"tcp/127.0.0.1:{port}",)))

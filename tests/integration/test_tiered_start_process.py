@@ -12,7 +12,7 @@ from pathlib import Path
 
 _VEHICLE = r"""
 import hashlib, json, sys
-import groundstation.cli, sim.batch, sim.scenarios, sim.vehicle
+import groundstation.cli, sim.batch, sim.experiments.scenarios, sim.vehicle
 numba_at_import = "numba" in sys.modules
 from sim import _jit
 if sys.argv[1] == "compiled":

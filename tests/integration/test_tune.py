@@ -1,4 +1,4 @@
-"""One-click tuning (groundstation/tune.py) against the simulator on real zenoh (loopback).
+"""One-click tuning (groundstation/ground/tune.py) against the simulator on real zenoh (loopback).
 
 The simulated fish sits on the 2-DoF holder of Fig. 6 (tethered: roll and yaw free, no translation), as
 the paper's identification did: free-swimming, the neutral fish swims into a wall within ~25 s even at
@@ -21,11 +21,11 @@ from collections.abc import Iterator
 import numpy as np
 import pytest
 
-from groundstation import protocol
-from groundstation.bus import Bus, BusConfig, open_session, wait_for
-from groundstation.protocol import Flags
-from groundstation.sim_node import SimNode
-from groundstation.tune import TuneAborted, Tuner
+from groundstation.ground.tune import TuneAborted, Tuner
+from groundstation.infra import protocol
+from groundstation.infra.bus import Bus, BusConfig, open_session, wait_for
+from groundstation.infra.protocol import Flags
+from groundstation.vehicle.sim_node import SimNode
 from sim import design
 from sim.closed_loop_id import (
     Identification,

@@ -14,9 +14,9 @@ import sys
 
 import pytest
 
-from groundstation import protocol
-from groundstation.bus import BusConfig, open_session
-from groundstation.protocol import Flags
+from groundstation.infra import protocol
+from groundstation.infra.bus import BusConfig, open_session
+from groundstation.infra.protocol import Flags
 from sim import design
 from sim.control import DEFAULT_DELAY_S, DEFAULT_KP
 from sim.params import PAPER_A, PAPER_K

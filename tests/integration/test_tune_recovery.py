@@ -24,11 +24,11 @@ from typing import Any
 
 import pytest
 
-from groundstation import protocol
-from groundstation.bus import Bus, BusConfig, open_session, wait_for
-from groundstation.protocol import Flags
-from groundstation.sim_node import SimNode
-from groundstation.tune import UPRIGHT_RAD, NotOnHolder, Recovery, TuneAborted, Tuner
+from groundstation.ground.tune import UPRIGHT_RAD, NotOnHolder, Recovery, TuneAborted, Tuner
+from groundstation.infra import protocol
+from groundstation.infra.bus import Bus, BusConfig, open_session, wait_for
+from groundstation.infra.protocol import Flags
+from groundstation.vehicle.sim_node import SimNode
 from sim.params import free_swimming
 from sim.vehicle import Vehicle, VehicleConfig
 from tests.support.bus import StateLog, client, start_sim

@@ -107,8 +107,8 @@ def test_busy_port_is_refused_with_one_line_naming_port_and_flag(subprocess_env,
 
 def test_ui_connect_joins_a_headless_sim_as_a_ground_station(subprocess_env):
     """`boxfish ui --connect`: no simulator of its own; it announces itself to the vehicle's network."""
-    from groundstation import protocol
-    from groundstation.bus import BusConfig, open_session, wait_for
+    from groundstation.infra import protocol
+    from groundstation.infra.bus import BusConfig, open_session, wait_for
 
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     sim = start(["sim", "--listen", endpoint, "--vehicle-id", "remote1"], subprocess_env)

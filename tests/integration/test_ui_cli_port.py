@@ -3,7 +3,7 @@ vehicle that comes later. (The busy --port refusal: tests/integration/test_ui_cl
 
 zenoh opens a peer session whatever its connect endpoints do and retries them in the background, so the
 only sign of a mistyped --connect would be a dashboard that waits in silence; the warning comes from the
-session's own links (groundstation.ui.gateway.VehicleLink.unanswered; the matching and the card's
+session's own links (groundstation.ground.ui.gateway.VehicleLink.unanswered; the matching and the card's
 wording: tests/unit/test_connect_check.py).
 """
 
@@ -12,7 +12,7 @@ from __future__ import annotations
 import re
 import signal
 
-from groundstation.ui.gateway import CONNECT_GRACE_S
+from groundstation.ground.ui.gateway import CONNECT_GRACE_S
 from tests.support.child import Child, wait_until
 from tests.support.ports import free_port
 

@@ -10,13 +10,13 @@ from dataclasses import replace
 
 import pytest
 
-from groundstation import protocol
-from groundstation.bus import BusConfig, open_session, wait_for
-from groundstation.protocol import Flags, ParamValue, SimCommand, State
-from groundstation.sim_node import SimNode
-from groundstation.ui.dashboard import Dashboard, UiConfig, pose_of
-from groundstation.ui.panels.control import MODE_LABELS
-from groundstation.ui.panels.simtab import PRESET_LABELS
+from groundstation.ground.ui.dashboard import Dashboard, UiConfig, pose_of
+from groundstation.ground.ui.panels.control import MODE_LABELS
+from groundstation.ground.ui.panels.simtab import PRESET_LABELS
+from groundstation.infra import protocol
+from groundstation.infra.bus import BusConfig, open_session, wait_for
+from groundstation.infra.protocol import Flags, ParamValue, SimCommand, State
+from groundstation.vehicle.sim_node import SimNode
 from sim.params import TankParams, free_swimming
 from sim.vehicle import Vehicle, VehicleConfig
 from tests.support.ports import free_port

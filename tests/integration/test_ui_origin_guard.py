@@ -8,7 +8,7 @@ import pytest
 import viser
 from websockets.datastructures import Headers
 
-from groundstation.ui.origin_guard import OriginGuard, make_server
+from groundstation.ground.ui.origin_guard import OriginGuard, make_server
 from tests.support.ports import free_port
 
 

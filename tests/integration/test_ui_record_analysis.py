@@ -10,13 +10,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from groundstation import protocol
-from groundstation.bus import BusConfig, open_session, wait_for
-from groundstation.recording import Replayer, read_messages, recording_span
-from groundstation.sim_node import SimNode
-from groundstation.ui.dashboard import Dashboard, UiConfig
-from groundstation.ui.panels.analysis import AnalysisPanel
-from groundstation.ui.panels.recording import RecordPanel
+from groundstation.ground.ui.dashboard import Dashboard, UiConfig
+from groundstation.ground.ui.panels.analysis import AnalysisPanel
+from groundstation.ground.ui.panels.recording import RecordPanel
+from groundstation.infra import protocol
+from groundstation.infra.bus import BusConfig, open_session, wait_for
+from groundstation.offline.recording import Replayer, read_messages, recording_span
+from groundstation.vehicle.sim_node import SimNode
 from tests.support.ports import free_port
 
 REPLAY_VID = "replay1"
@@ -225,7 +225,7 @@ def test_record_tab_screenshot(rig, recording, artifacts):
         pytest.skip("no /usr/bin/chromium")
     from playwright.sync_api import sync_playwright
 
-    from groundstation.ui.screenshot import CHROMIUM, CHROMIUM_ARGS
+    from groundstation.ground.ui.screenshot import CHROMIUM, CHROMIUM_ARGS
 
     dash, remote = rig
     panel: RecordPanel = dash.extra["Record"]

@@ -14,11 +14,11 @@ from collections.abc import Callable, Iterator
 
 import pytest
 
-from groundstation import protocol
-from groundstation.bus import Bus, BusConfig, open_session, wait_for
-from groundstation.protocol import Flags, ParamValue
-from groundstation.sim_node import SimNode
-from groundstation.ui.dashboard import Dashboard, UiConfig
+from groundstation.ground.ui.dashboard import Dashboard, UiConfig
+from groundstation.infra import protocol
+from groundstation.infra.bus import Bus, BusConfig, open_session, wait_for
+from groundstation.infra.protocol import Flags, ParamValue
+from groundstation.vehicle.sim_node import SimNode
 from sim.control import DEFAULT_KD, DEFAULT_KP
 from sim.params import neutral
 from sim.vehicle import Vehicle, VehicleConfig

@@ -1,5 +1,5 @@
-"""Vehicle-id uniqueness (groundstation.fleet.claim_vehicle_id) and the ground station's fleet view
-(groundstation.telemetry: Fleet fed by FleetFeed, what the dashboard uses), on loopback through real zenoh
+"""Vehicle-id uniqueness (groundstation.ground.fleet.claim_vehicle_id) and the ground station's fleet view
+(groundstation.ground.telemetry: Fleet fed by FleetFeed, what the dashboard uses), on loopback through real zenoh
 routers (in-process router sessions, client sessions, real TCP)."""
 
 from __future__ import annotations
@@ -14,12 +14,12 @@ from pathlib import Path
 
 import pytest
 
-from groundstation import protocol
-from groundstation.bus import Bus, BusConfig, open_session, wait_for
-from groundstation.fleet import VehicleIdTaken, claim_vehicle_id, vehicle_holder
-from groundstation.protocol import OwnerRecord, parse_owner_key
-from groundstation.router import RouterOptions, open_router
-from groundstation.telemetry import Fleet, FleetFeed, LinkState
+from groundstation.ground.fleet import VehicleIdTaken, claim_vehicle_id, vehicle_holder
+from groundstation.ground.telemetry import Fleet, FleetFeed, LinkState
+from groundstation.infra import protocol
+from groundstation.infra.bus import Bus, BusConfig, open_session, wait_for
+from groundstation.infra.protocol import OwnerRecord, parse_owner_key
+from groundstation.infra.router import RouterOptions, open_router
 from tests.support.ports import PYTHON, ROOT, free_port
 
 pytestmark = pytest.mark.timeout(120)
@@ -126,8 +126,8 @@ def test_a_released_or_crashed_claim_frees_the_id(client: Callable[..., Bus], en
 
     # a process that holds the id and is killed: its owner token goes with its session
     code = (f"import sys, time; sys.path.insert(0, {str(ROOT)!r})\n"
-            "from groundstation.bus import BusConfig, open_session\n"
-            "from groundstation.fleet import claim_vehicle_id\n"
+            "from groundstation.infra.bus import BusConfig, open_session\n"
+            "from groundstation.ground.fleet import claim_vehicle_id\n"
             f"b = open_session(BusConfig(mode='client', connect=({endpoint!r},)))\n"
             "claim_vehicle_id(b, 'fish3', source='crashy'); print('claimed', flush=True); time.sleep(60)\n")
     p = subprocess.Popen([PYTHON, "-c", code], stdout=subprocess.PIPE, text=True)
@@ -215,7 +215,7 @@ def _owners(fleet: Fleet, vid: str) -> tuple[OwnerRecord, ...]:
 
 
 def test_fleet_view_follows_presence_rate_and_link_state(client: Callable[..., Bus]) -> None:
-    from groundstation.sim_node import SimNode
+    from groundstation.vehicle.sim_node import SimNode
 
     vbus, gbus = client(), client()
     feed = FleetFeed(gbus)

@@ -7,8 +7,8 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-from groundstation import protocol
-from groundstation.bus import Bus, BusConfig, open_session, wait_for
+from groundstation.infra import protocol
+from groundstation.infra.bus import Bus, BusConfig, open_session, wait_for
 from tests.support.child import Child, wait_until
 from tests.support.ports import PYTHON
 

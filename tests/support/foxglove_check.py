@@ -1,7 +1,7 @@
 """An independent check of a recording as Foxglove reads it, with the `mcap` Python reader alone.
 
-Why independent: the recorder's own reader (groundstation.recording.reader) leaves the derived channels
-out and the schemas come from groundstation.recording.foxglove_schemas; here the file is read with the
+Why independent: the recorder's own reader (groundstation.offline.recording.reader) leaves the derived channels
+out and the schemas come from groundstation.offline.recording.foxglove_schemas; here the file is read with the
 plain `mcap` library, every message of every channel is parsed as JSON, and the messages on Foxglove's
 well-known schemas are checked against field lists written here from Foxglove's schema documentation
 (docs.foxglove.dev, "Message schemas"): every field present, with its type. Also each message is

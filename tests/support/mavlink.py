@@ -8,9 +8,9 @@ import time
 from collections.abc import Callable
 from typing import Any
 
-from groundstation.mavlink import dialect as d
-from groundstation.mavlink.link import MavLink, Received
-from groundstation.mavlink.signing import wall_timestamp
+from groundstation.vehicle.mavlink import dialect as d
+from groundstation.vehicle.mavlink.link import MavLink, Received
+from groundstation.vehicle.mavlink.signing import wall_timestamp
 
 PYTHON = sys.executable
 

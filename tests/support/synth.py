@@ -11,8 +11,8 @@ from pathlib import Path
 
 import zenoh
 
-from groundstation import protocol as P
-from groundstation.bus import BusConfig, open_session, wait_for
+from groundstation.infra import protocol as P
+from groundstation.infra.bus import BusConfig, open_session, wait_for
 from tests.support.child import Child
 from tests.support.ports import PYTHON
 

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from groundstation import protocol
+from groundstation.infra import protocol
 from sim import control, params
 from tests.support.ports import ROOT
 
@@ -129,7 +129,7 @@ def test_sim_imports_nothing_of_groundstation() -> None:
 
 def test_the_wire_contract_imports_nothing_of_sim() -> None:
     bad = {m: sorted(d for d in deps if d.startswith("sim")) for m, deps in GRAPH.items()
-           if m == "groundstation.protocol" or m.startswith("groundstation.protocol.")}
+           if m == "groundstation.infra.protocol" or m.startswith("groundstation.infra.protocol.")}
     assert {m: d for m, d in bad.items() if d} == {}
 
 

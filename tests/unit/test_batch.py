@@ -10,9 +10,9 @@ import pytest
 
 from sim.batch import VehicleBatch, run_plans
 from sim.control import Setpoint
+from sim.experiments.scenarios import PLANS, run_plan
 from sim.params import bottom_heavy, free_swimming, neutral
 from sim.recorded import SNAPSHOT_COLUMNS
-from sim.scenarios import PLANS, run_plan
 from sim.vehicle import Vehicle, VehicleConfig
 
 

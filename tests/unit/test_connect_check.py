@@ -3,8 +3,8 @@ says so: pure functions, no network (the processes: tests/integration/test_ui_cl
 
 from __future__ import annotations
 
-from groundstation.ui.gateway import endpoint_addresses, unanswered_endpoints
-from groundstation.ui.panels.status import status_html
+from groundstation.ground.ui.gateway import endpoint_addresses, unanswered_endpoints
+from groundstation.ground.ui.panels.status import status_html
 
 ENDPOINTS = ("tcp/127.0.0.1:7447", "tcp/localhost:7448", "tcp/[::1]:7449")
 

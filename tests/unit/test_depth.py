@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from sim.depth import COLLECTIVE_MAX, DepthKeeper, PressureSensor
+from sim.experiments.scenarios import loops, roll_step
 from sim.params import GRAVITY, RHO_WATER, PressureParams
-from sim.scenarios import loops, roll_step
 
 
 def test_pressure_sensor_noise_resolution_and_a_constant_offset() -> None:

@@ -1,4 +1,4 @@
-"""`boxfish estimate` logic (groundstation.offline_estimate): CSV in, attitude CSV out, one-line errors."""
+"""`boxfish estimate` logic (groundstation.offline.estimate): CSV in, attitude CSV out, one-line errors."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from groundstation import offline_estimate as oe
+from groundstation.offline import estimate as oe
 from sim import motion_library as ml
 from sim.estimator import ESTIMATORS, estimate_with
 
@@ -120,8 +120,8 @@ def test_output_folder_is_checked_before_any_work(tmp_path: Path) -> None:
 
 def test_mcap_recording_of_the_simulated_vehicle(tmp_path: Path) -> None:
     """An MCAP holding boxfish/<vid>/tel/imu batches, stored as the project's recorder stores them."""
-    from groundstation import protocol
-    from groundstation.recording import RecordingFile
+    from groundstation.infra import protocol
+    from groundstation.offline.recording import RecordingFile
 
     rec = ml.make_record("rest", "mems", duration=12.0, seed=1)
     path = tmp_path / "run.mcap"

@@ -10,7 +10,7 @@ import pytest
 
 from sim import fins as F
 from sim.dynamics import Plant
-from sim.openloop import aoa_sweep
+from sim.experiments.openloop import aoa_sweep
 from sim.params import CAL_K_F, PAPER_K, linear_roll, neutral
 
 

@@ -8,10 +8,10 @@ import random
 
 import pytest
 
-from groundstation.mavlink import dialect as d
-from groundstation.mavlink.framing import DatagramParser, StreamParser
-from groundstation.mavlink.signing import Verdict, Verifier, parse_key, wall_timestamp
-from groundstation.mavlink.transport import parse_endpoint
+from groundstation.vehicle.mavlink import dialect as d
+from groundstation.vehicle.mavlink.framing import DatagramParser, StreamParser
+from groundstation.vehicle.mavlink.signing import Verdict, Verifier, parse_key, wall_timestamp
+from groundstation.vehicle.mavlink.transport import parse_endpoint
 from tests.support.mavlink import encoder as _encoder
 from tests.support.mavlink import frames as _frames
 

@@ -10,8 +10,8 @@ import msgspec
 import pytest
 import zenoh
 
-from groundstation import protocol as P
-from groundstation.protocol import ProtocolError
+from groundstation.infra import protocol as P
+from groundstation.infra.protocol import ProtocolError
 
 ENC = msgspec.msgpack.encode
 

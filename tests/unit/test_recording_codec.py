@@ -11,8 +11,8 @@ import msgspec
 import pytest
 from mcap.reader import make_reader
 
-from groundstation import protocol as P
-from groundstation.recording import (
+from groundstation.infra import protocol as P
+from groundstation.offline.recording import (
     RecordingFile,
     Unfinished,
     check_mcap,
@@ -26,8 +26,8 @@ from groundstation.recording import (
     stored_to_payload,
     stream_filename,
 )
-from groundstation.recording.codec import schema_for, stamp_and_seq
-from groundstation.recording.export import file_names
+from groundstation.offline.recording.codec import schema_for, stamp_and_seq
+from groundstation.offline.recording.export import file_names
 
 T0 = 1_700_000_000_000_000_000
 N = 60

@@ -16,12 +16,12 @@ import numpy as np
 import pytest
 from mcap.reader import make_reader
 
-from groundstation import protocol as P
-from groundstation.bus import Reply
-from groundstation.recording import RecordingFile, export_csv, is_derived, read_messages, recording_span
-from groundstation.recording import foxglove as fx
-from groundstation.recording.replay import _replayable
-from groundstation.recording.writer import vehicle_tank
+from groundstation.infra import protocol as P
+from groundstation.infra.bus import Reply
+from groundstation.offline.recording import RecordingFile, export_csv, is_derived, read_messages, recording_span
+from groundstation.offline.recording import foxglove as fx
+from groundstation.offline.recording.replay import _replayable
+from groundstation.offline.recording.writer import vehicle_tank
 from tests.support.foxglove_check import RecordingReport, read_recording
 from tests.support.ports import ROOT
 

@@ -9,10 +9,10 @@ import math
 import msgspec
 import pytest
 
-from groundstation import protocol as P
-from groundstation.recording import encode_for_storage
-from groundstation.recording.reader import RecordedMessage
-from groundstation.recording.replay import _retarget
+from groundstation.infra import protocol as P
+from groundstation.offline.recording import encode_for_storage
+from groundstation.offline.recording.reader import RecordedMessage
+from groundstation.offline.recording.replay import _retarget
 
 T0 = 1_700_000_000_000_000_000
 TOPIC = "boxfish/u1/tel/state"

@@ -1,5 +1,5 @@
-"""The robustness section of the paper report: the plant options of sim.scenarios (perturb), the linear model's
-predictions (against sim.design and python-control), the sweeps it flies, and the report's job plan."""
+"""The robustness section of the paper report: the plant options of sim.experiments.scenarios (perturb), the linear
+model's predictions (against sim.design and python-control), the sweeps it flies, and the report's job plan."""
 
 from __future__ import annotations
 
@@ -9,13 +9,13 @@ import control as ct
 import numpy as np
 import pytest
 
-from groundstation import sweep
-from groundstation.report import plan, robustness
-from groundstation.report.experiments import FREE_PRESET, HOLDER_PRESET, LOOPS_OPTS, SINE_OPTS, durations
+from groundstation.offline import sweep
+from groundstation.offline.report import plan, robustness
+from groundstation.offline.report.trials import FREE_PRESET, HOLDER_PRESET, LOOPS_OPTS, SINE_OPTS, durations
 from sim.control import DEFAULT_DELAY_S, DEFAULT_KD, DEFAULT_KP
 from sim.design import closed_loop_tf, design_pd, loop_margins
+from sim.experiments.scenarios import PLANT_OPTIONS, SCENARIO_OPTIONS, perturb
 from sim.params import PAPER_A, PAPER_K, neutral
-from sim.scenarios import PLANT_OPTIONS, SCENARIO_OPTIONS, perturb
 
 
 @pytest.mark.parametrize(("opts", "k", "a"), [({"kf_scale": 1.3}, 1.3, 1.0), ({"inertia_scale": 1.3}, 1 / 1.3, 1 / 1.3),

@@ -8,12 +8,12 @@ import math
 import numpy as np
 import pytest
 
-from groundstation.report import text
-from groundstation.report.experiments import choices, durations
-from groundstation.report.results import LoopsMetrics, LoopsRun
-from groundstation.report.robustness import change_label, change_text, span_text
-from groundstation.report.stats import t_interval
-from groundstation.report.summary import sine_lag_deg
+from groundstation.offline.report import text
+from groundstation.offline.report.results import LoopsMetrics, LoopsRun
+from groundstation.offline.report.robustness import change_label, change_text, span_text
+from groundstation.offline.report.stats import t_interval
+from groundstation.offline.report.summary import sine_lag_deg
+from groundstation.offline.report.trials import choices, durations
 
 
 def test_a_mean_has_the_digits_its_interval_supports() -> None:

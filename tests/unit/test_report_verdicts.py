@@ -1,12 +1,12 @@
-"""The paper report's one-line verdicts follow their rules (groundstation.report.verdicts), from the numbers."""
+"""The paper report's one-line verdicts follow their rules (groundstation.offline.report.verdicts), from the numbers."""
 
 from __future__ import annotations
 
 import math
 
-from groundstation.report import verdicts as v
-from groundstation.report.results import LoopsSummary, RobustRow, StepSummary, YawStepSummary
-from groundstation.report.stats import fraction, t_interval
+from groundstation.offline.report import verdicts as v
+from groundstation.offline.report.results import LoopsSummary, RobustRow, StepSummary, YawStepSummary
+from groundstation.offline.report.stats import fraction, t_interval
 
 
 def test_a_paper_value_inside_our_interval_or_close_agrees() -> None:

@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from sim.scenarios import (
+from sim.experiments.scenarios import (
     CALIBRATION_S,
     estimator_compare,
     loops,

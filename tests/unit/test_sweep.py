@@ -10,8 +10,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from groundstation import sweep
 from groundstation.cli import main
+from groundstation.offline import sweep
 
 
 def test_flatten_names_nested_metrics_by_dots_and_indices() -> None:
@@ -45,7 +45,7 @@ def test_table_sorts_rows_and_a_failed_run_keeps_its_row() -> None:
 
 
 def test_run_one_gives_the_metrics_of_boxfish_run_and_errors_become_rows() -> None:
-    from groundstation.batch import RunSpec, run_closed_loop
+    from groundstation.offline.batch import RunSpec, run_closed_loop
 
     spec = sweep.make_spec("roll-step", duration=1.5, grid=["aoa=0.8,2.0"])
     good, bad = (sweep.run_one(spec, t) for t in sweep.plan(spec))

@@ -1,4 +1,4 @@
-"""What a ground station knows of each vehicle (groundstation.telemetry): ring buffers, link statistics,
+"""What a ground station knows of each vehicle (groundstation.ground.telemetry): ring buffers, link statistics,
 LINK LOST, plot data, banners."""
 
 from __future__ import annotations
@@ -8,10 +8,9 @@ import math
 import numpy as np
 import pytest
 
-from groundstation.protocol import Flags, State
-from groundstation.telemetry import COL, TELEMETRY_LOST_AFTER_S, Ring, VehicleTelemetry, references, state_row
-from groundstation.ui.panels.status import banner_html, banner_state, status_html
-from groundstation.ui.plots import (
+from groundstation.ground.telemetry import COL, TELEMETRY_LOST_AFTER_S, Ring, VehicleTelemetry, references, state_row
+from groundstation.ground.ui.panels.status import banner_html, banner_state, status_html
+from groundstation.ground.ui.plots import (
     INCRS,
     LINES,
     SPAN_CLASS,
@@ -26,7 +25,8 @@ from groundstation.ui.plots import (
     truth_shade,
     unwrap_window,
 )
-from groundstation.ui.selection import Selection
+from groundstation.ground.ui.selection import Selection
+from groundstation.infra.protocol import Flags, State
 
 
 def st(seq: int, t: float, **kw: object) -> State:

@@ -8,12 +8,12 @@ import math
 
 import pytest
 
-from groundstation.protocol import ParamValue, State
-from groundstation.ui.dashboard import pose_of
-from groundstation.ui.fishview import has_truth
-from groundstation.ui.panels.analysis import AnalysisPanel
-from groundstation.ui.panels.gains import GROUPS, KNOBS, OTHER, control_label, grouped, range_text, shown_unit
-from groundstation.ui.panels.view import NO_TRUTH, ghost_note
+from groundstation.ground.ui.dashboard import pose_of
+from groundstation.ground.ui.fishview import has_truth
+from groundstation.ground.ui.panels.analysis import AnalysisPanel
+from groundstation.ground.ui.panels.gains import GROUPS, KNOBS, OTHER, control_label, grouped, range_text, shown_unit
+from groundstation.ground.ui.panels.view import NO_TRUTH, ghost_note
+from groundstation.infra.protocol import ParamValue, State
 from sim.flight import PARAM_NAMES, param_specs
 from sim.params import TankParams
 

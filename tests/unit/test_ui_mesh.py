@@ -12,8 +12,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from groundstation.ui import assets
-from groundstation.ui.scene import axis_quat, fin_quats, quat_mul
+from groundstation.ground.ui import assets
+from groundstation.ground.ui.scene import axis_quat, fin_quats, quat_mul
 from sim.frames import rotation_from_wxyz
 from sim.params import neutral
 

@@ -10,14 +10,14 @@ import re
 import numpy as np
 import pytest
 
-from groundstation.protocol import ReplayStatus, State
-from groundstation.sim_node import circling_start
-from groundstation.telemetry import LinkState, TelemetrySnapshot
-from groundstation.ui import assets, lowpoly, page_script
-from groundstation.ui.geometry import quat_angle
-from groundstation.ui.panels.quick import nudge_of
-from groundstation.ui.panels.status import banner_html, banner_state, page_title, status_html
-from groundstation.ui.tankview import Fish, PositionSource, fish_of, position_source, render, side_view, top_view
+from groundstation.ground.telemetry import LinkState, TelemetrySnapshot
+from groundstation.ground.ui import assets, lowpoly, page_script
+from groundstation.ground.ui.geometry import quat_angle
+from groundstation.ground.ui.panels.quick import nudge_of
+from groundstation.ground.ui.panels.status import banner_html, banner_state, page_title, status_html
+from groundstation.ground.ui.tankview import Fish, PositionSource, fish_of, position_source, render, side_view, top_view
+from groundstation.infra.protocol import ReplayStatus, State
+from groundstation.vehicle.sim_node import circling_start
 from sim.frames import euler_to_quat
 from sim.params import TankParams
 

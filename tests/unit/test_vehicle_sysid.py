@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from sim import sysid
-from sim.experiments import holder_experiment, sysid_experiment
+from sim.experiments.identification import holder_experiment, sysid_experiment
 from sim.params import PAPER_A, PAPER_K
 
 

@@ -22,8 +22,8 @@ from typing import Any
 import numpy as np
 import pytest
 
-from groundstation import protocol
-from groundstation.bus import Bus, BusConfig, open_session, wait_for
+from groundstation.infra import protocol
+from groundstation.infra.bus import Bus, BusConfig, open_session, wait_for
 from tests.support.child import Child
 from tests.support.ports import free_port
 
@@ -159,7 +159,7 @@ def page(chromium: Any, dashboard: DashboardProc) -> Iterator[Any]:
 
 # Render the 3D view at half resolution (software WebGL on a shared 2-core box). With the parameter the
 # dashboard's page script leaves the page at full 3D rate; without it, as a user opens the page, the
-# script picks the light 3D rate and the same resolution itself (groundstation/ui/page_script.py).
+# script picks the light 3D rate and the same resolution itself (groundstation/ground/ui/page_script.py).
 LIGHT = "?fixedDpr=0.5"
 
 

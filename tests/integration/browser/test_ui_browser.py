@@ -11,7 +11,7 @@ import threading
 import pytest
 import viser
 
-from groundstation.bus import wait_for
+from groundstation.infra.bus import wait_for
 from sim.frames import quat_to_euler
 from tests.integration.browser.conftest import (
     canvas_stats,

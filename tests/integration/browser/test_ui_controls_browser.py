@@ -15,12 +15,12 @@ from typing import Any
 
 import pytest
 
-from groundstation import protocol
-from groundstation.bus import wait_for
-from groundstation.protocol import ParamValue
-from groundstation.ui.panels.gains import GROUPS, KNOBS, control_label, range_text, shown_unit
-from groundstation.ui.panels.view import RATE_FULL, RATE_LIGHT
-from groundstation.ui.scene import CAMERA_PRESETS
+from groundstation.ground.ui.panels.gains import GROUPS, KNOBS, control_label, range_text, shown_unit
+from groundstation.ground.ui.panels.view import RATE_FULL, RATE_LIGHT
+from groundstation.ground.ui.scene import CAMERA_PRESETS
+from groundstation.infra import protocol
+from groundstation.infra.bus import wait_for
+from groundstation.infra.protocol import ParamValue
 from tests.integration.browser.conftest import DashboardProc, opened_page, slider, wait_js
 
 pytestmark = pytest.mark.browser

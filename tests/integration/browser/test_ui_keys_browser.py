@@ -1,6 +1,6 @@
 """The dashboard as a user starts and opens it (`boxfish ui` at its defaults, the page without
 ?fixedDpr), in real headless Chromium on a real zenoh bus: the first minute left untouched (docs/design.md
-"The first minute"), then the operator keys of the page script (groundstation/ui/page_script.py), the
+"The first minute"), then the operator keys of the page script (groundstation/ground/ui/page_script.py), the
 tank overview, Reset fish on the main panel and the truth ghost toggle.
 
 One dashboard and one page for the module (a page load costs seconds in software WebGL); the first
@@ -16,10 +16,10 @@ from typing import Any
 
 import pytest
 
-from groundstation import protocol
-from groundstation.bus import wait_for
-from groundstation.sim_node import circling_start
-from groundstation.ui.page_script import NUDGE_ROLL_DEG, NUDGE_YAW_DEG
+from groundstation.ground.ui.page_script import NUDGE_ROLL_DEG, NUDGE_YAW_DEG
+from groundstation.infra import protocol
+from groundstation.infra.bus import wait_for
+from groundstation.vehicle.sim_node import circling_start
 from sim.params import TankParams
 from tests.integration.browser.conftest import DashboardProc, opened_page, running_dashboard, wait_js
 
@@ -28,7 +28,7 @@ pytestmark = pytest.mark.browser
 LOOKS = 18  # the first minute and a half: a look at the link card every LOOK_EVERY_S
 LOOK_EVERY_S = 5.0
 MAX_CONTACT_LOOKS = 2
-CONTACT = "wall/floor contact"  # the link card's flag (groundstation/ui/panels/status.py)
+CONTACT = "wall/floor contact"  # the link card's flag (groundstation/ground/ui/panels/status.py)
 
 
 @pytest.fixture(scope="module")

@@ -17,9 +17,9 @@ from typing import Any
 import numpy as np
 import pytest
 
-from groundstation.bus import BusConfig, open_session, wait_for
-from groundstation.ui import assets
-from groundstation.ui.page_script import STOP_LABEL
+from groundstation.ground.ui import assets
+from groundstation.ground.ui.page_script import STOP_LABEL
+from groundstation.infra.bus import BusConfig, open_session, wait_for
 from tests.integration.browser.conftest import URL_RE, BusWatch, open_dashboard, uplot_lengths, wait_js
 from tests.support.child import Child
 from tests.support.ports import free_port, free_udp_port

@@ -9,9 +9,9 @@ from typing import Any
 
 import pytest
 
-from groundstation import protocol
-from groundstation.bus import BusConfig, open_session, wait_for
-from groundstation.ui.panels.view import GHOST_LABEL
+from groundstation.ground.ui.panels.view import GHOST_LABEL
+from groundstation.infra import protocol
+from groundstation.infra.bus import BusConfig, open_session, wait_for
 from tests.integration.browser.conftest import URL_RE, opened_page, wait_js
 from tests.support.child import Child
 from tests.support.ports import free_port, free_udp_port

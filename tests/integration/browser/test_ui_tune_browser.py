@@ -15,11 +15,11 @@ from typing import Any
 
 import pytest
 
-from groundstation import protocol
-from groundstation.bus import BusConfig, open_session, wait_for
-from groundstation.protocol import Flags, ParamValue
-from groundstation.sim_node import SimNode
-from groundstation.ui.dashboard import Dashboard, UiConfig
+from groundstation.ground.ui.dashboard import Dashboard, UiConfig
+from groundstation.infra import protocol
+from groundstation.infra.bus import BusConfig, open_session, wait_for
+from groundstation.infra.protocol import Flags, ParamValue
+from groundstation.vehicle.sim_node import SimNode
 from sim.control import DEFAULT_KP
 from sim.params import neutral
 from sim.vehicle import Vehicle, VehicleConfig

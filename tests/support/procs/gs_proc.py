@@ -14,8 +14,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[3]))
 
-from groundstation import protocol  # noqa: E402
-from groundstation.bus import BusConfig, open_session  # noqa: E402
+from groundstation.infra import protocol  # noqa: E402
+from groundstation.infra.bus import BusConfig, open_session  # noqa: E402
 
 
 def main() -> int:
