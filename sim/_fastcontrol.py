@@ -26,33 +26,27 @@ from sim._jit import kernels
 from sim._jitcache import drop_stale_caches
 from sim.control import MODES
 from sim.frames import wrap_angle
+from sim.layout import offsets, size
 
-drop_stale_caches(__file__, ("_fastcontrol.py", "control.py", "depth.py", "frames.py"))
+drop_stale_caches(__file__, ("_fastcontrol.py", "control.py", "depth.py", "frames.py", "layout.py"))
 
 IDLE, ROLL_HOLD, ROLL_SINE, YAW_HOLD, LOOPS, SYSID = range(6)  # the index of the mode in MODES
 assert MODES == ("idle", "roll_hold", "roll_sine", "yaw_hold", "loops", "sysid")
 
-# --- controller configuration CG: ControlGains fields (same names, upper case), the period, the setpoint -----
-GAIN_FIELDS = ("kp", "kd", "ki", "ff", "yaw_kp", "yaw_kd", "roll_sat", "u_max", "d_filter_hz", "plant_k",
-               "plant_a", "plant_wn2", "loop_rate", "sysid_sigma", "sysid_hold", "fault_timeout")
+# --- controller configuration CG and state CS: sim.control.CONFIG_FIELDS / STATE_FIELDS, in their orders ---
 (KP, KD, KI, FF, YAW_KP, YAW_KD, ROLL_SAT, U_MAX, D_FILTER_HZ, PLANT_K, PLANT_A, PLANT_WN2, LOOP_RATE,
- SYSID_SIGMA, SYSID_HOLD, FAULT_TIMEOUT) = range(len(GAIN_FIELDS))
-DT = 16
-MODE, ROLL_REF, YAW_REF, SINE_AMP, SINE_FREQ, SP_SIGMA, EXC_ON_HOLD = 17, 18, 19, 20, 21, 22, 23
-N_CG = 24
+ SYSID_SIGMA, SYSID_HOLD, FAULT_TIMEOUT, DT, MODE, ROLL_REF, YAW_REF, SINE_AMP, SINE_FREQ, SP_SIGMA,
+ EXC_ON_HOLD) = offsets(_ctl.CONFIG_FIELDS)
+N_CG = size(_ctl.CONFIG_FIELDS)
+(INTEG, P_FILT, T_LAST, T_MODE, LOOP_PSI, EXC, T_EXC, GOOD, T_GOOD, ROLL_REF_EFF, ROLL_RATE_REF, YAW_REF_EFF, U,
+ U_PD, U_I, U_FF, U_EXC, SATURATED, INPUT_FAULT, FAULT_COUNT, ZIDX) = offsets(_ctl.STATE_FIELDS)
+N_CS = size(_ctl.STATE_FIELDS)
 
-# --- controller state CS --------------------------------------------------------------------------------------
-INTEG, P_FILT, T_LAST, T_MODE, LOOP_PSI, EXC, T_EXC = 0, 1, 2, 3, 4, 5, 6
-GOOD, T_GOOD = 7, 12  # last finite (roll, pitch, yaw, p, r) and its time
-ROLL_REF_EFF, ROLL_RATE_REF, YAW_REF_EFF, U, U_PD, U_I, U_FF, U_EXC = 13, 14, 15, 16, 17, 18, 19, 20
-SATURATED, INPUT_FAULT, FAULT_COUNT, ZIDX = 21, 22, 23, 24
-N_CS = 25
-
-# --- depth keeper configuration DG and state DS ---------------------------------------------------------------
-D_DT, THRUST_PER_LIFT, TRIM_BANK, HOLD, D_KP, D_KD, D_KI, SENSOR_RATE, RATE_ALPHA = range(9)
-N_DG = 9
-COLLECTIVE, DEPTH_REF, DEPTH, DEPTH_PREV, RATE, INTEGRAL, D_MODE = range(7)
-N_DS = 7
+# --- depth keeper configuration DG and state DS: sim.depth.CONFIG_FIELDS / STATE_FIELDS ----------------------
+D_DT, THRUST_PER_LIFT, TRIM_BANK, HOLD, D_KP, D_KD, D_KI, SENSOR_RATE, RATE_ALPHA = offsets(_dep.CONFIG_FIELDS)
+N_DG = size(_dep.CONFIG_FIELDS)
+COLLECTIVE, DEPTH_REF, DEPTH, DEPTH_PREV, RATE, INTEGRAL, D_MODE = offsets(_dep.STATE_FIELDS)
+N_DS = size(_dep.STATE_FIELDS)
 
 njit = kernels(globals())  # numba.njit, swapped in by sim._jit.load: the module starts as plain Python
 _jit = njit(cache=True, error_model="numpy")

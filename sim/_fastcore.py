@@ -3,7 +3,7 @@
 This is the same model as the readable reference in `sim.dynamics` (which names the equations), written
 out in scalars so that numba can compile it to straight-line code. `tests/test_dynamics.py` checks that
 both give the same trajectories. Parameters travel as one flat float64 vector `P` laid out by the
-index constants below (`sim.dynamics.pack_constants` fills it); the state is
+offsets below, taken from the record sim.plant_constants.PARAM_FIELDS (`pack_constants` there fills it); the state is
 x = (x, y, z world; q_w, q_x, q_y, q_z body->world; u, v, w; p, q, r body).
 
 Speed: each kernel's body is a plain function (`*_py`) compiled with `inline="always"`, and the
@@ -22,25 +22,20 @@ from __future__ import annotations
 import math
 
 from sim._jit import kernels
+from sim._jitcache import drop_stale_caches
+from sim.layout import offsets, size
+from sim.plant_constants import PARAM_FIELDS
+
+drop_stale_caches(__file__, ("_fastcore.py", "layout.py", "plant_constants.py"))
 
 njit = kernels(globals())  # numba.njit, swapped in by sim._jit.load: the module starts as plain Python
 
-# --- layout of the parameter vector P ---------------------------------------------------------------
-MASS, RHOVG, GRAV, ZB = 0, 1, 2, 3
-MINV = 4  # 36 entries, row-major inverse of M = M_RB + M_A (Eq. 3)
-IXX, IYY, IZZ, IXZ = 40, 41, 42, 43  # rigid-body inertia tensor (Eq. 2), CG at the origin
-MA_LIN = 44  # m11, m22, m33 (3 entries)
-MA_ROT = 47  # m44, m55, m66 (3 entries)
-DLIN = 50  # 6 positive linear damping coefficients (roll = -k_p)
-DQUAD = 56  # 6 positive quadratic damping coefficients (roll = -k_|p|)
-FIN_K, COS_AOA, SIN_AOA, FIN_D, FIN_XCP, FIN_AMP, FIN_OMEGA = 62, 63, 64, 65, 66, 67, 68
-CAUDAL_X, CAUDAL_C = 69, 70  # C = 0.5 rho S a
-TANK_L, TANK_W, TANK_D, TANK_K, TANK_C, HULL_R = 71, 72, 73, 74, 75, 76
-DAMPING_ON, FINS_ON, CONTACT_ON, AVERAGED = 77, 78, 79, 80
-KEEL_X, KEEL_C = 81, 82  # carapace trimming surface, C = 0.5 rho S a
-BALLAST_W, BALLAST_X = 83, 84  # trim ballast weight m_b g (N) and its body x position (m)
-HOLDER_ON, HOLDER_X, HOLDER_Y, HOLDER_Z = 85, 86, 87, 88  # 2-DoF holder of Fig. 6 and its anchor
-N_PARAMS = 89
+# --- layout of the parameter vector P: sim.plant_constants.PARAM_FIELDS, in its order -----------------
+(MASS, RHOVG, GRAV, ZB, MINV, IXX, IYY, IZZ, IXZ, MA_LIN, MA_ROT, DLIN, DQUAD,
+ FIN_K, COS_AOA, SIN_AOA, FIN_D, FIN_XCP, FIN_AMP, FIN_OMEGA, CAUDAL_X, CAUDAL_C,
+ TANK_L, TANK_W, TANK_D, TANK_K, TANK_C, HULL_R, DAMPING_ON, FINS_ON, CONTACT_ON, AVERAGED,
+ KEEL_X, KEEL_C, BALLAST_W, BALLAST_X, HOLDER_ON, HOLDER_X, HOLDER_Y, HOLDER_Z) = offsets(PARAM_FIELDS)
+N_PARAMS = size(PARAM_FIELDS)
 
 N_STATE = 13
 
@@ -76,7 +71,7 @@ def _fin_factor_py(phase, P):  # noqa: ANN001
     return cph * cph
 
 
-def _derivative_py(x, cc, u, col, P, ext, out):  # noqa: ANN001 - numba kernel, arrays documented above
+def _derivative_py(x, cc, u, col, P, ext, out):  # compiled kernel  # noqa: ANN001 - arrays documented above
     """dx/dt into out (13), the fins' phase factor cc = _fin_factor_py(phase) given: RK4's two middle stages
     share their phase, so its cosine is taken once for both."""
     qw, qx, qy, qz = x[3], x[4], x[5], x[6]

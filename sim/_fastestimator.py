@@ -3,46 +3,13 @@
 This is the filter of `sim.estimator` (whose docstring names the published idea behind each part),
 written out in scalars over a flat float64 state vector `S` and a flat float64 configuration vector
 `C`, so that other @njit code (a compiled vehicle loop) can call `cf_step(S, C, gx, gy, gz, ax, ay, az)`
-directly. `sim.estimator.ComplementaryFilter` wraps it; `sim.estimator.ReferenceFilter` is the
+directly. `sim.estimator.ComplementaryFilter` wraps it; `sim.reference_filter.ReferenceFilter` is the
 readable pure-Python version, and `tests/unit/test_estimator.py` checks that both give the same output.
 
 The small pure helpers below (quaternion algebra, filter coefficients) are plain Python functions used
 as they are by the reference and compiled here for the kernel, so both share one definition.
 
-Layout of C (configuration; `sim.estimator.pack_config` fills it, live gain changes rewrite it):
-    DT, GRAV            sample period (s), gravity (m/s^2)
-    KP, KI              accelerometer gain 1/tau (1/s), bias gain (1/s^2); the motion bias adapts at KI/KP
-    KP_BOOST, BOOST_S   start-up gain (1/s) and how long it is held (s)
-    BIAS_LIMIT          clamp of each bias component (rad/s)
-    TH_GYR, TH_ACC      rest / stillness thresholds: deviation of |gyr| (rad/s) and |acc| (m/s^2)
-    REST_MIN_S          time below the thresholds before "at rest"
-    REST_ALPHA          first-order low-pass gain of the rest detector (per sample)
-    REST_GAIN           per-sample gain of the bias update at rest
-    INNOV_CLIP          clamp of the motion-bias innovation (rad/s)
-    N_CAL, N_CAL_MIN    start-up calibration length, and the still stretch it needs (samples)
-    USE_GYRO            0: the gyros are ignored (accelerometer-only baseline)
-    HAS_Q0, Q0 (4)      start attitude given (1) and its quaternion (w, x, y, z)
-    RES_TILT            tilt (rad) that half a gyro quantisation step may cause over the filter lag
-    TAU1_MAX            longest lag (s) of the first-order stage; the rest goes to the Butterworth stage
-    DIST_ALPHA          per-sample gain of the disturbance estimate (1 s time constant)
-
-Layout of S (state; `reset_state` sets it):
-    Q (4)     output attitude q = q_c (x) q_g, body -> world (w, x, y, z)
-    QG (4)    gyro strapdown, body -> almost-inertial frame I
-    QC (4)    tilt correction, I -> world
-    B (3)     gyro bias;  RATE (3) last bias-corrected gyro
-    AX, AV    low-passed specific force in I (3) and its rate (3)
-    RX, RV    low-passed body -> world rotation matrix, row-major (9 + 9)
-    BX, BV    low-passed horizontal world components of R b (2 + 2)
-    GLP, ALP  rest-detector low-passes of the gyro (3) and of the accelerometer (3)
-    REST_T, REST, N, N_RUN, T_SCHED, INIT, ERR   counters and flags
-    CAL_K, CAL_SG (3), CAL_SA (3), CAL_FROM0      start-up: still stretch length, sums, still since 0
-    CORR      last correction rate (rad/s), for diagnostics
-    A1, R1, B1   first-order stage of the cascade for the force (3), R (9) and R b (2)
-    G_PREV (3), LSB   last gyro sample, smallest non-zero step of the gyro seen (its resolution)
-    TAU_C, COEF (5)   time constant of the cached low-pass coefficients, and (a1, p00, p01, p10, p11)
-    DIST      mean square deviation of the force in I from its low-pass: the non-gravitational part
-    T_LEARN   seconds of bias knowledge gathered (rest, calibration, trusted motion)
+The layouts of S and C are the records of `sim.cf_config` (which also fills C: `pack_config`).
 
 The first call compiles (a few seconds); `cache=True` keeps the machine code in __pycache__.
 """
@@ -50,53 +17,22 @@ The first call compiles (a few seconds); `cache=True` keeps the machine code in 
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
-
-import numpy as np
-import numpy.typing as npt
 
 from sim._jit import kernels
-from sim.frames import GRAVITY
+from sim._jitcache import drop_stale_caches
+from sim.cf_config import CONFIG_FIELDS, STATE_FIELDS
+from sim.layout import offsets, size
 
+drop_stale_caches(__file__, ("_fastestimator.py", "cf_config.py", "layout.py"))
 njit = kernels(globals())  # numba.njit, swapped in by sim._jit.load: the module starts as plain Python
 
-# --- defaults (sim.estimator documents their meaning) --------------------------------------------
-# Nominal gains. kp = 1/3 s^-1: tau = 3 s, the accelerometer is trusted below ~0.05 Hz; VQF's default
-# tau_acc is 3 s as well. ki = kp / 20 s: in motion the bias adapts over ~20 s.
-DEFAULT_KP = 1.0 / 3.0
-DEFAULT_KI = DEFAULT_KP / 20.0
-DEFAULT_KP_BOOST = 10.0  # 1/s: tau = 0.1 s for the first BOOST_S, a 30 deg start error is gone in 0.5 s
-DEFAULT_BOOST_S = 0.5
-DEFAULT_ACCEL_ONLY_KP = 1.5  # the Fig. 7 accelerometer-only baseline: lag ~0.7 s
-DEFAULT_BIAS_LIMIT = math.radians(5.0)  # rad/s, clamp of the bias; the low-passed gyro above it is not "rest"
-DEFAULT_REST_TH_GYR = math.radians(3.0)  # rad/s: at rest the gyro stays this close to its 0.5 s mean
-DEFAULT_REST_TH_ACC = 0.3  # m/s^2: and the accelerometer this close to its own
-DEFAULT_REST_MIN_S = 1.5  # s below both thresholds before "at rest"
-DEFAULT_REST_TAU = 0.5  # s, low-pass of the rest detector
-DEFAULT_REST_BIAS_TAU = 1.0  # s, time constant of the bias update at rest
-DEFAULT_INNOV_CLIP = math.radians(2.0)  # rad/s, clamp of the motion-bias innovation (VQF's bias clip)
-DEFAULT_RES_TILT = 0.0142  # rad: tilt half a gyro step may cause; kp >= LSB / (2 RES_TILT): 1.5 for the paper's gyro
-DEFAULT_TAU1_MAX = 1.0  # s: lags up to this are Mahony's first-order filter, the rest a 2nd-order Butterworth
-
-
-# --- layout of the configuration vector C ------------------------------------------------------------
-DT, GRAV, KP, KI, KP_BOOST, BOOST_S, BIAS_LIMIT = 0, 1, 2, 3, 4, 5, 6
-TH_GYR, TH_ACC, REST_MIN_S, REST_ALPHA, REST_GAIN, INNOV_CLIP = 7, 8, 9, 10, 11, 12
-N_CAL, N_CAL_MIN, USE_GYRO, HAS_Q0, Q0, RES_TILT, TAU1_MAX, DIST_ALPHA = 13, 14, 15, 16, 17, 21, 22, 23
-N_CONFIG = 24
-
-# --- layout of the state vector S --------------------------------------------------------------------
-Q, QG, QC, B, RATE = 0, 4, 8, 12, 15
-AX, AV, RX, RV, BX, BV = 18, 21, 24, 33, 42, 44
-GLP, ALP = 46, 49
-REST_T, REST, N, N_RUN, T_SCHED, INIT, ERR = 52, 53, 54, 55, 56, 57, 58
-CAL_K, CAL_SG, CAL_SA, CAL_FROM0, CORR = 59, 60, 63, 66, 67
-A1, R1, B1 = 68, 71, 80  # first-order stage of the cascade: force (3), R (9), R b (2)
-G_PREV, LSB = 82, 85  # last gyro sample (3), smallest non-zero step of the gyro seen so far (rad/s)
-TAU_C, COEF = 86, 87  # time constant the cached coefficients are for, and (alpha1, p00, p01, p10, p11)
-DIST = 92  # mean square of the force's deviation from its low-pass in I (m^2/s^4): the disturbance
-T_LEARN = 93  # s of bias knowledge: rest, calibration, trusted motion; the motion gain is 1 / (T0 + it)
-N_STATE = 94
+# --- layouts of C and S: sim.cf_config's records, in their orders ------------------------------------
+(DT, GRAV, KP, KI, KP_BOOST, BOOST_S, BIAS_LIMIT, TH_GYR, TH_ACC, REST_MIN_S, REST_ALPHA, REST_GAIN, INNOV_CLIP,
+ N_CAL, N_CAL_MIN, USE_GYRO, HAS_Q0, Q0, RES_TILT, TAU1_MAX, DIST_ALPHA) = offsets(CONFIG_FIELDS)
+N_CONFIG = size(CONFIG_FIELDS)
+(Q, QG, QC, B, RATE, AX, AV, RX, RV, BX, BV, GLP, ALP, REST_T, REST, N, N_RUN, T_SCHED, INIT, ERR,
+ CAL_K, CAL_SG, CAL_SA, CAL_FROM0, CORR, A1, R1, B1, G_PREV, LSB, TAU_C, COEF, DIST, T_LEARN) = offsets(STATE_FIELDS)
+N_STATE = size(STATE_FIELDS)
 
 DIST_LO, DIST_HI = 0.5, 2.0  # m/s^2 RMS: the resolution floor of kp holds below LO, is gone above HI
 LEARN_T0 = 5.0  # s: the first motion-bias gain is 1 / LEARN_T0, then 1 / (LEARN_T0 + T_LEARN) down to KI / KP
@@ -550,38 +486,3 @@ def cf_run(S, C, gyr, acc, out):  # noqa: ANN001
         cf_step(S, C, gyr[k, 0], gyr[k, 1], gyr[k, 2], acc[k, 0], acc[k, 1], acc[k, 2])
         for i in range(4):
             out[k, i] = S[Q + i]
-
-
-def pack_config(fs: float, kp: float = DEFAULT_KP, ki: float = DEFAULT_KI, calibration_s: float = 1.0,
-                kp_boost: float = DEFAULT_KP_BOOST, boost_s: float = DEFAULT_BOOST_S,
-                bias_limit: float = DEFAULT_BIAS_LIMIT, rest_th_gyr: float = DEFAULT_REST_TH_GYR,
-                rest_th_acc: float = DEFAULT_REST_TH_ACC, rest_min_s: float = DEFAULT_REST_MIN_S,
-                rest_tau: float = DEFAULT_REST_TAU, rest_bias_tau: float = DEFAULT_REST_BIAS_TAU,
-                innov_clip: float = DEFAULT_INNOV_CLIP, res_tilt: float = DEFAULT_RES_TILT,
-                tau1_max: float = DEFAULT_TAU1_MAX, use_gyro: bool = True,
-                initial_quaternion: Sequence[float] | None = None, g: float = GRAVITY) -> npt.NDArray[np.float64]:
-    """The kernel's flat configuration vector (layout in `sim._fastestimator`)."""
-    if not fs > 0.0 or not math.isfinite(fs):
-        raise ValueError("fs must be positive")
-    if kp < 0.0 or ki < 0.0 or kp_boost < 0.0 or calibration_s < 0.0:
-        raise ValueError("gains and calibration_s must be >= 0")
-    dt = 1.0 / fs
-    c = np.zeros(N_CONFIG)
-    c[DT], c[GRAV], c[KP], c[KI] = dt, g, kp, ki
-    c[KP_BOOST], c[BOOST_S], c[BIAS_LIMIT] = kp_boost, boost_s, bias_limit
-    c[TH_GYR], c[TH_ACC], c[REST_MIN_S] = rest_th_gyr, rest_th_acc, rest_min_s
-    c[REST_ALPHA] = 1.0 - math.exp(-dt / rest_tau)
-    c[REST_GAIN] = 1.0 - math.exp(-dt / rest_bias_tau)
-    c[INNOV_CLIP] = innov_clip
-    n_cal = int(round(calibration_s * fs))
-    c[N_CAL], c[N_CAL_MIN] = n_cal, max(1, int(round(0.5 * n_cal)))
-    c[USE_GYRO] = 1.0 if use_gyro else 0.0
-    c[RES_TILT], c[TAU1_MAX] = res_tilt, tau1_max
-    c[DIST_ALPHA] = 1.0 - math.exp(-dt / 1.0)
-    if initial_quaternion is not None:
-        q = [float(v) for v in initial_quaternion]
-        if len(q) != 4 or not math.isfinite(sum(q)) or sum(v * v for v in q) < 1e-12:
-            raise ValueError("initial_quaternion must be a non-zero (w, x, y, z)")
-        c[HAS_Q0] = 1.0
-        c[Q0:Q0 + 4] = q
-    return c

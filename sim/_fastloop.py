@@ -1,7 +1,7 @@
 """Compiled vehicle loop (numba): a whole `Vehicle.advance` in one call, plant + IMU + pressure sensor +
 flight computer, and the same for N vehicles (`run_batch`).
 
-Per IMU tick (200 Hz), as `sim.vehicle.Vehicle._tick`: the fins take the flight computer's (u, c) (or the
+Per IMU tick (200 Hz), as `sim.flightloop.ReferenceLoop._tick`: the fins take the flight computer's (u, c) (or the
 ground's, sim.vehicle.Vehicle.set_external_u); five 1 kHz RK4 steps of the 6-DOF plant with the stroke-
 reversal latch (Eq. 1-3, 7-9; sim._fastcore.step_n); the end of a kick pulse; the IMU sample (quantisation,
 noise, bias walk, saturation of sim.imu; the specific force of sim._fastcore.specific_force); the IMU log
@@ -32,11 +32,11 @@ from __future__ import annotations
 import math
 import types
 from collections.abc import Callable
-from typing import Any
 
 from sim import _fastcontrol as fcl
 from sim import _fastcore as fc
 from sim import _fastestimator as fe
+from sim import depth, imu
 from sim._jit import kernels, names_used, python_kernels
 from sim._jitcache import drop_stale_caches
 from sim.depth import pressure_depth
@@ -44,9 +44,11 @@ from sim.dynamics import COLLECTIVE_MAX
 from sim.fins import fin_angles
 from sim.frames import quat_to_euler
 from sim.imu import quantise
+from sim.layout import Field, offsets, scalars, size
 
 drop_stale_caches(__file__, ("_fastcore.py", "_fastestimator.py", "_fastcontrol.py", "_fastloop.py",
-                             "control.py", "depth.py", "imu.py", "fins.py", "frames.py", "dynamics.py"))
+                             "control.py", "depth.py", "imu.py", "fins.py", "frames.py", "dynamics.py",
+                             "layout.py", "plant_constants.py", "cf_config.py"))
 
 njit = kernels(globals())  # numba.njit, swapped in by sim._jit.load: the module starts as plain Python
 _jit = njit(cache=True, error_model="numpy")
@@ -57,7 +59,7 @@ _fin_angles = _inline(fin_angles)
 _quat_to_euler = _inline(quat_to_euler)
 
 
-def _inlined(module: Any, root: str) -> Callable[..., Any]:
+def _inlined(module: types.ModuleType, root: str) -> Callable[..., object]:
     """A copy of `module`'s kernel `root` (as a Python function: the caller compiles it, inlined, under its own
     name) that calls copies of every kernel of `module` it reaches, which numba inlines where they are called
     (their globals rebound to one shared namespace, whose kernels sim._jit installs like any module's). Why: a
@@ -75,7 +77,7 @@ def _inlined(module: Any, root: str) -> Callable[..., Any]:
     ns = dict(vars(module))
     inline = kernels(ns)(error_model="numpy", inline="always")
 
-    def copy(name: str) -> Callable[..., Any]:
+    def copy(name: str) -> Callable[..., object]:
         f = found[name]
         return types.FunctionType(f.__code__, ns, name, f.__defaults__, f.__closure__)
 
@@ -87,42 +89,6 @@ def _inlined(module: Any, root: str) -> Callable[..., Any]:
 _cf_step = _inline(_inlined(fe, "cf_step"))
 
 
-class _Layout:
-    """Consecutive offsets into W."""
-
-    def __init__(self) -> None:
-        self.n = 0
-
-    def take(self, size: int = 1) -> int:
-        at = self.n
-        self.n += size
-        return at
-
-
-_L = _Layout()
-# loop scalars
-(T, PHASE, U_APP, C_APP, U_CMD, C_CMD, AT_START, N_PHYS, DT_PHYS, KICK_UNTIL, EXT_ON, EXT_U, EXT_C, TICKS,
- TICKS_PER_DEPTH, DEPTH_READING, F_T, F_COUNT, F_PER_CONTROL, F_U, F_COL, F_FAILSAFE, F_UNTIL, F_CAL_N,
- IMU_IDX, PRESS_IDX, LOG_ON, LOG_HEAD, LOG_COUNT, NEED) = (_L.take() for _ in range(30))
-# plant (sim._fastcore layouts)
-X = _L.take(fc.N_STATE)
-P = _L.take(fc.N_PARAMS)
-EXT = _L.take(6)
-UINT = _L.take(1)
-SCRATCH = _L.take(6 * fc.N_STATE)  # k1..k4, xt of RK4 and dx of the specific force
-SF = _L.take(3)
-# IMU (sim.imu.Imu's derived constants and bias walk)
-(I_S, I_GRES, I_GINV, I_GMAX, I_ARES, I_AINV, I_AMAX, I_GSIG, I_ASIG, I_WALK, I_AWALK) = (_L.take() for _ in range(11))
-I_GB0, I_AB0, I_GW, I_AW = _L.take(3), _L.take(3), _L.take(3), _L.take(3)
-# pressure sensor (sim.depth.PressureSensor)
-PR_ATM, PR_RHOG, PR_OFFSET, PR_NOISE, PR_RES = (_L.take() for _ in range(5))
-# flight software
-ES = _L.take(fe.N_STATE)
-EC = _L.take(fe.N_CONFIG)
-CG = _L.take(fcl.N_CG)
-CS = _L.take(fcl.N_CS)
-DG = _L.take(fcl.N_DG)
-DS = _L.take(fcl.N_DS)
 # outputs of the last call, for Vehicle.snapshot (one slice, one tolist)
 OUT_NAMES = ("t", "mode", "est_roll", "est_pitch", "est_yaw", "est_p", "est_q", "est_r", "true_roll",
              "true_pitch", "true_yaw", "true_p", "true_q", "true_r", "x", "y", "z", "speed", "roll_ref", "yaw_ref",
@@ -130,8 +96,35 @@ OUT_NAMES = ("t", "mode", "est_roll", "est_pitch", "est_yaw", "est_p", "est_q", 
              "in_contact", "saturated", "collective", "depth",  # = VehicleSnapshot's numbers, in its order
              "bias_x", "bias_y", "bias_z", "est_qw", "est_qx", "est_qy", "est_qz", "true_qw", "true_qx",
              "true_qy", "true_qz")
-OUT = _L.take(len(OUT_NAMES))
-N_W = _L.n
+
+# The layout of W, in order: the loop's own scalars, then each readable object's block, sized by its record.
+LOOP_FIELDS = scalars(
+    "t", "phase", "u_applied", "c_applied", "u_cmd", "c_cmd", "at_start", "n_phys", "dt_phys", "kick_until",
+    "ext_on", "ext_u", "ext_c", "ticks", "ticks_per_depth", "depth_reading",
+    # the flight computer's own (sim.flight.FlightComputer): last sample time, sample count, samples per control
+    # period, u and c, failsafe flag and its hold's end, start-up calibration length (samples)
+    "f_t", "f_count", "f_per_control", "f_u", "f_col", "f_failsafe", "f_until", "f_cal_n",
+    # next index into the blocks of normals ZI and ZP, the IMU log ring's switch, head and count, what ran out
+    "imu_idx", "press_idx", "log_on", "log_head", "log_count", "need")
+W_FIELDS: tuple[Field, ...] = (
+    *LOOP_FIELDS,
+    ("x", fc.N_STATE), ("p", fc.N_PARAMS), ("ext", 6), ("uint", 1),  # plant (sim._fastcore layouts)
+    ("scratch", 6 * fc.N_STATE), ("sf", 3),  # k1..k4, xt of RK4 and dx of the specific force; the force
+    ("imu", size(imu.CONSTANT_FIELDS)), ("imu_walk", size(imu.WALK_FIELDS)),  # sim.imu.Imu
+    ("pressure", size(depth.SENSOR_FIELDS)),  # sim.depth.PressureSensor
+    ("es", fe.N_STATE), ("ec", fe.N_CONFIG),  # the estimator's S and C (sim.cf_config)
+    ("cg", fcl.N_CG), ("cs", fcl.N_CS), ("dg", fcl.N_DG), ("ds", fcl.N_DS),  # controller, depth keeper
+    ("out", len(OUT_NAMES)))
+N_W = size(W_FIELDS)
+(T, PHASE, U_APP, C_APP, U_CMD, C_CMD, AT_START, N_PHYS, DT_PHYS, KICK_UNTIL, EXT_ON, EXT_U, EXT_C, TICKS,
+ TICKS_PER_DEPTH, DEPTH_READING, F_T, F_COUNT, F_PER_CONTROL, F_U, F_COL, F_FAILSAFE, F_UNTIL, F_CAL_N,
+ IMU_IDX, PRESS_IDX, LOG_ON, LOG_HEAD, LOG_COUNT, NEED,
+ X, P, EXT, UINT, SCRATCH, SF, IMU, IMU_WALK, PRESSURE, ES, EC, CG, CS, DG, DS, OUT) = offsets(W_FIELDS)
+# inside the IMU's blocks (sim.imu.CONSTANT_FIELDS, WALK_FIELDS) and the pressure sensor's (SENSOR_FIELDS)
+(I_S, I_GRES, I_GINV, I_GMAX, I_ARES, I_AINV, I_AMAX, I_GSIG, I_ASIG, I_WALK, I_AWALK, I_GB0,
+ I_AB0) = (IMU + at for at in offsets(imu.CONSTANT_FIELDS))
+I_GW, I_AW = (IMU_WALK + at for at in offsets(imu.WALK_FIELDS))
+PR_ATM, PR_RHOG, PR_OFFSET, PR_NOISE, PR_RES = (PRESSURE + at for at in offsets(depth.SENSOR_FIELDS))
 
 NEED_IMU, NEED_PRESSURE, NEED_CONTROL = 1, 2, 4
 LOG_COLUMNS = 7  # t, gyro (3), accel (3)

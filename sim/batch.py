@@ -26,7 +26,7 @@ import numpy.typing as npt
 from sim import _fastloop as fl
 from sim import _jit
 from sim.experiments.scenarios import Plan, ScenarioResult, run_plan
-from sim.loopstate import LoopState, new_arrays
+from sim.loopstate import CompiledLoop, new_arrays
 from sim.recorded import RecordedColumns
 from sim.vehicle import Vehicle
 
@@ -46,7 +46,7 @@ class VehicleBatch:
             raise ValueError(f"the vehicles of a batch share one IMU rate, got {sorted(rates)}")
         self.imu_hz = rates.pop()
         self.W, self.ZI, self.ZP, self.ZC, self.LOG = new_arrays(len(self.vehicles), log=imu_log)
-        self._states: list[LoopState] = [v._fast for v in self.vehicles]  # type: ignore[misc]
+        self._states: list[CompiledLoop] = [v.compiled_loop for v in self.vehicles if v.compiled_loop is not None]
         for i, st in enumerate(self._states):
             st.rebind(self.W[i], self.ZI[i], self.ZP[i], self.ZC[i], self.LOG[i])
         self._todo = np.zeros(len(self.vehicles), dtype=np.int64)

@@ -41,6 +41,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from sim.frames import wrap_angle
+from sim.layout import Field, scalars
 from sim.params import PAPER_A, PAPER_K
 
 MODES = ("idle", "roll_hold", "roll_sine", "yaw_hold", "loops", "sysid")
@@ -165,6 +166,20 @@ def integral_step(integ: float, ki: float, err: float, v: float, saturated: bool
     return max(-u_max, min(u_max, integ))
 
 
+# --- the controller as the compiled loop holds it (sim._fastcontrol's CG and CS, in these orders) ---------
+# configuration CG: the ControlGains fields, the period, the setpoint (mode as its index in MODES)
+GAIN_FIELDS = ("kp", "kd", "ki", "ff", "yaw_kp", "yaw_kd", "roll_sat", "u_max", "d_filter_hz", "plant_k",
+               "plant_a", "plant_wn2", "loop_rate", "sysid_sigma", "sysid_hold", "fault_timeout")
+CONFIG_FIELDS: tuple[Field, ...] = scalars(*GAIN_FIELDS, "dt", "mode", "roll_ref", "yaw_ref", "sine_amp",
+                                           "sine_freq", "sp_sigma", "exc_on_hold")
+# state CS: _State (optional times NaN when None; last_good as roll, pitch, yaw, p, r), the outputs the
+# class exposes as attributes, and the next index into the block of excitation normals
+STATE_FIELDS: tuple[Field, ...] = (
+    *scalars("integ", "p_filt", "t_last", "t_mode", "loop_psi", "exc", "t_exc"), ("good", 5), ("t_good", 1),
+    *scalars("roll_ref_eff", "roll_rate_ref", "yaw_ref_eff", "u", "u_pd", "u_i", "u_ff", "u_exc", "saturated",
+             "input_fault", "fault_count", "zidx"))
+
+
 @dataclass
 class _State:
     integ: float = 0.0  # integral contribution to u (already multiplied by Ki)
@@ -191,6 +206,11 @@ class Controller:
         self._rng = np.random.default_rng(seed)
         self._s = _State()
         self._clear_outputs()
+
+    @property
+    def rng(self) -> np.random.Generator:
+        """The excitation's noise stream: the compiled loop draws its blocks of normals from it."""
+        return self._rng
 
     def _clear_outputs(self) -> None:
         self.roll_ref_eff = 0.0

@@ -39,6 +39,7 @@ import math
 
 import numpy as np
 
+from sim.layout import Field, scalars
 from sim.params import GRAVITY, RHO_WATER, PressureParams
 
 TRIM_MODES = ("yaw_hold", "loops")  # the steering-plane modes, where the fish banks to turn
@@ -83,6 +84,10 @@ def collective_of(share: float, lift: float, holding: bool, bank: bool) -> float
     return max(COLLECTIVE_MIN, min(COLLECTIVE_MAX, c))
 
 
+# The pressure sensor's constants as the compiled loop holds them (PressureSensor.compiled_constants)
+SENSOR_FIELDS: tuple[Field, ...] = scalars("atmosphere", "rho_g", "offset", "noise", "resolution")
+
+
 class PressureSensor:
     """An MS5837-02BA on the fish (sim.params.PressureParams): depth from pressure, quantised and noisy.
 
@@ -101,11 +106,29 @@ class PressureSensor:
     def period(self) -> float:
         return 1.0 / self.params.rate_hz
 
+    def compiled_constants(self) -> tuple[float, float, float, float, float]:
+        """(atmosphere, rho g, offset, noise, resolution) in Pa: SENSOR_FIELDS, for the compiled loop."""
+        p = self.params
+        return p.atmosphere_pa, self._rho_g, self.offset_pa, p.noise_pa, p.resolution_pa
+
+    @property
+    def rng(self) -> np.random.Generator:
+        """The noise stream after the offset draw: the compiled loop draws its blocks of normals from it."""
+        return self._rng
+
     def sample(self, depth_m: float) -> float:
         """The depth (m, positive down) the sensor reports for the true depth of its port."""
         p = self.params
         return pressure_depth(depth_m, self._rng.standard_normal(), p.atmosphere_pa, self._rho_g, self.offset_pa,
                               p.noise_pa, p.resolution_pa)
+
+
+# --- the depth keeper as the compiled loop holds it (sim._fastcontrol's DG and DS, in these orders) ---------
+CONFIG_FIELDS: tuple[Field, ...] = scalars("dt", "thrust_per_lift", "trim_bank", "hold", "kp", "kd", "ki",
+                                           "sensor_rate", "rate_alpha")
+# the optional depths are NaN when None; mode as its index in sim.control.MODES
+STATE_FIELDS: tuple[Field, ...] = scalars("collective", "depth_ref", "depth", "depth_prev", "rate", "integral",
+                                          "mode")
 
 
 class DepthKeeper:
@@ -142,6 +165,11 @@ class DepthKeeper:
     def set_sensor_rate(self, rate_hz: float) -> None:
         self._sensor_rate = float(rate_hz)
         self._rate_alpha = 1.0 - math.exp(-2.0 * math.pi * DEPTH_RATE_FILTER_HZ / rate_hz)
+
+    def compiled_config(self) -> tuple[float, ...]:
+        """The configuration in CONFIG_FIELDS order, for the compiled loop (sim.loopstate)."""
+        return (self.dt, self.thrust_per_lift, float(self.trim_bank), float(self.hold), self.kp, self.kd, self.ki,
+                self._sensor_rate, self._rate_alpha)
 
     def vertical_share(self, roll: float, pitch: float) -> float:
         """The upward part of the fin force per unit of its level lift (module docstring), floored."""

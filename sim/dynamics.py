@@ -39,7 +39,6 @@ kernels run as Python, the same numbers, until sim._jit has loaded them: a Plant
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
@@ -50,114 +49,13 @@ from sim import _jit
 from sim import fins as fin_model
 from sim.frames import quat_to_euler
 from sim.params import BoxfishParams
+from sim.plant_constants import FIN_MODES, PlantConstants, build_constants, pack_constants
 
 FloatArray = npt.NDArray[np.float64]
 
-FIN_MODES = ("flapping", "averaged")
 _jit.want(fc.step_n)  # the kernel Plant.step calls (sim._jit)
 COLLECTIVE_MAX = 1.6  # the largest collective amplitude factor: beat amplitude alpha c <= 72 deg (sim/depth.py)
 BACKENDS = ("numba", "reference")
-
-
-@dataclass(frozen=True)
-class PlantConstants:
-    """Numbers the equations of motion need, derived once from BoxfishParams (and switches)."""
-
-    mass: float  # kg, rigid-body mass incl. trim ballast
-    rho_v_g: float  # N, buoyancy rho V g
-    ballast_w: float  # N, weight m_b g of the trim ballast
-    ballast_x: float  # m, its body x position (under the pectoral fins)
-    g: float
-    z_b: float  # m, CG below CB
-    inertia: FloatArray  # 3x3 rigid-body inertia tensor (Eq. 2), element [0, 2] = I_xz
-    added_mass: FloatArray  # (6,) diagonal of M_A
-    mass_matrix: FloatArray  # 6x6 M = M_RB + M_A
-    mass_matrix_inv: FloatArray
-    d_lin: FloatArray  # (6,) positive linear damping coefficients
-    d_quad: FloatArray  # (6,) positive quadratic damping coefficients
-    fin_k: float  # N, K of sim.fins.fin_force_constant
-    aoa: float
-    fin_d: float
-    fin_x_cp: float
-    fin_amplitude: float
-    fin_omega: float
-    caudal_x: float
-    caudal_c: float  # 0.5 rho S a
-    keel_x: float
-    keel_c: float  # 0.5 rho S a of the carapace trimming surface
-    tank: tuple[float, float, float]  # L, W, D
-    wall_k: float
-    wall_c: float
-    hull_radius: float
-    damping: bool
-    fins: bool
-    contact: bool
-    averaged: bool
-    holder: tuple[float, float, float] | None = None  # anchor of the 2-DoF holder (Fig. 6), None: free
-
-
-def build_constants(params: BoxfishParams, fin_mode: str = "flapping", *, damping: bool = True,
-                    fins: bool = True, contact: bool = True,
-                    holder: tuple[float, float, float] | None = None) -> PlantConstants:
-    """Assemble M, D_L, D_Q and the fin/caudal/tank constants for the model of Eq. 3 (holder: the
-    anchor of the 2-DoF holder of Fig. 6, None for free swimming)."""
-    if fin_mode not in FIN_MODES:
-        raise ValueError(f"fin_mode must be one of {FIN_MODES}, got {fin_mode!r}")
-    p = params
-    m = p.mass
-    inertia = np.array([[p.ixx, 0.0, p.ixz], [0.0, p.iyy, 0.0], [p.ixz, 0.0, p.izz]])
-    added = np.array([p.m11, p.m22, p.m33, p.m44, p.m55, p.m66])
-    mm = np.zeros((6, 6))
-    mm[:3, :3] = m * np.eye(3)
-    mm[3:, 3:] = inertia
-    mm += np.diag(added)
-    dl, dq = p.d_lin, p.d_quad
-    d_lin = np.array([dl[0], dl[1], dl[2], -p.k_p, dl[3], dl[4]])
-    d_quad = np.array([dq[0], dq[1], dq[2], -p.k_p_abs, dq[3], dq[4]])
-    f = p.fins
-    t = p.tank
-    return PlantConstants(
-        mass=m, rho_v_g=p.rho * p.volume * p.g, g=p.g, z_b=p.z_b,
-        ballast_w=p.ballast_mass * p.g, ballast_x=p.ballast_x,
-        inertia=inertia, added_mass=added, mass_matrix=mm,
-        mass_matrix_inv=np.asarray(np.linalg.inv(mm), dtype=np.float64),
-        d_lin=d_lin, d_quad=d_quad,
-        fin_k=fin_model.fin_force_constant(f, p.rho), aoa=f.aoa, fin_d=f.d, fin_x_cp=f.x_cp,
-        fin_amplitude=f.amplitude, fin_omega=fin_model.fin_omega(f),
-        caudal_x=f.caudal_x, caudal_c=0.5 * p.rho * f.caudal_area * f.caudal_lift_slope,
-        keel_x=p.keel_x, keel_c=0.5 * p.rho * p.keel_area * p.keel_lift_slope,
-        tank=(t.length, t.width, t.depth), wall_k=t.wall_stiffness, wall_c=t.wall_damping,
-        hull_radius=0.5 * p.length,
-        damping=damping, fins=fins, contact=contact, averaged=fin_mode == "averaged",
-        holder=None if holder is None else (float(holder[0]), float(holder[1]), float(holder[2])),
-    )
-
-
-def pack_constants(c: PlantConstants) -> FloatArray:
-    """The flat parameter vector of the compiled core (layout in sim._fastcore)."""
-    P = np.zeros(fc.N_PARAMS)
-    P[fc.MASS], P[fc.RHOVG], P[fc.GRAV], P[fc.ZB] = c.mass, c.rho_v_g, c.g, c.z_b
-    P[fc.MINV:fc.MINV + 36] = c.mass_matrix_inv.ravel()
-    P[fc.IXX], P[fc.IYY], P[fc.IZZ], P[fc.IXZ] = (c.inertia[0, 0], c.inertia[1, 1], c.inertia[2, 2],
-                                                  c.inertia[0, 2])
-    P[fc.MA_LIN:fc.MA_LIN + 3] = c.added_mass[:3]
-    P[fc.MA_ROT:fc.MA_ROT + 3] = c.added_mass[3:]
-    P[fc.DLIN:fc.DLIN + 6] = c.d_lin
-    P[fc.DQUAD:fc.DQUAD + 6] = c.d_quad
-    P[fc.FIN_K], P[fc.COS_AOA], P[fc.SIN_AOA] = c.fin_k, math.cos(c.aoa), math.sin(c.aoa)
-    P[fc.FIN_D], P[fc.FIN_XCP], P[fc.FIN_AMP], P[fc.FIN_OMEGA] = (c.fin_d, c.fin_x_cp, c.fin_amplitude,
-                                                                  c.fin_omega)
-    P[fc.CAUDAL_X], P[fc.CAUDAL_C] = c.caudal_x, c.caudal_c
-    P[fc.KEEL_X], P[fc.KEEL_C] = c.keel_x, c.keel_c
-    P[fc.BALLAST_W], P[fc.BALLAST_X] = c.ballast_w, c.ballast_x
-    if c.holder is not None:
-        P[fc.HOLDER_ON] = 1.0
-        P[fc.HOLDER_X], P[fc.HOLDER_Y], P[fc.HOLDER_Z] = c.holder
-    P[fc.TANK_L], P[fc.TANK_W], P[fc.TANK_D] = c.tank
-    P[fc.TANK_K], P[fc.TANK_C], P[fc.HULL_R] = c.wall_k, c.wall_c, c.hull_radius
-    P[fc.DAMPING_ON], P[fc.FINS_ON] = float(c.damping), float(c.fins)
-    P[fc.CONTACT_ON], P[fc.AVERAGED] = float(c.contact), float(c.averaged)
-    return P
 
 
 def rotation_matrix(q: FloatArray) -> FloatArray:
@@ -450,6 +348,21 @@ class Plant:
         self.t += n * self.dt
 
     # --- readouts -----------------------------------------------------------------------------------
+    @property
+    def state_vector(self) -> FloatArray:
+        """The state x itself (not a copy), for the compiled loop to copy (sim.loopstate)."""
+        return self._x
+
+    @property
+    def packed_constants(self) -> FloatArray:
+        """The constants as the compiled core's flat vector P (sim.plant_constants.PARAM_FIELDS)."""
+        return self._P
+
+    @property
+    def at_start(self) -> bool:
+        """True until the first command was latched (phase 0 at t = 0 is a stroke reversal)."""
+        return self._at_start
+
     @property
     def u_applied_integral(self) -> float:
         """Integral of the applied u over time since creation (u s): differences over a control

@@ -24,13 +24,12 @@ shore), so the ground placement cannot fly differently from the simulator.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Any
 
 from sim.control import DEFAULT_KD, DEFAULT_KP, ControlGains, Controller, Setpoint
 from sim.depth import DepthKeeper
-from sim.estimator import ESTIMATORS, ComplementaryFilter, make_estimator
+from sim.estimator import ESTIMATORS, AttitudeEstimator, ComplementaryFilter, make_estimator
 from sim.params import PAPER_A, PAPER_K, FinParams
 
 FIN_PARAMS = ("FIN_FREQ", "FIN_AOA")
@@ -127,7 +126,7 @@ class FlightComputer:
         setpoint is idle; parameters keep their values."""
         v = self._values
         if self.estimator_name == "cf":
-            self.estimator: Any = ComplementaryFilter(fs=float(self.imu_hz), kp=v["CF_KP"], ki=v["CF_KI"],
+            self.estimator: AttitudeEstimator = ComplementaryFilter(fs=float(self.imu_hz), kp=v["CF_KP"], ki=v["CF_KI"],
                                                       calibration_s=self.calibration_s)
         else:
             self.estimator = make_estimator(self.estimator_name, float(self.imu_hz))
@@ -149,8 +148,7 @@ class FlightComputer:
         self.t: float | None = None  # time of the last IMU sample taken
 
     # -- the loop -----------------------------------------------------------------------------------------
-    def imu_sample(self, t: float, gyr: tuple[float, float, float] | Any, acc: tuple[float, float, float] | Any
-                   ) -> bool:
+    def imu_sample(self, t: float, gyr: Sequence[float], acc: Sequence[float]) -> bool:
         """Feed one IMU sample taken at time t (s); True when it was a control tick (u updated).
 
         A sample not newer than the last one (a duplicate or reordered frame of a radio link) is ignored.

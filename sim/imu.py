@@ -33,6 +33,7 @@ from collections.abc import Sequence
 import numpy as np
 import numpy.typing as npt
 
+from sim.layout import Field, scalars
 from sim.params import ImuParams
 
 _NORMALS_PER_SAMPLE = 12  # 3 gyro noise, 3 accel noise, 3 gyro bias walk, 3 accel bias walk
@@ -56,6 +57,15 @@ def quantise(x: float, inv: float, res: float, top: float) -> float:
     for Imu.sample and compiled as it is by the compiled vehicle loop (sim._fastloop)."""
     c = math.floor(x * inv + 0.5)
     return (top if c > top else -top if c < -top else c) * res
+
+
+# The IMU as the compiled loop holds it (sim._fastloop's W), in these orders: the derived constants
+# (`Imu.compiled_constants`: noise scale, per-axis resolution, 1/resolution, largest code, noise sigmas, bias
+# walk steps, the constant biases) and the bias walk the loop carries on.
+CONSTANT_FIELDS: tuple[Field, ...] = (
+    *scalars("noise_scale", "gyro_res", "gyro_inv", "gyro_max", "acc_res", "acc_inv", "acc_max", "gyro_sigma",
+             "acc_sigma", "gyro_walk_step", "acc_walk_step"), ("gyro_bias0", 3), ("acc_bias0", 3))
+WALK_FIELDS: tuple[Field, ...] = (("gyro_walk", 3), ("acc_walk", 3))
 
 
 class Imu:
@@ -101,6 +111,16 @@ class Imu:
         n = self._bias_draws
         self._gb0 = [s * p.gyro_bias_sigma * n[i] for i in range(3)]
         self._ab0 = [s * p.acc_bias_sigma * n[3 + i] for i in range(3)]
+
+    def compiled_constants(self) -> list[float]:
+        """The derived constants in CONSTANT_FIELDS order, for the compiled loop (sim.loopstate)."""
+        return [self._s, self._g_res, self._g_inv, self._g_max, self._a_res, self._a_inv, self._a_max,
+                self._g_sig, self._a_sig, self._walk_step, self._acc_walk_step, *self._gb0, *self._ab0]
+
+    @property
+    def rng(self) -> np.random.Generator:
+        """The noise stream after the six bias draws: the compiled loop draws its blocks of normals from it."""
+        return self._rng
 
     def reset(self, seed: int | None = None) -> None:
         """Restart the sensor: new constant biases, zero bias walk, fresh noise stream.

@@ -1,12 +1,15 @@
-"""The compiled vehicle loop's state: the float64 vector W of sim._fastloop, its blocks of random normals and
-its IMU log, packed from the readable objects and written by the commands between advances.
+"""The compiled flight loop (`CompiledLoop`, one implementation of sim.flightloop.FlightLoop): the float64
+vector W of sim._fastloop, its blocks of random normals and its IMU log, packed from the readable objects and
+written by the commands between advances.
 
 Why packed from the readable objects: sim.dynamics.Plant (constants P of Eq. 1-3 and 7-9, presets, the
 holder), sim.imu.Imu (the bias draws and derived noise constants), sim.depth.PressureSensor (its offset draw)
 and sim.flight.FlightComputer (parameter table, gains, the estimator's configuration, the depth keeper's) stay
-the one definition of what a vehicle is; this module copies their numbers into W (`pack`), and a live change
-(a parameter, a preset, the noise scale) is made on them first and copied again (`pack_config`, `pack_plant`,
-`pack_imu`), so both loops always fly the same vehicle. The estimator's own arrays become views of W, so
+the one definition of what a vehicle is; this module copies their numbers into W (`bind`), through what each exports
+for it (Plant.state_vector and packed_constants, Imu.compiled_constants, PressureSensor.compiled_constants,
+DepthKeeper.compiled_config, the filter's bind_arrays, the Generators' `rng`), and a live change (a parameter,
+a preset, the noise scale) is made on them first and copied again (`config_changed`, `plant_changed`,
+`imu_changed`), so both loops always fly the same vehicle. The estimator's own arrays become views of W, so
 `flight.estimator` reads the compiled loop's filter live.
 
 Random numbers: each stream is drawn from the readable object's own seeded Generator (the IMU's after its six
@@ -25,7 +28,6 @@ over (both tiers work on W, ZI, ZP, ZC, LOG) and the results are the same to the
 from __future__ import annotations
 
 import math
-from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -34,17 +36,23 @@ from sim import _fastcontrol as fcl
 from sim import _fastestimator as fe
 from sim import _fastloop as fl
 from sim import _jit
-from sim.control import MODES, Setpoint
+from sim.control import GAIN_FIELDS, MODES, Setpoint
+from sim.depth import PressureSensor
+from sim.dynamics import Plant
+from sim.estimator import ComplementaryFilter
+from sim.flight import FlightComputer
+from sim.flightloop import IMU_LOG_MAX, LoopParts
+from sim.imu import Imu
+from sim.snapshot import ImuSample, VehicleSnapshot
 
 IMU_BLOCK = 512  # IMU samples per block of normals (12 each): 2.56 s at 200 Hz, 48 kB
 PRESSURE_BLOCK = 256
 CONTROL_BLOCK = 256
-LOG_CAPACITY = 4097  # the readable loop's list: at most 4096 samples, then the oldest 2048 dropped
+LOG_CAPACITY = IMU_LOG_MAX + 1  # the readable loop's list: at most 4096 samples, then the oldest 2048 dropped
 PYTHON_CHUNK = 5  # IMU ticks per call in the Python phase (~10 ms): how long the switch may wait
 _jit.want(fl.run_ticks, fl.outputs, fcl.ctl_setpoint)  # what this module calls
 
 FloatArray = npt.NDArray[np.float64]
-ImuSample = tuple[float, tuple[float, float, float], tuple[float, float, float]]
 
 
 def new_arrays(n: int | None = None, log: bool = True) -> tuple[FloatArray, ...]:
@@ -55,43 +63,49 @@ def new_arrays(n: int | None = None, log: bool = True) -> tuple[FloatArray, ...]
             np.zeros((*lead, CONTROL_BLOCK)), np.zeros((*lead, cap, fl.LOG_COLUMNS)))
 
 
-class LoopState:
+class CompiledLoop:
     """One vehicle's compiled state and the commands on it (sim.vehicle.Vehicle drives it)."""
+
+    compiled = True
 
     def __init__(self) -> None:
         self.W, self.ZI, self.ZP, self.ZC, self.LOG = new_arrays()
-        self._rngs: tuple[Any, Any, Any] = (None, None, None)
-        self._estimator: Any = None
         self._setpoint = Setpoint()
         self.failsafe_reason = ""
         self.python_ticks = 0  # IMU ticks flown on the Python functions (the start-up phase)
         _jit.start_background_load()
 
     # -- packing --------------------------------------------------------------------------------------------
-    def pack(self, *, plant: Any, imu: Any, pressure: Any, flight: Any, steps_per_imu: int, ticks_per_depth: int,
-             log: bool = True) -> None:
+    def bind(self, parts: LoopParts) -> None:
         """Everything from freshly built readable objects (construction, reset)."""
+        self._parts = parts
+        self.pack(plant=parts.plant, imu=parts.imu, pressure=parts.pressure, flight=parts.flight,
+                  steps_per_imu=parts.steps_per_imu, ticks_per_depth=parts.ticks_per_depth)
+
+    def pack(self, *, plant: Plant, imu: Imu, pressure: PressureSensor, flight: FlightComputer, steps_per_imu: int,
+             ticks_per_depth: int, log: bool = True) -> None:
+        """Copy the readable objects' numbers into W and take their random streams (module docstring)."""
         W = self.W
         W[:] = 0.0
         W[fl.PHASE], W[fl.U_APP], W[fl.C_APP] = plant.fin_phase, plant.u_applied, plant.collective_applied
-        W[fl.U_CMD], W[fl.C_CMD], W[fl.AT_START] = plant.u, plant.collective, float(plant._at_start)
+        W[fl.U_CMD], W[fl.C_CMD], W[fl.AT_START] = plant.u, plant.collective, float(plant.at_start)
         W[fl.T], W[fl.N_PHYS], W[fl.DT_PHYS] = plant.t, steps_per_imu, plant.dt
         W[fl.KICK_UNTIL], W[fl.EXT_C] = -1.0, 1.0
         W[fl.TICKS_PER_DEPTH], W[fl.DEPTH_READING] = ticks_per_depth, math.nan
         W[fl.F_T], W[fl.F_PER_CONTROL], W[fl.F_COL] = math.nan, flight.imu_hz // flight.control_hz, 1.0
         W[fl.F_CAL_N] = round(flight.calibration_s * flight.imu_hz)
         W[fl.LOG_ON] = 1.0 if log and self.LOG.shape[0] > 1 else 0.0
-        W[fl.X:fl.X + plant._x.size] = plant._x
+        x = plant.state_vector
+        W[fl.X:fl.X + x.size] = x
         W[fl.UINT] = plant.u_applied_integral
         self.pack_plant(plant)
         W[fl.EXT:fl.EXT + 6] = plant.external_wrench
         self.pack_imu(imu)
-        p = pressure.params
-        W[fl.PR_ATM], W[fl.PR_RHOG], W[fl.PR_OFFSET] = p.atmosphere_pa, pressure._rho_g, pressure.offset_pa
-        W[fl.PR_NOISE], W[fl.PR_RES] = p.noise_pa, p.resolution_pa
+        constants = pressure.compiled_constants()
+        W[fl.PRESSURE:fl.PRESSURE + len(constants)] = constants
         est = flight.estimator
-        W[fl.ES:fl.ES + fe.N_STATE] = est._s
-        W[fl.EC:fl.EC + fe.N_CONFIG] = est._cfg
+        if not isinstance(est, ComplementaryFilter):
+            raise TypeError(f"the compiled loop runs the complementary filter, not {type(est).__name__}")
         self._estimator = est
         self._view_estimator()
         cs = W[fl.CS:fl.CS + fcl.N_CS]
@@ -104,34 +118,38 @@ class LoopState:
         self._write_setpoint(self._setpoint, 0.0)
         self.pack_config(flight)
         self.failsafe_reason = ""
-        self._rngs = (imu._rng, pressure._rng, ctl._rng)
+        self._rngs = (imu.rng, pressure.rng, ctl.rng)
         W[fl.IMU_IDX], W[fl.PRESS_IDX], cs[fcl.ZIDX] = self.ZI.size, self.ZP.size, self.ZC.size  # drawn when needed
         self.LOG[:] = 0.0
         with _jit.one_tier():
             fl.outputs(W)
 
-    def pack_plant(self, plant: Any) -> None:
-        """The plant's constants P (a preset, FIN_FREQ, FIN_AOA: sim.dynamics.pack_constants)."""
-        self.W[fl.P:fl.P + plant._P.size] = plant._P
+    def pack_plant(self, plant: Plant) -> None:
+        """The plant's constants P (a preset, FIN_FREQ, FIN_AOA: sim.plant_constants.pack_constants)."""
+        P = plant.packed_constants
+        self.W[fl.P:fl.P + P.size] = P
 
-    def pack_imu(self, imu: Any) -> None:
+    def pack_imu(self, imu: Imu) -> None:
         """The IMU's derived constants (noise scale, sigmas, constant biases); the bias walk carries on."""
-        W = self.W
-        W[fl.I_S], W[fl.I_GRES], W[fl.I_GINV], W[fl.I_GMAX] = imu._s, imu._g_res, imu._g_inv, imu._g_max
-        W[fl.I_ARES], W[fl.I_AINV], W[fl.I_AMAX] = imu._a_res, imu._a_inv, imu._a_max
-        W[fl.I_GSIG], W[fl.I_ASIG], W[fl.I_WALK], W[fl.I_AWALK] = imu._g_sig, imu._a_sig, imu._walk_step, \
-            imu._acc_walk_step
-        W[fl.I_GB0:fl.I_GB0 + 3], W[fl.I_AB0:fl.I_AB0 + 3] = imu._gb0, imu._ab0
+        constants = imu.compiled_constants()
+        self.W[fl.IMU:fl.IMU + len(constants)] = constants
 
-    def pack_config(self, flight: Any) -> None:
+    def pack_config(self, flight: FlightComputer) -> None:
         """The controller's gains and the depth keeper's configuration, after a parameter changed."""
-        g, d = flight.gains, flight.depth
+        g = flight.gains
         cg = self.W[fl.CG:fl.CG + fcl.N_CG]
-        for i, name in enumerate(fcl.GAIN_FIELDS):
+        for i, name in enumerate(GAIN_FIELDS):
             cg[i] = getattr(g, name)
-        dg = self.W[fl.DG:fl.DG + fcl.N_DG]
-        dg[:] = (d.dt, d.thrust_per_lift, float(d.trim_bank), float(d.hold), d.kp, d.kd, d.ki, d._sensor_rate,
-                 d._rate_alpha)
+        self.W[fl.DG:fl.DG + fcl.N_DG] = flight.depth.compiled_config()
+
+    def plant_changed(self) -> None:
+        self.pack_plant(self._parts.plant)
+
+    def imu_changed(self) -> None:
+        self.pack_imu(self._parts.imu)
+
+    def config_changed(self) -> None:
+        self.pack_config(self._parts.flight)
 
     def rebind(self, W: FloatArray, ZI: FloatArray, ZP: FloatArray, ZC: FloatArray, LOG: FloatArray) -> None:
         """Move the state into other arrays (rows of a batch): copied, then used from there."""
@@ -145,9 +163,8 @@ class LoopState:
         self._view_estimator()
 
     def _view_estimator(self) -> None:
-        est = self._estimator
-        est._s = self.W[fl.ES:fl.ES + fe.N_STATE]
-        est._cfg = self.W[fl.EC:fl.EC + fe.N_CONFIG]
+        """The filter's arrays become views of W, so that flight.estimator reads the compiled filter live."""
+        self._estimator.bind_arrays(self.W[fl.ES:fl.ES + fe.N_STATE], self.W[fl.EC:fl.EC + fe.N_CONFIG])
 
     # -- the loop ---------------------------------------------------------------------------------------------
     def advance(self, ticks: int) -> None:
@@ -209,11 +226,12 @@ class LoopState:
         self.W[fl.F_FAILSAFE] = 0.0
         self.failsafe_reason = ""
 
-    def enter_failsafe(self, reason: str, hold_s: float) -> None:
-        """FlightComputer.enter_failsafe: hold roll 0 for hold_s, then idle; flagged until a fresh setpoint."""
+    def enter_failsafe(self, reason: str) -> None:
+        """FlightComputer.enter_failsafe: hold roll 0 for its failsafe_hold_s, then idle; flagged until a fresh
+        setpoint."""
         if self.failsafe:
             return
-        self.W[fl.F_FAILSAFE], self.W[fl.F_UNTIL] = 1.0, self.t + hold_s
+        self.W[fl.F_FAILSAFE], self.W[fl.F_UNTIL] = 1.0, self.t + self._parts.flight.failsafe_hold_s
         self.failsafe_reason = reason
         self._setpoint = Setpoint(mode="roll_hold", roll_ref=0.0)
         self._write_setpoint(self._setpoint, self.t)
@@ -245,3 +263,15 @@ class LoopState:
         """The output block of sim._fastloop (OUT_NAMES), as Python floats."""
         out: list[float] = self.W[fl.OUT:fl.OUT + len(fl.OUT_NAMES)].tolist()
         return out
+
+    def snapshot(self) -> VehicleSnapshot:
+        """The snapshot from the output block (sim._fastloop.OUT_NAMES)."""
+        o = self.outputs()
+        return VehicleSnapshot(
+            t=o[0], mode=self.setpoint.mode, est_roll=o[2], est_pitch=o[3], est_yaw=o[4], est_p=o[5],
+            est_q=o[6], est_r=o[7], true_roll=o[8], true_pitch=o[9], true_yaw=o[10], true_p=o[11], true_q=o[12],
+            true_r=o[13], x=o[14], y=o[15], z=o[16], speed=o[17], roll_ref=o[18], yaw_ref=o[19],
+            u=self.fin_command()[0], u_applied=o[21], u_exc=o[22], beta_l=o[23], beta_r=o[24], amp_l=o[25],
+            amp_r=o[26], gyro_bias=(o[33], o[34], o[35]), failsafe=self.failsafe, calibrating=o[28] != 0.0,
+            in_contact=o[29] != 0.0, saturated=o[30] != 0.0, collective=o[31], depth=o[32],
+            est_quat=(o[36], o[37], o[38], o[39]), true_quat=(o[40], o[41], o[42], o[43]))

@@ -22,11 +22,11 @@ elif sys.argv[1] == "tiered":
 from sim.vehicle import Vehicle
 v = Vehicle()
 v.advance(0.05)
-first = {"ready": _jit.ready(), "python_ticks": v._fast.python_ticks}
+first = {"ready": _jit.ready(), "python_ticks": v.compiled_loop.python_ticks}
 _jit.load()
 v.advance(2.0)
-print(json.dumps({"numba_at_import": numba_at_import, "first": first, "python_ticks": v._fast.python_ticks,
-                  "W": hashlib.sha256(v._fast.W.tobytes() + v._fast.LOG.tobytes()).hexdigest()}))
+print(json.dumps({"numba_at_import": numba_at_import, "first": first, "python_ticks": v.compiled_loop.python_ticks,
+                  "W": hashlib.sha256(v.compiled_loop.W.tobytes() + v.compiled_loop.LOG.tobytes()).hexdigest()}))
 """
 
 _CLI = r"""

@@ -11,11 +11,12 @@ import numpy as np
 import pytest
 
 from sim import _fastcore as fc
-from sim.dynamics import Plant, build_constants, pack_constants, reference_derivative, rotation_matrix
+from sim.dynamics import Plant, reference_derivative, rotation_matrix
 from sim.experiments.openloop import OPEN_WATER, OPEN_WATER_START, identify_roll_plant, run_open_loop
 from sim.fins import averaged_wrench, fin_angles, mean_lift
 from sim.frames import euler_to_quat
 from sim.params import PAPER_A, PAPER_K, TankParams, bottom_heavy, linear_roll, neutral
+from sim.plant_constants import build_constants, pack_constants
 
 
 def _random_state(rng: np.random.Generator, pos: tuple[float, float, float] = (1.0, 0.5, 0.3)) -> np.ndarray:

@@ -17,12 +17,12 @@ from scipy.spatial.transform import Rotation
 
 from sim import _fastestimator as fe
 from sim import motion_library as ml
+from sim.cf_config import DEFAULT_KP, DEFAULT_RES_TILT
 from sim.estimator import (
     ESTIMATORS,
     AccelOnly,
     ComplementaryFilter,
     GyroOnly,
-    ReferenceFilter,
     VQFEstimator,
     accel_only,
     estimate,
@@ -34,6 +34,7 @@ from sim.estimator import (
 from sim.frames import GRAVITY, euler_to_quat, quats_to_euler
 from sim.imu import Imu
 from sim.params import ImuParams
+from sim.reference_filter import ReferenceFilter
 
 FS = 200.0
 IDEAL = replace(ImuParams(), noise_scale=0.0, gyro_resolution=1e-12, acc_resolution=1e-12)
@@ -223,9 +224,9 @@ def test_coarse_gyro_raises_the_gain_only_while_the_accelerometer_is_clean() -> 
         cf.run(rec.gyr[: int(10 * FS)], rec.acc[: int(10 * FS)])
         return float(fe.effective_kp(cf._s, cf._cfg))
 
-    assert kp_eff("finbeat", "paper") == pytest.approx(math.radians(2.44) / (2 * fe.DEFAULT_RES_TILT), rel=1e-3)
-    assert kp_eff("finbeat", "mems") == pytest.approx(fe.DEFAULT_KP)
-    assert kp_eff("slow_translation", "paper") == pytest.approx(fe.DEFAULT_KP)
+    assert kp_eff("finbeat", "paper") == pytest.approx(math.radians(2.44) / (2 * DEFAULT_RES_TILT), rel=1e-3)
+    assert kp_eff("finbeat", "mems") == pytest.approx(DEFAULT_KP)
+    assert kp_eff("slow_translation", "paper") == pytest.approx(DEFAULT_KP)
 
 
 # -- baselines, interface, the compiled kernel -------------------------------------------------------

@@ -11,7 +11,7 @@ from dataclasses import asdict
 import numpy as np
 import pytest
 
-from sim.control import ControlGains, Controller, Setpoint
+from sim.control import GAIN_FIELDS, ControlGains, Controller, Setpoint
 from sim.params import free_swimming, neutral
 from sim.vehicle import Vehicle, VehicleConfig
 
@@ -124,7 +124,7 @@ def test_compiled_controller_step_by_step_against_the_readable_class() -> None:
     gains = ControlGains(ki=0.4, ff=0.7, yaw_kd=0.1, sysid_hold=0.1)
     ref = Controller(gains, dt=0.02, seed=4)
     CG, CS = np.zeros(fcl.N_CG), np.zeros(fcl.N_CS)
-    for i, name in enumerate(fcl.GAIN_FIELDS):
+    for i, name in enumerate(GAIN_FIELDS):
         CG[i] = getattr(gains, name)
     CG[fcl.DT] = 0.02
     CS[[fcl.T_LAST, fcl.LOOP_PSI, fcl.T_EXC, fcl.T_GOOD]] = math.nan
@@ -157,7 +157,7 @@ def test_an_unknown_backend_is_refused(bad: dict[str, str]) -> None:
 
 def test_the_output_block_is_the_snapshot_in_its_order() -> None:
     from sim import _fastloop as fl
-    from sim.vehicle import VehicleSnapshot
+    from sim.snapshot import VehicleSnapshot
 
     scalar = [n for n, f in VehicleSnapshot.__dataclass_fields__.items() if "tuple" not in str(f.type)]
     assert list(fl.OUT_NAMES[:len(scalar)]) == scalar

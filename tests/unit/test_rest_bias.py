@@ -20,11 +20,12 @@ import pytest
 
 from sim import _fastestimator as fe
 from sim.control import Setpoint
-from sim.estimator import ComplementaryFilter, ReferenceFilter
+from sim.estimator import ComplementaryFilter
 from sim.frames import GRAVITY
 from sim.imu import Imu
 from sim.motion_library import SENSORS
 from sim.params import ImuParams, free_swimming
+from sim.reference_filter import ReferenceFilter
 from sim.vehicle import Vehicle, VehicleConfig
 
 FS = 200.0

@@ -41,7 +41,7 @@ def _bits(a: np.ndarray) -> np.ndarray:
 
 
 def _same(a: Vehicle, b: Vehicle) -> None:
-    sa, sb = a._fast, b._fast
+    sa, sb = a.compiled_loop, b.compiled_loop
     assert sa is not None and sb is not None
     assert np.array_equal(_bits(sa.W), _bits(sb.W))
     assert np.array_equal(_bits(sa.LOG), _bits(sb.LOG))
@@ -61,8 +61,8 @@ def _fly(v: Vehicle, plan: list[tuple[str, float]]) -> list[tuple[str, int]]:
         if v.t >= 1.1 and v.setpoint != ROLL:
             v.set_setpoint(ROLL)
         v.advance(seconds)
-        assert v._fast is not None
-        shots.append((repr(dataclasses.astuple(v.snapshot())), int(v._fast.W[fl.IMU_IDX])))
+        assert v.compiled_loop is not None
+        shots.append((repr(dataclasses.astuple(v.snapshot())), int(v.compiled_loop.W[fl.IMU_IDX])))
     return shots
 
 
@@ -73,8 +73,8 @@ def test_python_first_ticks_and_a_refill_in_the_python_phase_give_the_compiled_r
     ref, v = Vehicle(), Vehicle()
     expected = _fly(ref, [("jit", s) for _, s in plan])
     got = _fly(v, plan)
-    assert v._fast is not None and ref._fast is not None
-    assert v._fast.python_ticks == 100 and ref._fast.python_ticks == 0
+    assert v.compiled_loop is not None and ref.compiled_loop is not None
+    assert v.compiled_loop.python_ticks == 100 and ref.compiled_loop.python_ticks == 0
     # the first leg drew every stream's first block, the third drew the IMU's next one at tick 512
     assert [i for _, i in got] == [12 * 60, 12 * 500, 12 * (540 - IMU_BLOCK), 12 * (740 - IMU_BLOCK)]
     assert got == expected
@@ -87,7 +87,7 @@ def test_a_switch_in_the_middle_of_an_advance() -> None:
     ref.advance(1.0)
     _jit.uninstall()
     v = Vehicle(config=VehicleConfig(seed=7))
-    st = v._fast
+    st = v.compiled_loop
     assert st is not None
 
     def switch_once_flying() -> None:
@@ -126,7 +126,7 @@ def test_a_batch_never_flies_the_python_phase() -> None:
     assert not _jit.ready()
     batch.advance(0.5)
     assert _jit.ready()  # the batch loaded the kernels before it flew
-    assert all(v._fast is not None and v._fast.python_ticks == 0 for v in vehicles)
+    assert all(v.compiled_loop is not None and v.compiled_loop.python_ticks == 0 for v in vehicles)
     assert np.array_equal(_bits(batch.W), _bits(ref.W))
 
 
@@ -151,16 +151,16 @@ def test_a_thread_and_a_process_that_did_not_opt_in_wait_for_the_compiled_kernel
     worker = threading.Thread(target=v.advance, args=(0.05,))
     worker.start()
     worker.join(timeout=10)
-    assert _jit.ready() and v._fast is not None and v._fast.python_ticks == 0
+    assert _jit.ready() and v.compiled_loop is not None and v.compiled_loop.python_ticks == 0
     # the main thread of a process that did not opt in (boxfish sim, sitl, ui): compiled from its first tick
     _jit.allow_python_phase(False)
     _jit.uninstall()
     service = Vehicle()
     service.advance(0.02)
-    assert _jit.ready() and service._fast is not None and service._fast.python_ticks == 0
+    assert _jit.ready() and service.compiled_loop is not None and service.compiled_loop.python_ticks == 0
     # opted in, the main thread flies the Python phase until the load
     _jit.allow_python_phase()
     _jit.uninstall()
     run = Vehicle()
     run.advance(0.02)
-    assert run._fast is not None and run._fast.python_ticks == 4
+    assert run.compiled_loop is not None and run.compiled_loop.python_ticks == 4
