@@ -35,8 +35,12 @@ import sys
 import tempfile
 import threading
 import time
+from functools import partial
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from playwright.sync_api import Page, Worker
 
 from tests.support.child import Child
 from tests.support.ports import free_port
@@ -97,6 +101,48 @@ def _median(values: list[float]) -> float:
     return statistics.median(values) if values else float("nan")
 
 
+def _grown(items: list[tuple[float, float]], n: int) -> bool:
+    return len(items) > n
+
+
+def _press_keys(page: Page, worker: Worker | None, lock: threading.Lock, setpoints: list[tuple[float, float]],
+                refs: list[tuple[float, float]]) -> dict[str, list[float]]:
+    """PRESSES arrow keys on the focused roll slider, alternating: each stage's milliseconds from the key's
+    input to the setpoint on the bus and the vehicle's State (the worker's stamps when it was hooked)."""
+    from groundstation.infra.bus import wait_for
+
+    ident = page.locator("label", has_text="Roll setpoint [deg]").first.get_attribute("for")
+    thumb = page.locator(f"[id='{ident}'] [role=slider]")
+    thumb.focus()
+    stages: dict[str, list[float]] = {k: [] for k in ("input_bus", "handler_bus", "input_handler",
+                                                      "handler_post", "post_ws", "ws_bus", "vehicle")}
+    for i in range(PRESSES):
+        key = "ArrowRight" if i % 2 == 0 else "ArrowLeft"
+        with lock:
+            n_sp, n_ref = len(setpoints), len(refs)
+        page.keyboard.press(key)
+        if not wait_for(partial(_grown, setpoints, n_sp), 10.0):
+            continue
+        wait_for(partial(_grown, refs, n_ref), 5.0)
+        k_input, k_handler = page.evaluate("() => window.__bench.keys[window.__bench.keys.length - 1]")
+        t_post = page.evaluate("() => window.__bench.posts[window.__bench.posts.length - 1]")
+        t_ws = worker.evaluate("() => self.__sent[self.__sent.length - 1]") if worker is not None else None
+        with lock:
+            t_bus = 1000.0 * setpoints[n_sp][0]
+            t_vehicle = 1000.0 * refs[n_ref][0] if len(refs) > n_ref else None
+        stages["input_bus"].append(t_bus - k_input)
+        stages["handler_bus"].append(t_bus - k_handler)
+        stages["input_handler"].append(k_handler - k_input)
+        stages["handler_post"].append(t_post - k_handler)
+        if t_ws is not None:
+            stages["post_ws"].append(t_ws - t_post)
+            stages["ws_bus"].append(t_bus - t_ws)
+        if t_vehicle is not None:
+            stages["vehicle"].append(t_vehicle - k_input)
+        time.sleep(0.3)
+    return stages
+
+
 def run_once() -> dict[str, float]:
     """One run: fresh simulator, dashboard and browser."""
     from playwright.sync_api import sync_playwright
@@ -138,7 +184,7 @@ def run_once() -> dict[str, float]:
                                                        viewport={"width": 1280, "height": 800})
             ctx.add_init_script(PAGE_HOOKS)
             page = ctx.new_page()
-            workers: list[Any] = []
+            workers: list[Worker] = []
             page.on("worker", workers.append)
             page.goto(url)
             page.locator("[data-link]").first.wait_for(timeout=120_000)
@@ -152,35 +198,7 @@ def run_once() -> dict[str, float]:
                 time.monotonic() - t0)
             long_tasks = page.evaluate("() => window.__bench.long")
 
-            ident = page.locator("label", has_text="Roll setpoint [deg]").first.get_attribute("for")
-            thumb = page.locator(f"[id='{ident}'] [role=slider]")
-            thumb.focus()
-            stages: dict[str, list[float]] = {k: [] for k in ("input_bus", "handler_bus", "input_handler",
-                                                              "handler_post", "post_ws", "ws_bus", "vehicle")}
-            for i in range(PRESSES):
-                key = "ArrowRight" if i % 2 == 0 else "ArrowLeft"
-                with lock:
-                    n_sp, n_ref = len(setpoints), len(refs)
-                page.keyboard.press(key)
-                if not wait_for(lambda n=n_sp: len(setpoints) > n, 10.0):
-                    continue
-                wait_for(lambda n=n_ref: len(refs) > n, 5.0)
-                k_input, k_handler = page.evaluate("() => window.__bench.keys[window.__bench.keys.length - 1]")
-                t_post = page.evaluate("() => window.__bench.posts[window.__bench.posts.length - 1]")
-                t_ws = workers[0].evaluate("() => self.__sent[self.__sent.length - 1]") if hooked else None
-                with lock:
-                    t_bus = 1000.0 * setpoints[n_sp][0]
-                    t_vehicle = 1000.0 * refs[n_ref][0] if len(refs) > n_ref else None
-                stages["input_bus"].append(t_bus - k_input)
-                stages["handler_bus"].append(t_bus - k_handler)
-                stages["input_handler"].append(k_handler - k_input)
-                stages["handler_post"].append(t_post - k_handler)
-                if t_ws is not None:
-                    stages["post_ws"].append(t_ws - t_post)
-                    stages["ws_bus"].append(t_bus - t_ws)
-                if t_vehicle is not None:
-                    stages["vehicle"].append(t_vehicle - k_input)
-                time.sleep(0.3)
+            stages = _press_keys(page, workers[0] if hooked else None, lock, setpoints, refs)
             ctx.close()
         if not stages["input_bus"]:
             raise RuntimeError("no setpoint reached the bus")

@@ -18,7 +18,7 @@ run as Python they give the same numbers to the bit, only slower (~2.5x real tim
   A missing or stale cache (sim._jitcache drops stale ones) loads nothing: the dispatchers are installed
   all the same and the first call compiles.
 - `start_background_load()` runs `load()` once in a daemon thread. The objects that call kernels from
-  Python step by step start it: sim.loopstate.LoopState (a compiled vehicle) and sim.dynamics.Plant (numba
+  Python step by step start it: sim.loopstate.CompiledLoop (a compiled vehicle) and sim.dynamics.Plant (numba
   backend) when built, sim.estimator's kernel filters at their first sample (sim.flight builds a probe
   filter at import, which must not import numba); the bulk callers (sim.batch, a whole record through the
   filter) call `load()` and never run the Python phase; sim.warmup calls it before it compiles.
@@ -43,30 +43,45 @@ import threading
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
-from types import CodeType
-from typing import Any, Protocol, TypeVar, overload
+from types import CodeType, FunctionType
+from typing import TYPE_CHECKING, Literal, Protocol, TypedDict, TypeVar, Unpack, cast, overload
+
+if TYPE_CHECKING:
+    from numba.core.dispatcher import Dispatcher
 
 log = logging.getLogger(__name__)
 
-F = TypeVar("F", bound=Callable[..., Any])
+F = TypeVar("F", bound=Callable[..., object])
+Namespace = dict[str, object]  # a kernel module's globals()
 
 
 class Decorator(Protocol):
     def __call__(self, fn: F, /) -> F: ...
 
 
-@dataclass
+class Options(TypedDict, total=False):
+    """The numba.njit options the kernel modules use."""
+
+    cache: bool
+    error_model: Literal["python", "numpy"]
+    inline: Literal["never", "always"]
+
+
 class _Kernel:
-    namespace: dict[str, Any]  # the kernel module's globals: where its dispatcher goes
-    py: Callable[..., Any]
-    options: dict[str, Any]
-    taken: frozenset[str]  # names bound to `py` before it was registered (its import, its def): not ours
-    dispatcher: Any = None
-    names: tuple[str, ...] = ()  # what it is called in `namespace` (set when its dispatcher is built)
+    """One registered kernel. A plain class, not a dataclass: a dispatcher is a descriptor, and a
+    class-level field of that type would be read as one."""
+
+    def __init__(self, namespace: Namespace, py: FunctionType, options: Options, taken: frozenset[str]) -> None:
+        self.namespace = namespace  # the kernel module's globals: where its dispatcher goes
+        self.py = py
+        self.options = options
+        self.taken = taken  # names bound to `py` before it was registered (its import, its def): not ours
+        self.dispatcher: Dispatcher[FunctionType] | None = None
+        self.names: tuple[str, ...] = ()  # what it is called in `namespace` (set when its dispatcher is built)
 
 
 _KERNELS: list[_Kernel] = []
-_WANTED: set[Callable[..., Any]] = set()  # want(): loaded before the install
+_WANTED: set[Callable[..., object]] = set()  # want(): loaded before the install
 _REGISTRY = threading.Lock()  # _KERNELS and _built
 _LOADING = threading.Lock()  # one load at a time
 _SWITCH = threading.Lock()  # held while the dispatchers are swapped in (or out), and by one_tier's callers
@@ -88,7 +103,7 @@ _phase_busy = 0.0
 _python_phase_allowed = False
 
 
-def kernels(namespace: dict[str, Any]) -> Njit:
+def kernels(namespace: Namespace) -> Njit:
     """The `njit` of the kernel module whose globals() these are: `njit = kernels(globals())`."""
     return Njit(namespace)
 
@@ -96,32 +111,44 @@ def kernels(namespace: dict[str, Any]) -> Njit:
 class Njit:
     """A kernel module's `njit` (module docstring): registers instead of compiling until `load()`."""
 
-    def __init__(self, namespace: dict[str, Any]) -> None:
+    def __init__(self, namespace: Namespace) -> None:
         self._ns = namespace
 
     @overload
     def __call__(self, fn: F, /) -> F: ...
 
     @overload
-    def __call__(self, /, **options: Any) -> Decorator: ...
+    def __call__(self, /, **options: Unpack[Options]) -> Decorator: ...
 
-    def __call__(self, fn: Any = None, /, **options: Any) -> Any:
+    def __call__(self, fn: F | None = None, /, **options: Unpack[Options]) -> F | Decorator:
         if fn is not None:
             return self._register(fn, {})
-        return lambda f: self._register(f, options)
+        return _Register(self, options)
 
-    def _register(self, fn: Any, options: dict[str, Any]) -> Any:
+    def _register(self, fn: F, options: Options) -> F:
+        assert isinstance(fn, FunctionType), "a kernel is a Python function"
         taken = frozenset(n for n, v in self._ns.items() if v is fn)
         with _REGISTRY:
             if not _built:
-                _KERNELS.append(_Kernel(self._ns, fn, dict(options), taken))
+                _KERNELS.append(_Kernel(self._ns, fn, Options(**options), taken))
                 return fn
         import numba  # loaded already: a kernel module imported late is compiled as numba.njit would
 
-        return numba.njit(**options)(fn)
+        return cast(F, numba.njit(**options)(fn))  # a dispatcher, called as `fn` is
 
 
-def want(*fns: Callable[..., Any]) -> None:
+@dataclass(frozen=True)
+class _Register:
+    """`njit(**options)`: the decorator that registers with those options."""
+
+    njit: Njit
+    options: Options
+
+    def __call__(self, fn: F, /) -> F:
+        return self.njit._register(fn, self.options)
+
+
+def want(*fns: Callable[..., object]) -> None:
     """The kernels a Python-phase caller calls from Python (sim.loopstate, sim.dynamics): the loader loads
     these from the cache before it installs, so the caller's first compiled call does not wait for a disk
     read; the others load at their first call."""
@@ -138,7 +165,7 @@ def ready_at() -> float | None:
     return _ready_at
 
 
-def python_kernels(namespace: dict[str, Any]) -> dict[str, Callable[..., Any]]:
+def python_kernels(namespace: Namespace) -> dict[str, FunctionType]:
     """The kernels registered in a kernel module's globals, by the name each is installed under, as Python
     functions (before or after the load): for a module that compiles inlined copies of another's kernels
     (sim._fastloop)."""
@@ -148,7 +175,7 @@ def python_kernels(namespace: dict[str, Any]) -> dict[str, Callable[..., Any]]:
              if n not in k.taken and (v is k.py or (k.dispatcher is not None and v is k.dispatcher))}
     for n, v in namespace.items():  # a module imported after the load got numba's dispatchers directly
         py = getattr(v, "py_func", None)
-        if n not in found and callable(py) and type(v).__module__.startswith("numba"):
+        if n not in found and isinstance(py, FunctionType) and type(v).__module__.startswith("numba"):
             found[n] = py
     return found
 
@@ -158,7 +185,7 @@ def python_phase_s() -> float:
     return _phase_busy
 
 
-def one_tier() -> contextlib.AbstractContextManager[Any]:
+def one_tier() -> contextlib.AbstractContextManager[bool | None]:
     """Hold around a call from Python that must run one tier throughout: the install waits for it (the
     Python phase only; a no-op once the compiled kernels are in place)."""
     return contextlib.nullcontext() if _ready else _SWITCH
@@ -274,17 +301,18 @@ def _build(todo: list[_Kernel]) -> int:
         k.dispatcher = numba.njit(**k.options)(k.py)
     # only what the Python-phase callers named (want): ~15 ms each, on the GIL; any other kernel loads from
     # the cache at its first call
-    return sum(_preload(k.dispatcher) for k in todo if k.options.get("cache") and k.py in _WANTED)
+    return sum(_preload(k.dispatcher) for k in todo
+               if k.dispatcher is not None and k.options.get("cache") and k.py in _WANTED)
 
 
-def _preload(disp: Any) -> int:
+def _preload(disp: Dispatcher[FunctionType]) -> int:
     """Load every signature numba's cache index lists for this function's current code. Only a cache
     hit is wanted here (its callees are still Python): an entry that fails to load is left to the first call.
     """
-    try:  # numba internals (0.6x): the index of cached signatures
-        cache = disp._cache
+    try:  # numba internals (0.6x), looked up by name: the index of cached signatures
+        cache = getattr(disp, "_cache")  # noqa: B009
         index = cache._cache_file._load_index()
-        codegen = disp.targetctx.codegen()
+        codegen = getattr(disp, "targetctx").codegen()  # noqa: B009
         sigs = [key[0] for key in index if key[1:] == cache._index_key(key[0], codegen)[1:]]
     except Exception:  # another numba: nothing preloaded, the first call loads from the cache itself
         log.debug("no cache index for %r", disp, exc_info=True)

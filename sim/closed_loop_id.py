@@ -23,12 +23,15 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import asdict, dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
 
 from sim.control import DEFAULT_DELAY_S
+
+if TYPE_CHECKING:
+    from _typeshed import DataclassInstance
 
 Array = npt.NDArray[np.float64]
 
@@ -36,7 +39,7 @@ DEFAULT_BEAT_HZ = 3.0  # fin beat frequency when the vehicle's FIN_FREQ is not k
 ESTIMATION_SHARE = 0.75
 
 
-def _as_dict(obj: Any, drop: tuple[str, ...]) -> dict[str, Any]:
+def _as_dict(obj: DataclassInstance, drop: tuple[str, ...]) -> dict[str, object]:
     d = asdict(obj)
     for key in drop:
         d.pop(key)
@@ -65,7 +68,7 @@ class Identification:
     p_model: list[float] = field(default_factory=list)  # rad/s, model rate on the same input
     stamp: float = 0.0  # wall time.time() at the end
 
-    def to_dict(self, samples: bool = True) -> dict[str, Any]:
+    def to_dict(self, samples: bool = True) -> dict[str, object]:
         return _as_dict(self, () if samples else ("t", "u", "p", "p_model"))
 
 
@@ -94,7 +97,7 @@ class Proposal:
     step_proposed: list[float] = field(default_factory=list)
     step_current: list[float] = field(default_factory=list)
 
-    def to_dict(self, samples: bool = True) -> dict[str, Any]:
+    def to_dict(self, samples: bool = True) -> dict[str, object]:
         return _as_dict(self, () if samples else ("t", "step_proposed", "step_current"))
 
 

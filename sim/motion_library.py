@@ -29,7 +29,6 @@ from __future__ import annotations
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
-from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -66,7 +65,7 @@ class MotionRecord:
     q_true: Array
     gyr: Array
     acc: Array
-    meta: dict[str, Any] = field(default_factory=dict)
+    meta: dict[str, float | tuple[float, ...]] = field(default_factory=dict)  # figures of the motion, the seed
 
     @property
     def t(self) -> Array:
@@ -312,7 +311,7 @@ def make_record(case: str, sensor: str = "mems", duration: float = 60.0, fs: flo
     imu = Imu(replace(SENSORS[sensor], rate_hz=fs), seed=seed)
     gyr, acc = imu.sample_many(sensed, force)
     lin = truth.accel(t)
-    meta = {"peak_rate": float(np.max(np.linalg.norm(omega, axis=1))),
+    meta: dict[str, float | tuple[float, ...]] = {"peak_rate": float(np.max(np.linalg.norm(omega, axis=1))),
             "frac_far_from_1g": float(np.mean(np.abs(np.linalg.norm(force, axis=1) - GRAVITY) > 0.25 * GRAVITY)),
             "peak_accel_g": float(np.max(np.linalg.norm(lin, axis=1)) / GRAVITY),
             "true_gyro_bias": tuple(float(b) for b in imu.true_gyro_bias), "seed": seed}

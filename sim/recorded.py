@@ -11,14 +11,13 @@ list at once was a sixth of a batch of 64 runs.
 from __future__ import annotations
 
 from collections.abc import Iterator, MutableMapping
-from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
 from sim import _fastloop as fl
 from sim.control import MODES
-from sim.vehicle import VehicleSnapshot
+from sim.snapshot import VehicleSnapshot
 
 FLAGS = ("failsafe", "calibrating", "in_contact", "saturated")
 # the columns ScenarioResult.add makes of a snapshot: its fields but the tuples, in order
@@ -26,9 +25,10 @@ SNAPSHOT_COLUMNS = tuple(n for n in VehicleSnapshot.__dataclass_fields__ if n in
 assert fl.OUT_NAMES[:len(SNAPSHOT_COLUMNS)] == SNAPSHOT_COLUMNS
 _INDEX = {name: i for i, name in enumerate(SNAPSHOT_COLUMNS)}
 _MODE_OF = {float(i): m for i, m in enumerate(MODES)}  # the output block's mode index -> its name
+Cell = float | str  # one value of a column: a number (a flag as a bool), or the mode's name
 
 
-class RecordedColumns(MutableMapping[str, list[Any]]):
+class RecordedColumns(MutableMapping[str, list[Cell]]):
     """SNAPSHOT_COLUMNS of recorded output blocks (steps, >= len(SNAPSHOT_COLUMNS)), in that order, then any
     column set afterwards (a metric may add one). A list, once made or set, is the column from then on."""
 
@@ -37,7 +37,7 @@ class RecordedColumns(MutableMapping[str, list[Any]]):
         # reductions over it add in the same order and give the same bits
         self._block = np.ascontiguousarray(rows[:, :len(SNAPSHOT_COLUMNS)].T)
         self._block.setflags(write=False)
-        self._lists: dict[str, list[Any]] = {}
+        self._lists: dict[str, list[Cell]] = {}
 
     def array(self, name: str) -> npt.NDArray[np.float64]:
         """The column as floats (ScenarioResult.array): a read-only view while no list replaced it."""
@@ -45,7 +45,7 @@ class RecordedColumns(MutableMapping[str, list[Any]]):
             return np.asarray(self._lists[name], dtype=float)
         return self._block[_INDEX[name]]
 
-    def __getitem__(self, name: str) -> list[Any]:
+    def __getitem__(self, name: str) -> list[Cell]:
         got = self._lists.get(name)
         if got is None:
             values = self._block[_INDEX[name]].tolist()  # KeyError for a column it does not have
@@ -58,7 +58,7 @@ class RecordedColumns(MutableMapping[str, list[Any]]):
             self._lists[name] = got
         return got
 
-    def __setitem__(self, name: str, values: list[Any]) -> None:
+    def __setitem__(self, name: str, values: list[Cell]) -> None:
         self._lists[name] = values
 
     def __delitem__(self, name: str) -> None:

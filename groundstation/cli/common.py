@@ -11,7 +11,7 @@ import ipaddress
 import math
 import os
 import re
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import TypeAlias
 
@@ -19,8 +19,8 @@ from groundstation.cli.errors import UsageError
 from groundstation.infra.bus import DEFAULT_PORT, BusConfig
 from groundstation.infra.bus import MODES as BUS_MODES
 
-__all__ = ["DEFAULT_PORT", "add_bus_arguments", "bus_config", "endpoint", "input_file", "number_in",
-           "output_dir", "output_file", "port_number"]
+__all__ = ["DEFAULT_PORT", "add_bus_arguments", "add_duration_argument", "add_scenario_argument", "bus_config",
+           "endpoint", "input_file", "number_in", "output_dir", "output_file", "port_number"]
 
 # What each command module's `register` gets from the parser (argparse's class is generic in the stubs only).
 Subparsers: TypeAlias = "argparse._SubParsersAction[argparse.ArgumentParser]"
@@ -72,6 +72,17 @@ def endpoint(text: str) -> str:
         except ValueError:
             raise argparse.ArgumentTypeError(f"{text!r}: {host} is not an IP address") from None
     return text.strip()
+
+
+# -- the scenario flags of `boxfish run` and `boxfish sweep` ------------------------------------------------
+def add_scenario_argument(parser: argparse.ArgumentParser, scenarios: Sequence[str]) -> None:
+    """The positional SCENARIO, one of `scenarios`."""
+    parser.add_argument("scenario", choices=scenarios, metavar="SCENARIO", help="one of: " + ", ".join(scenarios))
+
+
+def add_duration_argument(parser: argparse.ArgumentParser, help_text: str) -> None:
+    """--duration: the simulated seconds of a run, one range for both commands (None: the scenario's default)."""
+    parser.add_argument("--duration", type=number_in(1e-3, 1e6, what="--duration"), default=None, help=help_text)
 
 
 # -- the zenoh bus flags ------------------------------------------------------------------------------------

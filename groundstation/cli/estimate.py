@@ -10,6 +10,10 @@ from groundstation.cli.parser import print_warning
 from groundstation.cli.sim import vehicle_id
 
 ESTIMATORS = ("cf", "vqf", "gyro", "accel")  # = sim.estimator.ESTIMATORS (not imported: start-up cost)
+DESCRIPTION = (  # `boxfish estimate --help`: the columns it reads and writes
+    "Reads t,gyro_x,gyro_y,gyro_z,accel_x,accel_y,accel_z (s, rad/s, m/s^2, accelerometer as specific force; extra "
+    "columns ignored, so the IMU CSV of `boxfish export` works as is) or the tel/imu channel of an .mcap "
+    "recording; writes t,qw,qx,qy,qz,roll,pitch,yaw (sensor to world, world z down).")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -26,10 +30,7 @@ def run(args: argparse.Namespace) -> int:
 
 def register(sub: Subparsers) -> None:
     p = sub.add_parser("estimate", help="run an attitude estimator offline on an IMU log (CSV or MCAP)",
-                       description="Reads t,gyro_x,gyro_y,gyro_z,accel_x,accel_y,accel_z (s, rad/s, m/s^2, "
-                                   "accelerometer as specific force; extra columns ignored, so the IMU CSV of "
-                                   "`boxfish export` works as is) or the tel/imu channel of an .mcap recording; "
-                                   "writes t,qw,qx,qy,qz,roll,pitch,yaw (sensor to world, world z down).")
+                       description=DESCRIPTION)
     p.add_argument("--from", dest="from_path", required=True, metavar="FILE",
                    help="IMU CSV (e.g. from `boxfish export`) or an .mcap recording")
     p.add_argument("--estimator", choices=ESTIMATORS, default="cf",

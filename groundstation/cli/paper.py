@@ -24,12 +24,17 @@ def run(args: argparse.Namespace) -> int:
         summary = build_report(out, quick=args.quick, progress=progress, jobs=args.jobs, seeds=args.seeds)
     finally:
         bar.close()
-    for row in summary["table"]:
+    table, figures, mc = summary["table"], summary["figures"], summary["monte_carlo"]
+    experiment_cpu, figures_cpu = summary["experiment_cpu_s"], summary["figures_cpu_s"]
+    # summary.json's own shapes (groundstation.offline.report.build_report)
+    assert isinstance(table, list) and isinstance(figures, dict) and isinstance(mc, dict)
+    assert isinstance(experiment_cpu, dict) and isinstance(figures_cpu, dict)
+    for row in table:
         print(f"  {row[0]}: paper {row[1]}, ours {row[2]} -> {row[3]}")
-    cpu = sum(summary["experiment_cpu_s"].values()) + sum(summary["figures_cpu_s"].values())
-    print(f"wrote {len(summary['figures'])} figures, summary.json and summary.md to {out} in "
+    cpu = sum(experiment_cpu.values()) + sum(figures_cpu.values())
+    print(f"wrote {len(figures)} figures, summary.json and summary.md to {out} in "
           f"{summary['wall_s']:.1f} s (every run in after {summary['runs_wall_s']:.1f} s; {cpu:.0f} CPU-s in the "
-          f"jobs; {summary['monte_carlo']['seeds']} seeds)", flush=True)
+          f"jobs; {mc['seeds']} seeds)", flush=True)
     return 0
 
 

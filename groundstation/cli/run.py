@@ -6,12 +6,19 @@ import argparse
 import json
 import sys
 
-from groundstation.cli.common import Subparsers, number_in, output_file
+from groundstation.cli.common import Subparsers, add_duration_argument, add_scenario_argument, number_in, output_file
 from groundstation.cli.errors import UsageError
 from groundstation.infra.protocol import PRESET_NAMES
 from groundstation.offline.batch import AOA_UNITS, CLOSED_LOOP_COLUMNS, OPEN_LOOP_SCENARIOS, SCENARIOS
 
 FIN_MODES = ("flapping", "averaged")
+DESCRIPTION = (  # `boxfish run --help`: the columns of each kind of scenario
+    "open-loop: constant u from rest (columns t,u,u_applied,roll,pitch,yaw,p,q,r,x,y,z,u_body,beta_l,beta_r; "
+    "u_applied: the u the fins execute, latched at stroke reversals). aoa-sweep: columns " + ",".join(AOA_UNITS)
+    + " (Fig. 1; the trim ballast re-sized for each angle). Closed-loop scenarios (roll-step, roll-sine, "
+    "yaw-steps, loops, sysid-noise, estimator-compare; the full vehicle with estimator and controller, Fig. 3, 7, "
+    "10-15): columns " + ",".join(c for c, _ in CLOSED_LOOP_COLUMNS)
+    + " at 50 Hz (roll.. r truth, est_* onboard estimate). Angles in rad.")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -58,20 +65,12 @@ def run(args: argparse.Namespace) -> int:
 
 
 def register(sub: Subparsers) -> None:
-    p = sub.add_parser(
-        "run", help="run a simulator scenario as fast as possible and write CSV/JSON",
-        description="open-loop: constant u from rest (columns t,u,u_applied,roll,pitch,yaw,p,q,r,x,y,z,u_body,"
-        "beta_l,beta_r; u_applied: the u the fins execute, latched at stroke reversals). aoa-sweep: columns "
-        + ",".join(AOA_UNITS) + " (Fig. 1; the trim ballast re-sized for each angle). Closed-loop scenarios "
-        "(roll-step, roll-sine, yaw-steps, loops, sysid-noise, estimator-compare; the full vehicle with "
-        "estimator and controller, Fig. 3, 7, 10-15): columns "
-        + ",".join(c for c, _ in CLOSED_LOOP_COLUMNS) + " at 50 Hz (roll.. r truth, est_* onboard "
-        "estimate). Angles in rad.")
-    p.add_argument("scenario", choices=SCENARIOS, metavar="SCENARIO", help="one of: " + ", ".join(SCENARIOS))
+    p = sub.add_parser("run", help="run a simulator scenario as fast as possible and write CSV/JSON",
+                       description=DESCRIPTION)
+    add_scenario_argument(p, SCENARIOS)
     p.add_argument("--u", type=number_in(-0.5, 0.5, what="--u (Eq. 8)"), default=0.1,
                    help="control input in [-0.5, 0.5] (open-loop)")
-    p.add_argument("--duration", type=number_in(1e-3, 1e6, what="--duration"), default=None,
-                   help="simulated seconds (open-loop: 10; closed-loop: the scenario's default)")
+    add_duration_argument(p, "simulated seconds (open-loop: 10; closed-loop: the scenario's default)")
     p.add_argument("--set", action="append", metavar="NAME=VALUE",
                    help="closed-loop: a vehicle parameter (ROLL_KP=0.5) or a scenario option "
                         "(target=0.785, preset=bottom_heavy, amp, freq, seed, noise, aoa, sigma); repeatable")

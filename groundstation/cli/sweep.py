@@ -7,12 +7,18 @@ import argparse
 import re
 import sys
 
-from groundstation.cli.common import Subparsers, number_in, output_file
+from groundstation.cli.common import Subparsers, add_duration_argument, add_scenario_argument, number_in, output_file
 from groundstation.cli.errors import EXIT_INTERRUPTED, CliError, UsageError
 from groundstation.cli.parser import print_error
 from groundstation.cli.signals import StopOnSignals
 from groundstation.offline.batch import CLOSED_LOOP_SCENARIOS
 
+DESCRIPTION = (  # `boxfish sweep --help`: what runs, what the CSV holds, where it runs
+    "Every combination of the --grid values times --mc seeds (seed, seed+1, ...; the same seeds at every grid "
+    "point) of a closed-loop scenario. Columns: run, seed, one per grid parameter, the scenario's metrics (as "
+    "`boxfish run --out X.json`, nested ones flattened: segments[0].target_deg), error. Runs on a Dask "
+    "LocalCluster on this machine (loopback) or, with --scheduler, on an existing cluster (`dask scheduler`, "
+    "`dask worker tcp://HOST:PORT`). Results depend only on the seeds, not on the workers.")
 _SCHEDULER_RE = re.compile(r"^tcp://(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9.\-]+):(\d{1,5})$")
 
 
@@ -65,18 +71,10 @@ def run(args: argparse.Namespace) -> int:
 
 
 def register(sub: Subparsers) -> None:
-    p = sub.add_parser(
-        "sweep", help="a scenario over a parameter grid x Monte Carlo seeds on Dask, one CSV row per run",
-        description="Every combination of the --grid values times --mc seeds (seed, seed+1, ...; the same seeds at "
-                    "every grid point) of a closed-loop scenario. Columns: run, seed, one per grid parameter, the "
-                    "scenario's metrics (as `boxfish run --out X.json`, nested ones flattened: "
-                    "segments[0].target_deg), error. Runs on a Dask LocalCluster on this machine (loopback) "
-                    "or, with --scheduler, on an existing cluster (`dask scheduler`, `dask worker "
-                    "tcp://HOST:PORT`). Results depend only on the seeds, not on the workers.")
-    p.add_argument("scenario", choices=CLOSED_LOOP_SCENARIOS, metavar="SCENARIO",
-                   help="one of: " + ", ".join(CLOSED_LOOP_SCENARIOS))
-    p.add_argument("--duration", type=number_in(1e-3, 1e6, what="--duration"), default=None,
-                   help="simulated seconds per run (default: the scenario's)")
+    p = sub.add_parser("sweep", description=DESCRIPTION,
+                       help="a scenario over a parameter grid x Monte Carlo seeds on Dask, one CSV row per run")
+    add_scenario_argument(p, CLOSED_LOOP_SCENARIOS)
+    add_duration_argument(p, "simulated seconds per run (default: the scenario's)")
     p.add_argument("--mc", type=number_in(1, 1_000_000, integer=True, what="--mc"), default=1,
                    help="Monte Carlo seeds per grid point (default 1)")
     p.add_argument("--grid", action="append", metavar="NAME=V1,V2,...",

@@ -8,16 +8,20 @@ speeds m/s, u dimensionless in [-0.5, 0.5] (Eq. 8), roll_authority k_f in N m pe
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 from groundstation.offline.tables import Table
+
+if TYPE_CHECKING:
+    from sim.experiments.scenarios import Metrics, OptionValue
 
 OPEN_LOOP_SCENARIOS = ("open-loop", "aoa-sweep")
 CLOSED_LOOP_SCENARIOS = ("roll-step", "roll-sine", "yaw-steps", "loops", "sysid-noise", "estimator-compare")
 SCENARIOS = OPEN_LOOP_SCENARIOS + CLOSED_LOOP_SCENARIOS
 TEXT_OPTIONS = ("preset", "fin_mode", "estimator")  # scenario options whose value is a word
-Option = float | str  # a scenario option's value: a number, or a word (TEXT_OPTIONS)
+Option = float | str  # a --set option's value: a number, or a word (TEXT_OPTIONS)
 
 # Closed-loop scenario columns: the model's columns first (truth), then the onboard view.
 CLOSED_LOOP_COLUMNS: tuple[tuple[str, str], ...] = (
@@ -41,13 +45,13 @@ class RunSpec:
     scenario: str
     duration: float | None = None  # None: the scenario's default
     params: dict[str, float] = field(default_factory=dict)
-    options: dict[str, Option] = field(default_factory=dict)
+    options: Mapping[str, OptionValue] = field(default_factory=dict)
 
 
 @dataclass
 class RunResult:
     table: Table
-    metrics: dict[str, object]  # sim.metrics: numbers, flags, nested dicts and lists of segments
+    metrics: Metrics  # the scenario's: numbers, flags, lists and lists of segments
     units: dict[str, str]
 
 

@@ -35,9 +35,14 @@ import threading
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING
 
-from groundstation.offline.batch import CLOSED_LOOP_SCENARIOS, TEXT_OPTIONS, Option
+from groundstation.offline.batch import CLOSED_LOOP_SCENARIOS, TEXT_OPTIONS
+
+if TYPE_CHECKING:
+    from dask.distributed import Client, Future, LocalCluster
+
+    from sim.experiments.scenarios import OptionValue
 
 GRID_EXCLUDED = ("seed", "start")  # seeds come from --mc; `start` is a position, not one number
 MAX_RUNS = 1_000_000
@@ -56,7 +61,7 @@ class SweepSpec:
     mc: int = 1
     base_seed: int = 0
     params: Mapping[str, float] = field(default_factory=dict)
-    options: Mapping[str, Option] = field(default_factory=dict)
+    options: Mapping[str, OptionValue] = field(default_factory=dict)
 
     @property
     def grid_names(self) -> tuple[str, ...]:
@@ -173,7 +178,7 @@ def flatten(value: object, prefix: str = "") -> Row:
     return {prefix: value}
 
 
-def _task_inputs(spec: SweepSpec, task: RunTask) -> tuple[Row, dict[str, float], dict[str, Option]]:
+def _task_inputs(spec: SweepSpec, task: RunTask) -> tuple[Row, dict[str, float], dict[str, OptionValue]]:
     """(row so far, parameters, options) of one run: the fixed --set values, the grid's, the seed."""
     row: Row = {"run": task.run, "seed": task.seed, **dict(task.values)}
     params = dict(spec.params)
@@ -337,7 +342,7 @@ class DaskRunner:
 
         for name in ("distributed", "tornado", "asyncio"):
             logging.getLogger(name).setLevel(logging.ERROR)
-        self.cluster: Any = None
+        self.cluster: LocalCluster | None = None
         if scheduler is None:
             n = workers or len(os.sched_getaffinity(0))
             # no dashboard; the scheduler's own HTTP endpoints (health, metrics) on a free loopback port. The
@@ -347,7 +352,7 @@ class DaskRunner:
                                             dashboard_address=None, silence_logs=logging.ERROR,
                                             scheduler_kwargs={"dashboard": False,
                                                               "dashboard_address": "127.0.0.1:0"})
-                self.client: Any = Client(self.cluster, timeout=timeout_s)
+                self.client: Client = Client(self.cluster, timeout=timeout_s)
         else:
             self.client = Client(scheduler, timeout=timeout_s)
 
@@ -359,15 +364,15 @@ class DaskRunner:
         self.client.run(warm_worker)
 
     def run(self, spec: SweepSpec, tasks: Sequence[RunTask], *, on_rows: Callable[[int], None] | None = None,
-            stop: threading.Event | None = None) -> list[dict[str, Any]]:
+            stop: threading.Event | None = None) -> list[Row]:
         """Every run's row; SweepStopped (the pending tasks cancelled) as soon as `stop` is set."""
         groups = chunks(tasks, self.slots())
         futures = self.client.map(run_chunk, [spec] * len(groups), groups, pure=False)
         owner = {f.key: g for f, g in zip(futures, groups, strict=True)}
-        finished: queue.SimpleQueue[Any] = queue.SimpleQueue()
+        finished: queue.SimpleQueue[Future[list[Row]]] = queue.SimpleQueue()
         for fut in futures:  # called from the client's thread as each one ends: no polling delay
             fut.add_done_callback(finished.put)
-        rows: list[dict[str, Any]] = []
+        rows: list[Row] = []
         for _ in futures:
             while True:
                 if stop is not None and stop.is_set():

@@ -10,7 +10,7 @@ import csv
 import json
 import math
 import sys
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -85,7 +85,7 @@ def write_table(table: Table, out: str | Path | None, meta: Mapping[str, object]
             fh.close()
 
 
-def read_columns(path: str | Path) -> dict[str, Any]:
+def read_columns(path: str | Path) -> dict[str, Any]:  # JSON: whatever the file holds, untyped
     """Columns of a CSV with a header (numbers as floats) or a JSON object / list of records.
 
     Cells that are not numbers stay text (a `mode` column); `numeric` checks the columns a caller needs.
@@ -130,7 +130,7 @@ def read_columns(path: str | Path) -> dict[str, Any]:
     return cols
 
 
-def numeric(cols: Mapping[str, Any], name: str, source: str | Path = "") -> np.ndarray:
+def numeric(cols: Mapping[str, object], name: str, source: str | Path = "") -> np.ndarray:
     """Column `name` as a float array; ValueError naming the column and the first bad value."""
     if name not in cols:
         raise ValueError(f"{source}: no {name!r} column (have {', '.join(cols)})")
@@ -138,7 +138,8 @@ def numeric(cols: Mapping[str, Any], name: str, source: str | Path = "") -> np.n
     try:
         out = np.asarray(values, dtype=float)
     except (TypeError, ValueError):
-        bad = next(v for v in values if not isinstance(v, int | float))
+        items = values if isinstance(values, Iterable) else [values]
+        bad = next(v for v in items if not isinstance(v, int | float))
         raise ValueError(f"{source}: column {name!r}: {bad!r} is not a number") from None
     if out.ndim != 1:
         raise ValueError(f"{source}: column {name!r} is not a list of numbers")

@@ -13,9 +13,8 @@ metrics that the tests and the paper report compare with the paper. Choices wher
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, MutableMapping
+from collections.abc import Callable, Mapping, MutableMapping
 from dataclasses import dataclass, field, replace
-from typing import Any
 
 import numpy as np
 
@@ -23,10 +22,18 @@ from sim.control import Setpoint
 from sim.frames import euler_to_quat, wrap_angle
 from sim.metrics import step_metrics_deg
 from sim.params import PRESETS, BoxfishParams
-from sim.recorded import RecordedColumns
-from sim.vehicle import Vehicle, VehicleConfig, VehicleSnapshot
+from sim.recorded import Cell, RecordedColumns
+from sim.snapshot import VehicleSnapshot
+from sim.vehicle import Vehicle, VehicleConfig
 
 Progress = Callable[[float], None]  # called with the fraction done, 0..1
+# A scenario option's value: a number (flags and seeds too), a word (preset, fin_mode, estimator) or a start
+# position (x, y, z)
+OptionValue = float | str | tuple[float, float, float]
+Options = Mapping[str, OptionValue]
+# A metric: a number (flags too), a word, a list of numbers (a range, the tank) or of per-segment numbers
+Metric = float | str | list[float] | list[dict[str, float]]
+Metrics = Mapping[str, Metric]
 
 CALIBRATION_S = 1.0
 # The physical fish changed under the flight software (robustness, sim.experiments.scenarios.perturb): factors on the
@@ -42,8 +49,8 @@ class ScenarioResult:
     RecordedColumns (sim.recorded): the same lists, made when read."""
 
     name: str
-    columns: MutableMapping[str, list[Any]] = field(default_factory=dict)
-    metrics: dict[str, Any] = field(default_factory=dict)
+    columns: MutableMapping[str, list[Cell]] = field(default_factory=dict)
+    metrics: Metrics = field(default_factory=dict)
     imu: list[tuple[float, tuple[float, float, float], tuple[float, float, float]]] = field(default_factory=list)
 
     def add(self, snap: VehicleSnapshot, **extra: float) -> None:
@@ -60,7 +67,7 @@ class ScenarioResult:
         return np.asarray(self.columns[name], dtype=float)
 
 
-def perturb(p: BoxfishParams, opts: dict[str, Any]) -> BoxfishParams:
+def perturb(p: BoxfishParams, opts: Options) -> BoxfishParams:
     """The fish with its physical parameters off their nominal values by the PLANT_OPTIONS (robustness of the
     paper's design, groundstation.offline.report.robustness; `boxfish sweep --grid kf_scale=0.7,1.3`). The flight
     software keeps the gains designed for the nominal fish. Factors on the nominal value, except zb:
@@ -82,13 +89,13 @@ def perturb(p: BoxfishParams, opts: dict[str, Any]) -> BoxfishParams:
 
     scale = {}
     for name in ("kf_scale", "inertia_scale", "kp_scale", "xcp_scale", "delay_scale"):
-        v = float(opts.get(name, 1.0))
+        v = option_number(opts, name, 1.0)
         if not (math.isfinite(v) and v > 0.0):
             raise ValueError(f"{name} must be a positive factor, got {v}")
         scale[name] = v
     if all(v == 1.0 for v in scale.values()) and "zb" not in opts:
         return p
-    zb = float(opts.get("zb", p.z_b))
+    zb = option_number(opts, "zb", p.z_b)
     if not math.isfinite(zb):
         raise ValueError(f"zb must be finite (m), got {zb}")
     s_d = scale["delay_scale"]
@@ -100,7 +107,24 @@ def perturb(p: BoxfishParams, opts: dict[str, Any]) -> BoxfishParams:
     return trim_ballast(out)
 
 
-def make_vehicle(opts: dict[str, Any], params: dict[str, float] | None = None, *,
+def option_number(opts: Options, name: str, default: float) -> float:
+    """Option `name` as a float (a number, or a number's text); ValueError for a start position."""
+    v = opts.get(name, default)
+    if isinstance(v, tuple):
+        raise ValueError(f"{name} must be a number, got {v!r}")
+    return float(v)
+
+
+def _start_position(opts: Options) -> tuple[float, float, float] | None:
+    start = opts.get("start")
+    if start is None:
+        return None
+    if isinstance(start, str | float | int):
+        raise ValueError(f"start must be a position (x, y, z), got {start!r}")
+    return float(start[0]), float(start[1]), float(start[2])
+
+
+def make_vehicle(opts: Options, params: Mapping[str, float] | None = None, *,
                  tethered: bool = False) -> Vehicle:
     """A vehicle from scenario options (preset, fin_mode, seed, tank size, noise, estimator) and onboard
     params; ValueError for an unknown preset or estimator, or a parameter out of its range."""
@@ -109,21 +133,22 @@ def make_vehicle(opts: dict[str, Any], params: dict[str, float] | None = None, *
         raise ValueError(f"unknown preset {preset!r}; one of {', '.join(sorted(PRESETS))}")
     base: BoxfishParams = PRESETS[preset]()
     if "tank_length" in opts or "tank_width" in opts:
-        tank = replace(base.tank, length=float(opts.get("tank_length", base.tank.length)),
-                       width=float(opts.get("tank_width", base.tank.width)))
+        tank = replace(base.tank, length=option_number(opts, "tank_length", base.tank.length),
+                       width=option_number(opts, "tank_width", base.tank.width))
         base = replace(base, tank=tank)
     base = perturb(base, opts)
-    start = opts.get("start")
-    start_position = None if start is None else (float(start[0]), float(start[1]), float(start[2]))
-    cfg = VehicleConfig(fin_mode=str(opts.get("fin_mode", "flapping")), seed=int(opts.get("seed", 0)),
+    seed = opts.get("seed", 0)
+    if isinstance(seed, tuple):
+        raise ValueError(f"seed must be a number, got {seed!r}")
+    cfg = VehicleConfig(fin_mode=str(opts.get("fin_mode", "flapping")), seed=int(seed),
                         tethered=bool(opts.get("tethered", tethered)), calibration_s=CALIBRATION_S,
-                        start_position=start_position, estimator=str(opts.get("estimator", "cf")),
-                        start_attitude=euler_to_quat(0.0, 0.0, float(opts.get("start_yaw", 0.0))))
+                        start_position=_start_position(opts), estimator=str(opts.get("estimator", "cf")),
+                        start_attitude=euler_to_quat(0.0, 0.0, option_number(opts, "start_yaw", 0.0)))
     veh = Vehicle(base, cfg)
     if "noise" in opts:
-        veh.set_noise_scale(float(opts["noise"]))
+        veh.set_noise_scale(option_number(opts, "noise", 1.0))
     if "aoa" in opts:
-        veh.set_param("FIN_AOA", float(opts["aoa"]))
+        veh.set_param("FIN_AOA", option_number(opts, "aoa", 0.0))
     for name, value in (params or {}).items():
         veh.set_param(name, value)
     return veh
@@ -173,7 +198,7 @@ class Plan:
     vehicle: Vehicle
     duration: float
     sp_at: Callable[[float], Setpoint | None]
-    metrics: Callable[[ScenarioResult, Vehicle], dict[str, Any]]
+    metrics: Callable[[ScenarioResult, Vehicle], Metrics]
     keep_imu: bool = False
 
     @property
@@ -189,13 +214,13 @@ def run_plan(plan: Plan, progress: Progress | None = None) -> ScenarioResult:
 
 
 # -- the scenarios: each a plan (vehicle, setpoints, metrics) and the function that runs it ---------------------
-def plan_roll_step(duration: float = 8.0, opts: dict[str, Any] | None = None,
-                   params: dict[str, float] | None = None) -> Plan:
+def plan_roll_step(duration: float = 8.0, opts: Options | None = None,
+                   params: Mapping[str, float] | None = None) -> Plan:
     """Fig. 10-11: hold phi_ref (option `target`, rad, default pi/2) from rest, on the holder."""
     opts = dict(opts or {})
-    target = float(opts.get("target", math.pi / 2))
+    target = option_number(opts, "target", math.pi / 2)
 
-    def metrics(res: ScenarioResult, veh: Vehicle) -> dict[str, Any]:
+    def metrics(res: ScenarioResult, veh: Vehicle) -> Metrics:
         t, roll = res.array("t"), res.array("true_roll")
         m = step_metrics_deg(t, roll, target, CALIBRATION_S)
         m["target_rad"] = target
@@ -207,14 +232,14 @@ def plan_roll_step(duration: float = 8.0, opts: dict[str, Any] | None = None,
                 after_calibration(Setpoint(mode="roll_hold", roll_ref=target)), metrics)
 
 
-def plan_roll_sine(duration: float = 20.0, opts: dict[str, Any] | None = None,
-                   params: dict[str, float] | None = None) -> Plan:
+def plan_roll_sine(duration: float = 20.0, opts: Options | None = None,
+                   params: Mapping[str, float] | None = None) -> Plan:
     """Eq. 12 / Fig. 14: track phi_ref = amp sin(2 pi f t), free swimming; RMS error after one period."""
     opts = dict(opts or {})
-    amp = float(opts.get("amp", math.pi / 2))
-    freq = float(opts.get("freq", 0.2))
+    amp = option_number(opts, "amp", math.pi / 2)
+    freq = option_number(opts, "freq", 0.2)
 
-    def metrics(res: ScenarioResult, veh: Vehicle) -> dict[str, Any]:
+    def metrics(res: ScenarioResult, veh: Vehicle) -> Metrics:
         t = res.array("t")
         sel = t >= CALIBRATION_S + 1.0 / freq
         err = res.array("true_roll")[sel] - res.array("roll_ref")[sel]
@@ -233,8 +258,8 @@ YAW_STEP_TARGETS_DEG = (45.0, -45.0, 90.0, -90.0)
 LOOPS_SPEED_GUESS_M_S = 0.08  # cruise speed in a 30 deg banked turn (sim/params.py turn figures)
 
 
-def plan_yaw_steps(duration: float = 80.0, opts: dict[str, Any] | None = None,
-                   params: dict[str, float] | None = None) -> Plan:
+def plan_yaw_steps(duration: float = 80.0, opts: Options | None = None,
+                   params: Mapping[str, float] | None = None) -> Plan:
     """Fig. 13: four yaw setpoints in turn, roll saturated at ROLL_SAT (pi/3), on the 2-DoF holder
     (roll and yaw free) as in the paper's tethered experiment.
 
@@ -255,7 +280,7 @@ def plan_yaw_steps(duration: float = 80.0, opts: dict[str, Any] | None = None,
             return Setpoint(mode="yaw_hold", yaw_ref=math.radians(YAW_STEP_TARGETS_DEG[i]))
         return None
 
-    def metrics(res: ScenarioResult, veh: Vehicle) -> dict[str, Any]:
+    def metrics(res: ScenarioResult, veh: Vehicle) -> Metrics:
         t, roll = res.array("t"), res.array("true_roll")
         yaw, est_yaw = res.array("true_yaw"), res.array("est_yaw")
         segments = []
@@ -283,8 +308,8 @@ def plan_yaw_steps(duration: float = 80.0, opts: dict[str, Any] | None = None,
     return Plan("yaw-steps", make_vehicle(opts, params, tethered=True), duration, sp_at, metrics)
 
 
-def plan_loops(duration: float = 240.0, opts: dict[str, Any] | None = None,
-               params: dict[str, float] | None = None) -> Plan:
+def plan_loops(duration: float = 240.0, opts: Options | None = None,
+               params: Mapping[str, float] | None = None) -> Plan:
     """Fig. 15: circle the tank with banked turns (yaw reference ramping at LOOP_RATE), fins only.
 
     The fish knows only its IMU, so the loop is a heading ramp: it circles with radius ~ speed /
@@ -307,7 +332,7 @@ def plan_loops(duration: float = 240.0, opts: dict[str, Any] | None = None,
                 _loops_metrics)
 
 
-def _loops_metrics(res: ScenarioResult, veh: Vehicle) -> dict[str, Any]:
+def _loops_metrics(res: ScenarioResult, veh: Vehicle) -> Metrics:
     tank = veh.params.tank
     x, y, z = res.array("x"), res.array("y"), res.array("z")
     half = 0.5 * veh.params.length
@@ -332,32 +357,33 @@ def _loops_metrics(res: ScenarioResult, veh: Vehicle) -> dict[str, Any]:
             "tank_m": [tank.length, tank.width, tank.depth]}
 
 
-def plan_sysid_noise(duration: float = 60.0, opts: dict[str, Any] | None = None,
-                     params: dict[str, float] | None = None) -> Plan:
+def plan_sysid_noise(duration: float = 60.0, opts: Options | None = None,
+                     params: Mapping[str, float] | None = None) -> Plan:
     """Fig. 3: open-loop white-noise input u ~ N(0, SYSID_SIGMA) on the holder; u and roll rate logged."""
     opts = dict(opts or {})
     veh = make_vehicle(opts, params, tethered=True)
     if "sigma" in opts:
-        veh.set_param("SYSID_SIGMA", float(opts["sigma"]))
+        veh.set_param("SYSID_SIGMA", option_number(opts, "sigma", 0.0))
 
-    def metrics(res: ScenarioResult, veh: Vehicle) -> dict[str, Any]:
+    def metrics(res: ScenarioResult, veh: Vehicle) -> Metrics:
         return {"sigma": veh.get_param("SYSID_SIGMA"), "duration_s": duration}
 
     return Plan("sysid-noise", veh, duration + CALIBRATION_S, after_calibration(Setpoint(mode="sysid")), metrics)
 
 
-def plan_estimator_compare(duration: float = 12.0, opts: dict[str, Any] | None = None,
-                           params: dict[str, float] | None = None) -> Plan:
+def plan_estimator_compare(duration: float = 12.0, opts: Options | None = None,
+                           params: Mapping[str, float] | None = None) -> Plan:
     """Fig. 7: the same IMU record through the complementary filter, gyro-only and accel-only."""
     opts = dict(opts or {})
     opts.setdefault("amp", math.pi / 4)
     opts.setdefault("freq", 0.2)
-    sine = Setpoint(mode="roll_sine", sine_amp=float(opts["amp"]), sine_freq=float(opts["freq"]))
+    sine = Setpoint(mode="roll_sine", sine_amp=option_number(opts, "amp", 0.0),
+                    sine_freq=option_number(opts, "freq", 0.0))
     return Plan("estimator-compare", make_vehicle(opts, params, tethered=True), duration, after_calibration(sine),
                 _estimator_metrics, keep_imu=True)
 
 
-def _estimator_metrics(res: ScenarioResult, veh: Vehicle) -> dict[str, Any]:
+def _estimator_metrics(res: ScenarioResult, veh: Vehicle) -> Metrics:
     from sim.estimator import accel_only, estimate, gyro_only
     from sim.frames import quats_to_euler
 
@@ -368,7 +394,7 @@ def _estimator_metrics(res: ScenarioResult, veh: Vehicle) -> dict[str, Any]:
     est = {"fused": estimate(gyr, acc, fs), "gyro_only": gyro_only(gyr, acc, fs),
            "accel_only": accel_only(gyr, acc, fs)}
     t = res.array("t")
-    metrics: dict[str, Any] = {}
+    metrics: dict[str, Metric] = {}
     for name, q in est.items():
         eul = quats_to_euler(q)
         roll = np.interp(t, t_imu, eul[:, 0])
@@ -395,8 +421,8 @@ PLANS: dict[str, Callable[..., Plan]] = {
 
 
 def _runner(name: str) -> Callable[..., ScenarioResult]:
-    def run(duration: float | None = None, opts: dict[str, Any] | None = None,
-            params: dict[str, float] | None = None, progress: Progress | None = None) -> ScenarioResult:
+    def run(duration: float | None = None, opts: Options | None = None,
+            params: Mapping[str, float] | None = None, progress: Progress | None = None) -> ScenarioResult:
         return run_plan(PLANS[name](DEFAULT_DURATION[name] if duration is None else duration, opts, params),
                         progress)
 

@@ -11,8 +11,8 @@ import numpy as np
 import pytest
 from scipy import stats as sps
 
-from groundstation.offline.report.results import plain
 from groundstation.offline.report.stats import MIN_INTERVAL_N, Stat, band, ci95_keys, flatten_stat, fraction, t_interval
+from groundstation.offline.report.summary_types import plain
 
 
 def test_t_interval_is_students_interval_of_the_mean() -> None:

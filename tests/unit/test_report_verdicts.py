@@ -5,8 +5,8 @@ from __future__ import annotations
 import math
 
 from groundstation.offline.report import verdicts as v
-from groundstation.offline.report.results import LoopsSummary, RobustRow, StepSummary, YawStepSummary
 from groundstation.offline.report.stats import fraction, t_interval
+from groundstation.offline.report.summary_types import LoopsSummary, RobustRow, StepSummary, YawStepSummary
 
 
 def test_a_paper_value_inside_our_interval_or_close_agrees() -> None:

@@ -14,8 +14,8 @@ from __future__ import annotations
 
 import json
 import time
+from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
 
 from groundstation.offline.report.plan import Progress, run_experiments, workers
 from groundstation.offline.report.results import FIGURES
@@ -26,7 +26,7 @@ from groundstation.offline.report.trials import choices
 FIGURE_JOB = "fig:"  # figure jobs' names: FIGURE_JOB + the FIGURES key
 
 
-def figure_job(key: str, fields: dict[str, Any], out: Path, runner: Runner) -> Job:
+def figure_job(key: str, fields: Mapping[str, object], out: Path, runner: Runner) -> Job:
     """The job that draws figure `key` (groundstation.offline.report.figures.draw) from its fields, shared once with
     the runner's workers."""
     info = FIGURES[key]
@@ -35,7 +35,7 @@ def figure_job(key: str, fields: dict[str, Any], out: Path, runner: Runner) -> J
 
 
 def build_report(out_dir: str | Path, quick: bool = False, progress: Progress | None = None,
-                 jobs: int | None = None, seeds: int | None = None) -> dict[str, Any]:
+                 jobs: int | None = None, seeds: int | None = None) -> dict[str, object]:
     """Run the experiments, write every figure PNG, summary.json and summary.md into out_dir.
 
     progress(fraction, label) is called as experiments and figures finish; jobs is the number of worker
@@ -51,13 +51,13 @@ def build_report(out_dir: str | Path, quick: bool = False, progress: Progress | 
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     runner = make_runner(workers(jobs))
-    ready: dict[str, Any] = {}
+    ready: dict[str, object] = {}
     sent: set[str] = set()
     paths: dict[str, Path] = {}
     fig_cpu: dict[str, float] = {}
     timing: dict[str, float] = {}
 
-    def on_piece(field: str, value: Any) -> None:
+    def on_piece(field: str, value: object) -> None:
         ready[field] = value
         timing["runs_wall_s"] = round(time.perf_counter() - t0, 2)  # the last one: every experiment is in
         for key, info in FIGURES.items():
@@ -77,9 +77,7 @@ def build_report(out_dir: str | Path, quick: bool = False, progress: Progress | 
         runner.close()
     summary = summarise(results, quick)
     table = summary_table(summary)
-    doc: dict[str, Any] = summary.to_json()
-    for key, path in paths.items():
-        doc["figures"][key]["path"] = str(path)
+    doc = summary.to_json(paths)
     doc["table"] = [list(r) for r in table]
     doc["wall_s"] = round(time.perf_counter() - t0, 2)
     doc["runs_wall_s"] = timing["runs_wall_s"]

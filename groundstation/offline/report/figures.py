@@ -10,7 +10,6 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
-from typing import Any
 
 import matplotlib.pyplot as plt
 import numpy as np
@@ -197,7 +196,7 @@ DRAW: dict[str, Callable[..., Path]] = {
 }
 
 
-def draw(key: str, args: Sequence[Any], path: Path) -> Path:
+def draw(key: str, args: Sequence[object], path: Path) -> Path:
     """Figure `key` (DRAW) from its FigureInfo.draws fields, in the report's style (a job: it runs in
     whichever process the runner chose; groundstation.offline.report.figure_job makes it)."""
     with plt.rc_context(sty.STYLE):  # type: ignore[arg-type]  # matplotlib types rc keys as a Literal

@@ -19,8 +19,8 @@ from __future__ import annotations
 
 import math
 import os
-from collections.abc import Callable, Sequence
-from typing import TYPE_CHECKING, Any
+from collections.abc import Callable, Mapping, Sequence
+from typing import TYPE_CHECKING, TypeVar
 
 import numpy as np
 
@@ -35,7 +35,11 @@ from groundstation.offline.report.results import (
     DesignResult,
     Durations,
     ExperimentResults,
+    RobustnessResult,
+    RollRun,
+    Run,
     SysidResult,
+    from_fields,
 )
 from groundstation.offline.report.trials import (
     LOOPS_PARAMS,
@@ -57,6 +61,7 @@ Progress = Callable[[float, str], None]  # (fraction done 0..1, what just finish
 SEEDS_FULL, SEEDS_QUICK = 20, 5
 RUNS_PER_JOB_S = 300.0
 BOTTOM_HEAVY = "bottom_heavy"
+T = TypeVar("T")
 
 
 def n_seeds(quick: bool, seeds: int | None = None) -> int:
@@ -69,18 +74,27 @@ def _chunks(seeds: Sequence[int], seconds: float) -> list[tuple[int, ...]]:
     return [tuple(seeds[i:i + size]) for i in range(0, len(seeds), size)]
 
 
-Experiment = tuple[str, Callable[..., object], tuple[Any, ...], float]  # (name, fn, args before seeds, sim s)
+Experiment = tuple[str, Callable[..., object], tuple[object, ...], float]  # (name, fn, args before seeds, sim s)
 
 
 def _jobs(experiments: Sequence[Experiment], seeds: Sequence[int], sweeps: Sequence[Job] = ()) -> list[Job]:
     """Each experiment over chunks of the seeds, and the sweeps' chunks (groundstation.offline.sweep.run_chunk(spec,
     tasks)), longest (simulated seconds in all) first."""
-    out: list[tuple[float, Job]] = [(float(args[0].duration) * len(args[1]), (name, fn, args))
-                                    for name, fn, args in sweeps]
+    out: list[tuple[float, Job]] = [(_sweep_seconds(args), (name, fn, args)) for name, fn, args in sweeps]
     for name, fn, args, seconds in experiments:
         for i, chunk in enumerate(_chunks(seeds, seconds)):
             out.append((seconds * len(chunk), (f"{name}#{i}", fn, (*args, chunk))))
     return [job for _, job in sorted(out, key=lambda x: -x[0])]
+
+
+def _sweep_seconds(args: tuple[object, ...]) -> float:
+    """Simulated seconds of a sweep job's arguments (spec, tasks): the spec's duration times its runs."""
+    from groundstation.offline.sweep import SweepSpec
+
+    spec, tasks = args
+    if not isinstance(spec, SweepSpec) or spec.duration is None or not isinstance(tasks, Sequence):
+        raise TypeError(f"a sweep job's arguments are (SweepSpec with a duration, tasks), got {args!r}")
+    return float(spec.duration) * len(tasks)
 
 
 def open_loop_jobs(d: Durations) -> list[Job]:
@@ -146,13 +160,16 @@ def _gains(design: DesignResult) -> dict[str, dict[str, float]]:
             "paper": {"ROLL_KP": design.paper.kp, "ROLL_KD": design.paper.kd}}
 
 
-def _merge(raw: dict[str, list[tuple[int, Any]]], name: str) -> tuple[Any, ...]:
+Runs = Sequence[object]  # one job's runs (one per seed, or a sweep chunk's rows)
+
+
+def _merge(raw: Mapping[str, list[tuple[int, Runs]]], name: str) -> tuple[object, ...]:
     """A chunked experiment's runs in seed order (chunks come back in any order)."""
     return tuple(run for _, chunk in sorted(raw[name], key=lambda c: c[0]) for run in chunk)
 
 
-Merge = Callable[[str], tuple[Any, ...]]
-Piece = tuple[tuple[str, ...], Callable[[Merge], Any]]  # (experiments it needs, how it is made of their runs)
+Merge = Callable[[str], tuple[object, ...]]
+Piece = tuple[tuple[str, ...], Callable[[Merge], object]]  # (experiments it needs, how it is made of their runs)
 
 
 def pieces(d: Durations, design: DesignResult, robust_names: Sequence[str]) -> dict[str, Piece]:
@@ -162,17 +179,18 @@ def pieces(d: Durations, design: DesignResult, robust_names: Sequence[str]) -> d
 
     step = [f"step_{pd}_{t}" for pd in PDS for t in STEP_TARGETS_DEG]
 
-    def steps(m: Merge) -> dict[str, dict[int, tuple[Any, ...]]]:
+    def steps(m: Merge) -> dict[str, dict[int, tuple[object, ...]]]:
         return {pd: {t: m(f"step_{pd}_{t}") for t in STEP_TARGETS_DEG} for pd in PDS}
 
-    def rob(m: Merge) -> Any:
-        rows = [row for name in robust_names for row in m(name)]
-        return robustness.assemble(rows, m("step_default_45"), m("sine_pd"), design.default.k, design.default.a,
+    def rob(m: Merge) -> RobustnessResult:
+        rows = [_row(row) for name in robust_names for row in m(name)]
+        return robustness.assemble(rows, _of(RollRun, m("step_default_45")), _of(Run, m("sine_pd")),
+                                   design.default.k, design.default.a,
                                    design.default.kp, design.default.kd, d.roll_step - 1.0)
 
     return {
         "sysid": (("sysid",), lambda m: m("sysid")),
-        "identified_design": (("sysid",), lambda m: identified_design(m("sysid"))),
+        "identified_design": (("sysid",), lambda m: identified_design(_of(SysidResult, m("sysid")))),
         "estimators": (("estimators",), lambda m: m("estimators")),
         "aoa": (tuple(f"aoa_{a}" for a in AOA_FIG1_DEG), lambda m: {a: m(f"aoa_{a}")[0] for a in AOA_FIG1_DEG}),
         "aoa_steps": (tuple(f"aoa_step_{a}" for a in AOA_FIG2_DEG),
@@ -196,7 +214,7 @@ def workers(jobs: int | None) -> int:
 
 
 def run_experiments(quick: bool, progress: Progress | None, runner: Runner, seeds: int | None = None,
-                    on_piece: Callable[[str, Any], None] | None = None,
+                    on_piece: Callable[[str, object], None] | None = None,
                     on_other: Callable[[Done], None] | None = None, others: int = 0) -> ExperimentResults:
     """Every experiment's data over the seeds and the wall and CPU time each took, run on `runner`
     (groundstation.offline.report.runner.make_runner). on_piece(field, value) is called as each field of
@@ -216,10 +234,10 @@ def run_experiments(quick: bool, progress: Progress | None, runner: Runner, seed
         base = name.partition("#")[0]
         chunks[base] = chunks.get(base, 0) + 1
     todo = pieces(d, de, [b for b in chunks if b.startswith("robust_")])
-    raw: dict[str, list[tuple[int, Any]]] = {}
+    raw: dict[str, list[tuple[int, Runs]]] = {}
     wall: dict[str, float] = {}
     cpu: dict[str, float] = {}
-    made: dict[str, Any] = {"design": de}
+    made: dict[str, object] = {"design": de}
     runner.submit(jobs)
     if on_piece is not None:
         on_piece("design", de)
@@ -235,7 +253,7 @@ def run_experiments(quick: bool, progress: Progress | None, runner: Runner, seed
             if on_other is not None:
                 on_other(done)
             continue
-        raw.setdefault(base, []).append((int(idx or 0), value if idx else (value,)))
+        raw.setdefault(base, []).append((int(idx or 0), _runs(name, value) if idx else (value,)))
         wall[base] = round(wall.get(base, 0.0) + took, 3)
         cpu[base] = round(cpu.get(base, 0.0) + cpu_s, 3)
         for field, (needs, make) in list(todo.items()):
@@ -244,4 +262,26 @@ def run_experiments(quick: bool, progress: Progress | None, runner: Runner, seed
                 del todo[field]
                 if on_piece is not None:
                     on_piece(field, made[field])
-    return ExperimentResults(seeds=seed_list, durations=d, wall_s=wall, cpu_s=cpu, **made)
+    return from_fields(ExperimentResults, {"seeds": seed_list, "durations": d, "wall_s": wall, "cpu_s": cpu, **made})
+
+
+def _runs(name: str, value: object) -> Runs:
+    """A chunked job's result: its runs (a tuple of results, or a sweep chunk's list of rows)."""
+    if not isinstance(value, tuple | list):
+        raise TypeError(f"job {name} returned {type(value).__name__}, not its runs")
+    return value
+
+
+def _of(cls: type[T], runs: Sequence[object]) -> tuple[T, ...]:
+    """An experiment's runs as what they are (each a `cls`; TypeError otherwise)."""
+    wrong = [type(r).__name__ for r in runs if not isinstance(r, cls)]
+    if wrong:
+        raise TypeError(f"expected {cls.__name__} runs, got {', '.join(sorted(set(wrong)))}")
+    return tuple(r for r in runs if isinstance(r, cls))
+
+
+def _row(row: object) -> Mapping[str, object]:
+    """One sweep row (groundstation.offline.sweep.run_chunk)."""
+    if not isinstance(row, Mapping):
+        raise TypeError(f"a robustness run is a row, got {type(row).__name__}")
+    return row

@@ -8,26 +8,27 @@ results -> figures / summary, one direction.
 
 Monte Carlo: every closed-loop experiment is flown over N seeds, so the results hold one run per seed
 (`tuple[..., ...]` in seed order) and the summary a `Stat` (mean, 95 % t-interval) per number.
-`Summary.to_json` is the content of summary.json (the keys the tests and README rely on are SUMMARY_KEYS):
-a Stat named x is written as x_mean, x_ci95, x_sd, x_n, x_per_seed; non-finite numbers as null.
+The summary's records, summary.json's content, are groundstation.offline.report.summary_types's (the keys the
+tests and README rely on are SUMMARY_KEYS).
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass, fields, is_dataclass
+from dataclasses import dataclass
 from typing import TYPE_CHECKING, Generic, TypeVar
 
 import numpy as np
 
-from groundstation.offline.report.stats import Stat, flatten_stat
+from groundstation.offline.report.stats import Stat
 
 if TYPE_CHECKING:
     from sim.design import PdDesign
 
 Columns = Mapping[str, np.ndarray]  # one run's columns at the control rate, by sim.experiments.scenarios' column names
 M = TypeVar("M")
+R = TypeVar("R")
 
 
 @dataclass(frozen=True)
@@ -313,9 +314,9 @@ class Prediction:
 
 
 @dataclass(frozen=True)
-class RobustPoint:
-    """One perturbed plant: the option and its value, what was flown over the seeds, what the linear model
-    predicts. `relative` is the plotted x: the factor (0.7, 1, 1.3), for zb 1 + dz / ZB_SPAN."""
+class RobustFlown:
+    """One perturbed plant as flown over the seeds: the option and its value; `relative` is the plotted x,
+    the factor (0.7, 1, 1.3), for zb 1 + dz / ZB_SPAN."""
 
     option: str
     value: float
@@ -325,6 +326,12 @@ class RobustPoint:
     step_final_error_deg: Stat
     sine_rms_error_deg: Stat
     sine_contact_fraction: Stat
+
+
+@dataclass(frozen=True)
+class RobustPoint(RobustFlown):
+    """One perturbed plant: what was flown and what the linear model predicts."""
+
     predicted: Prediction
 
 
@@ -362,186 +369,7 @@ class ExperimentResults:
     cpu_s: dict[str, float]  # each experiment's CPU time in its worker (its jobs summed), by name
 
 
-# -- the summary ---------------------------------------------------------------------------------------
-@dataclass(frozen=True)
-class YawRateFit:
-    """Fig. 12, one seed: yaw rate of each held-roll run and the slope through the origin (deg/s per deg)."""
-
-    roll_deg: list[float]
-    yaw_rate_deg_s: list[float]
-    slope: float
-    t_from_s: float
-
-
-@dataclass(frozen=True)
-class StepSummary:
-    """One roll step of Fig. 10-11 over the seeds (true roll)."""
-
-    overshoot_percent: Stat
-    settling_s: Stat
-    rise_s: Stat
-    final_error_deg: Stat
-    estimate_rms_error_deg: Stat
-    max_deviation_deg: Stat | None = None
-
-
-@dataclass(frozen=True)
-class YawStepSummary:
-    """One yaw try of Fig. 13 over the seeds: true heading first, the IMU heading second."""
-
-    true_final_error_deg: Stat
-    final_error_deg: Stat
-    true_within_5deg_after_s: Stat
-    within_5deg_after_s: Stat
-    max_abs_roll_deg: Stat
-    roll_sat_deg: float
-
-
-@dataclass(frozen=True)
-class LoopsSummary:
-    """Fig. 15, one depth keeper over the seeds (truth: position and contact)."""
-
-    loops_completed_free: Stat
-    loops_completed: Stat
-    contact_fraction: Stat
-    depth_band_m: Stat
-    depth_min_m: Stat
-    depth_max_m: Stat
-    stayed_inside: Stat  # fraction of seeds that never touched
-    min_clearance_m: Stat
-    mean_speed_m_s: Stat
-    depth_hold: bool
-    trim_bank: bool
-    max_loops: float  # the most loops the run allows (LoopsRun.max_loops; the least over the seeds)
-    loop_rate_rad_s: float
-    flying_s: float  # in the loops mode
-    duration_s: float  # the whole run as flown (Durations.loops), calibration included
-
-
-@dataclass(frozen=True)
-class RobustRow:
-    """One robustness point in summary.json."""
-
-    option: str
-    value: float
-    relative: float
-    step_overshoot_percent: Stat
-    step_settling_s: Stat
-    step_final_error_deg: Stat
-    sine_rms_error_deg: Stat
-    sine_contact_fraction: Stat
-    predicted_phase_margin_deg: float
-    predicted_overshoot_percent: float
-    predicted_settling_s: float
-    predicted_final_error_deg: float
-    predicted_sine_rms_error_deg: float
-
-
-@dataclass(frozen=True)
-class MonteCarloInfo:
-    seeds: int
-    interval: str
-    band: str
-
-
-@dataclass(frozen=True)
-class Summary:
-    """The numbers of summary.json, ours beside the paper's. Dicts keyed by an int (deg) are written
-    with the keys "<n>deg" ("phi_ref_<n>deg" for the roll steps)."""
-
-    monte_carlo: MonteCarloInfo
-    identified_k: Stat
-    identified_a: Stat
-    paper_k: float
-    paper_a: float
-    fit_percent: Stat
-    fit_on: str
-    designed_kp: float
-    designed_kd: float
-    identified_design_kp: float
-    identified_design_kd: float
-    designed_phase_margin_deg: float
-    designed_crossover_rad_s: float
-    designed_gain_margin_db: float
-    paper_pd_kp: float
-    paper_pd_kd: float
-    paper_pd_phase_margin_deg: float
-    paper_pd_phase_margin_with_delay_deg: float
-    shipped_kp: float
-    shipped_kd: float
-    phase_margin_eq11_deg: float
-    phase_margin_with_delay_deg: float
-    fin_delay_s: float
-    shipped_pd: str
-    paper_phase_margin_deg: float
-    estimator_convergence_s: Stat
-    estimator_convergence_calibrated_s: Stat
-    paper_estimator_convergence_s: float
-    estimator_rms_deg: dict[str, Stat]
-    roll_step: dict[int, StepSummary]
-    roll_step_paper_pd: dict[int, StepSummary]
-    roll_step_bottom_heavy_45deg: StepSummary
-    roll_step_bottom_heavy_45deg_paper_pd: StepSummary
-    aoa_roll_step_settling_s: dict[int, Stat]
-    aoa_speed_m_s: dict[int, float]
-    sine_rms_error_deg_pd: Stat
-    sine_rms_error_deg_pd_ff: Stat
-    sine_max_error_deg_pd: Stat
-    sine_max_error_deg_pd_ff: Stat
-    sine_contact_fraction: Stat
-    sine_lag_deg_pd: Stat  # phase of the true roll behind Eq. 12's reference, PD alone (fitted at its frequency)
-    yaw_rate_per_roll_slope: Stat
-    yaw_rate_deg_s: dict[int, Stat]
-    yaw_steps: dict[int, YawStepSummary]
-    loops: dict[str, LoopsSummary]
-    loops_completed_free: Stat
-    loops_contact_fraction: Stat
-    loops_depth_band_m: Stat
-    loops_duration_s: float
-    robustness: list[RobustRow]
-    quick: bool
-    durations_s: Durations
-    experiment_wall_s: dict[str, float]
-    experiment_cpu_s: dict[str, float]
-    figures: dict[str, FigureInfo]
-
-    def to_json(self) -> dict[str, object]:
-        """summary.json's content (before build_report adds the figure paths, the table and wall_s)."""
-        out = plain(self)
-        assert isinstance(out, dict)
-        for key in ("roll_step", "roll_step_paper_pd"):
-            out[key] = {f"phi_ref_{t}deg": plain(m) for t, m in getattr(self, key).items()}
-        out["figures"] = {k: {"paper_figure": f.paper_figure, "file": f.file, "caption": f.caption}
-                          for k, f in self.figures.items()}  # paper_figure null: not a figure of the paper
-        return out
-
-
-def _items(o: object) -> list[tuple[object, object]]:
-    if is_dataclass(o) and not isinstance(o, type):
-        return [(f.name, getattr(o, f.name)) for f in fields(o)]
-    assert isinstance(o, Mapping)
-    return list(o.items())
-
-
-def plain(o: object) -> object:
-    """JSON-ready: dataclasses and mappings as dicts (a field that is None, i.e. not measured, is left out;
-    a Stat x as x_mean, x_ci95, ...; int keys as "<n>deg"), tuples as lists, numpy numbers as Python's,
-    non-finite floats as None."""
-    if (is_dataclass(o) and not isinstance(o, type)) or isinstance(o, Mapping):
-        out: dict[str, object] = {}
-        for k, v in _items(o):
-            key = f"{k}deg" if isinstance(k, int) else str(k)
-            if isinstance(v, Stat):
-                out.update(flatten_stat(key, v))
-            elif v is not None:
-                out[key] = plain(v)
-        return out
-    if isinstance(o, list | tuple):
-        return [plain(v) for v in o]
-    if isinstance(o, bool):
-        return o
-    if isinstance(o, np.integer):
-        return int(o)
-    if isinstance(o, float | np.floating):
-        return float(o) if math.isfinite(o) else None
-    return o
+def from_fields(cls: type[R], values: Mapping[str, object]) -> R:
+    """One of these records from fields gathered by name at run time (a scenario's metrics, the report's
+    pieces as they finish); the record's constructor refuses a missing or unknown name (TypeError)."""
+    return cls(**values)

@@ -34,7 +34,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping, Sequence
-from typing import Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -42,6 +42,9 @@ from groundstation.offline.report.results import Prediction, RobustnessResult, R
 from groundstation.offline.report.runner import Job
 from groundstation.offline.report.stats import t_interval
 from groundstation.offline.report.trials import FREE_PRESET, HOLDER_PRESET, SINE_OPTS
+
+if TYPE_CHECKING:
+    from groundstation.offline.sweep import SweepSpec
 
 OPTIONS: dict[str, str] = {"kf_scale": "k_f", "inertia_scale": "J = Ixx + m44", "kp_scale": "k_p",
                            "zb": "z_b", "delay_scale": "fin delay", "xcp_scale": "x_cp"}
@@ -92,7 +95,7 @@ def span_text(option: str) -> str:
     return f"± {plain(half * ZB_SPAN * 1e3)} mm" if option == "zb" else f"± {plain(100 * half)} %"
 
 
-def specs(roll_step_s: float, sine_s: float, gains: Mapping[str, float], n_seeds: int) -> list[Any]:
+def specs(roll_step_s: float, sine_s: float, gains: Mapping[str, float], n_seeds: int) -> list[SweepSpec]:
     """Every sweep of the section: per option, the roll step (holder) and the sine (free swimming)."""
     from groundstation.offline.sweep import SweepSpec
 
@@ -115,6 +118,7 @@ def jobs(roll_step_s: float, sine_s: float, gains: Mapping[str, float], n_seeds:
     out: list[Job] = []
     for spec in specs(roll_step_s, sine_s, gains, n_seeds):
         tasks = sweep.plan(spec)
+        assert spec.duration is not None  # specs() gives each its experiment's duration
         size = max(1, int(RUNS_PER_JOB_S // float(spec.duration)))
         name = spec.grid_names[0]
         for i in range(0, len(tasks), size):
@@ -207,7 +211,15 @@ def _relative(option: str, value: float, preset: str) -> float:
     return 1.0 + (value - _nominal_zb(preset)) / ZB_SPAN if option == "zb" else value
 
 
-def assemble(rows: Sequence[Mapping[str, Any]], nominal_step: Sequence[RollRun], nominal_sine: Sequence[SineRun],
+def _number(row: Mapping[str, object], key: str) -> float:
+    """A sweep row's number (a metric, the seed); TypeError for anything else."""
+    value = row[key]
+    if not isinstance(value, int | float):
+        raise TypeError(f"robustness row {key} = {value!r} is not a number")
+    return float(value)
+
+
+def assemble(rows: Sequence[Mapping[str, object]], nominal_step: Sequence[RollRun], nominal_sine: Sequence[SineRun],
              k0: float, a0: float, kp: float, kd: float, step_s: float) -> RobustnessResult:
     """The section from the sweeps' rows (groundstation.offline.sweep.run_chunk) and the report's own nominal runs.
     A run that failed fails the report: a robustness figure with holes would say less than it seems to."""
@@ -227,15 +239,15 @@ def assemble(rows: Sequence[Mapping[str, Any]], nominal_step: Sequence[RollRun],
         for factor in FACTORS:
             v_step, v_sine = option_value(option, factor, HOLDER_PRESET), option_value(option, factor, FREE_PRESET)
             step = sorted((r for r in rows if r.get(option) == v_step and "overshoot_percent" in r),
-                          key=lambda r: int(r["seed"]))
+                          key=lambda r: int(_number(r, "seed")))
             sine = sorted((r for r in rows if r.get(option) == v_sine and "rms_error_deg" in r),
-                          key=lambda r: int(r["seed"]))
+                          key=lambda r: int(_number(r, "seed")))
             points.append(RobustPoint(
                 option=option, value=v_step, relative=_relative(option, v_step, HOLDER_PRESET),
-                step_overshoot_percent=t_interval(float(r["overshoot_percent"]) for r in step),
-                step_settling_s=t_interval(float(r["settling_s"]) for r in step),
-                step_final_error_deg=t_interval(float(r["final_error_deg"]) for r in step),
-                sine_rms_error_deg=t_interval(float(r["rms_error_deg"]) for r in sine),
-                sine_contact_fraction=t_interval(float(r["contact_fraction"]) for r in sine),
+                step_overshoot_percent=t_interval(_number(r, "overshoot_percent") for r in step),
+                step_settling_s=t_interval(_number(r, "settling_s") for r in step),
+                step_final_error_deg=t_interval(_number(r, "final_error_deg") for r in step),
+                sine_rms_error_deg=t_interval(_number(r, "rms_error_deg") for r in sine),
+                sine_contact_fraction=t_interval(_number(r, "contact_fraction") for r in sine),
                 predicted=predict_for(option, v_step, k0, a0, kp, kd, step_s)))
     return RobustnessResult(points=tuple(points), step_target_rad=STEP_TARGET, seeds=len(nominal_step))

@@ -13,9 +13,12 @@ from __future__ import annotations
 import time
 from collections import deque
 from collections.abc import Callable, Sequence
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Protocol
 
-Job = tuple[str, Callable[..., object], tuple[Any, ...]]  # (name, experiment function, its arguments)
+if TYPE_CHECKING:
+    from dask.distributed import Client, Future, as_completed
+
+Job = tuple[str, Callable[..., object], tuple[object, ...]]  # (name, experiment function, its arguments)
 Done = tuple[str, object, float, float]  # (name, what it returned, wall seconds, CPU seconds of its process)
 
 
@@ -87,11 +90,11 @@ class DaskJobRunner:
         from groundstation.offline.sweep import DaskRunner
 
         self._dask = DaskRunner(scheduler, workers)
-        self._done: Any = as_completed([], with_results=False)
-        self._futures: set[Any] = set()  # the pending ones (a finished one is let go with its result)
+        self._done: as_completed = as_completed([], with_results=False)
+        self._futures: set[Future[Done]] = set()  # the pending ones (a finished one is let go with its result)
 
     @property
-    def client(self) -> Any:
+    def client(self) -> Client:
         return self._dask.client
 
     def submit(self, jobs: Sequence[Job], first: bool = False) -> None:

@@ -24,17 +24,19 @@ from groundstation.offline.report.results import (
     Columns,
     ExperimentResults,
     LoopsRun,
+    RollRun,
+    YawTry,
+)
+from groundstation.offline.report.stats import BAND_TEXT, INTERVAL_TEXT, Stat, fraction, t_interval
+from groundstation.offline.report.summary_types import (
     LoopsSummary,
     MonteCarloInfo,
     RobustRow,
-    RollRun,
     StepSummary,
     Summary,
     YawRateFit,
     YawStepSummary,
-    YawTry,
 )
-from groundstation.offline.report.stats import BAND_TEXT, INTERVAL_TEXT, Stat, fraction, t_interval
 from groundstation.offline.report.trials import YAW_RATE_FROM_S
 
 Row = tuple[str, str, str, str, str]  # quantity, paper, ours, verdict, how it was measured

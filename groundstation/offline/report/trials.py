@@ -16,7 +16,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import asdict, replace
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -40,10 +40,11 @@ from groundstation.offline.report.results import (
     SysidResult,
     YawTry,
     YawTryMetrics,
+    from_fields,
 )
 
 if TYPE_CHECKING:
-    from sim.experiments.scenarios import ScenarioResult
+    from sim.experiments.scenarios import Options, ScenarioResult
 
 CHOICES = """\
 - Truth first: every metric and figure is measured on the simulator's truth (true roll, true heading,
@@ -100,9 +101,9 @@ LOOPS_COLUMN_HZ = 10.0  # Fig. 15's columns are thinned to this rate (metrics us
 HOLDER_PRESET = "neutral"  # the paper's z_b = 0, on the 2-DoF holder (README, sim/params.py)
 FREE_PRESET = "free_swimming"  # free swimming: z_b = 0.1 mm keeps pitch (README, sim/params.py)
 # Fig. 14: the start that keeps the sine's mean course along the tank (module docstring)
-SINE_OPTS: dict[str, Any] = {"preset": FREE_PRESET, "start": (0.2, 0.5, 0.3), "start_yaw": -math.pi / 4,
+SINE_OPTS: Options = {"preset": FREE_PRESET, "start": (0.2, 0.5, 0.3), "start_yaw": -math.pi / 4,
                              "amp": PAPER.sine_amp_rad, "freq": PAPER.sine_freq_hz}
-LOOPS_OPTS: dict[str, Any] = {"preset": FREE_PRESET}
+LOOPS_OPTS: Options = {"preset": FREE_PRESET}
 LOOPS_PARAMS: dict[str, dict[str, float]] = {"depth_hold": {"DEPTH_HOLD": 1.0, "TRIM_BANK": 1.0},
                                               "imu_trim": {"DEPTH_HOLD": 0.0, "TRIM_BANK": 1.0}}
 
@@ -133,7 +134,7 @@ def _cols(res: ScenarioResult, names: tuple[str, ...]) -> Columns:
     return {n: res.array(n) for n in names if n in res.columns}
 
 
-def _fly(name: str, duration: float, opts: dict[str, Any], params: dict[str, float], seeds: Sequence[int]
+def _fly(name: str, duration: float, opts: Options, params: dict[str, float], seeds: Sequence[int]
          ) -> list[ScenarioResult]:
     """One scenario of sim.experiments.scenarios (PLANS) over the seeds, flown side by side in one compiled batch
     (sim.batch.run_plans: the same results, to the bit, as one by one)."""
@@ -229,7 +230,7 @@ def _estimators(res: ScenarioResult, seed: int) -> EstimatorsResult:
     from sim.experiments.scenarios import CALIBRATION_S
     from sim.frames import quats_to_euler, wrap_angle
 
-    metrics = dict(res.metrics)
+    metrics = {k: v for k, v in res.metrics.items() if isinstance(v, float)}  # every metric here is a number
     t, t_imu = res.array("t"), np.array([s[0] for s in res.imu])
     gyr, acc = np.array([s[1] for s in res.imu]), np.array([s[2] for s in res.imu])
     eul = quats_to_euler(estimate_with("vqf", gyr, acc, 1.0 / float(np.median(np.diff(t_imu)))))
@@ -243,16 +244,17 @@ def _estimators(res: ScenarioResult, seed: int) -> EstimatorsResult:
     return EstimatorsResult(cols=_cols(res, names), metrics=metrics, convergence=cold_start_convergence(seed=seed))
 
 
-def exp_roll_step(duration: float, opts: dict[str, Any], params: dict[str, float], seeds: Sequence[int]
+def exp_roll_step(duration: float, opts: Options, params: dict[str, float], seeds: Sequence[int]
                   ) -> tuple[RollRun, ...]:
     """Fig. 2, 10, 11, 12: hold a roll reference on the holder (sim.experiments.scenarios.roll_step), once per seed."""
+    from sim.experiments.scenarios import option_number
     from sim.params import PRESETS as SIM_PRESETS
 
     name = str(opts.get("preset", HOLDER_PRESET))
     preset = SIM_PRESETS[name]()
-    aoa = float(opts.get("aoa", preset.fins.aoa))
+    aoa = option_number(opts, "aoa", preset.fins.aoa)
     k_f = replace(preset, fins=replace(preset.fins, aoa=aoa)).k_f
-    return tuple(RollRun(cols=_cols(res, ROLL_COLS), metrics=RollStepMetrics(**res.metrics), preset=name,
+    return tuple(RollRun(cols=_cols(res, ROLL_COLS), metrics=from_fields(RollStepMetrics, res.metrics), preset=name,
                          aoa_rad=aoa, k_f=k_f)
                  for res in _fly("roll-step", duration, {**opts, "preset": name}, params, seeds))
 
@@ -294,7 +296,7 @@ def _yaw_metrics(res: ScenarioResult, target_deg: float, roll_sat: float) -> Yaw
 
 def exp_sine(duration: float, params: dict[str, float], seeds: Sequence[int]) -> tuple[SineRun, ...]:
     """Fig. 14: track Eq. 12 while swimming freely (sim.experiments.scenarios.roll_sine, SINE_OPTS), once per seed."""
-    return tuple(Run(cols=_cols(res, ROLL_COLS), metrics=SineMetrics(**res.metrics))
+    return tuple(Run(cols=_cols(res, ROLL_COLS), metrics=from_fields(SineMetrics, res.metrics))
                  for res in _fly("roll-sine", duration, SINE_OPTS, params, seeds))
 
 
@@ -325,7 +327,7 @@ def exp_loops(duration: float, variant: str, params: dict[str, float], seeds: Se
         dt = float(np.median(np.diff(res.array("t"))))
         every = max(1, int(round(1.0 / (LOOPS_COLUMN_HZ * dt))))
         flying = sum(1 for m in res.columns["mode"] if m == "loops") * dt
-        out.append(LoopsRun(cols=thin(_cols(res, LOOPS_COLS), every), metrics=LoopsMetrics(**res.metrics),
+        out.append(LoopsRun(cols=thin(_cols(res, LOOPS_COLS), every), metrics=from_fields(LoopsMetrics, res.metrics),
                             tank=(fish.tank.length, fish.tank.width, fish.tank.depth), body_length=fish.length,
                             loop_rate_rad_s=float(plan.vehicle.get_param("LOOP_RATE")), flying_s=flying))
     return tuple(out)

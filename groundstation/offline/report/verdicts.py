@@ -37,7 +37,7 @@ from typing import TYPE_CHECKING
 from groundstation.offline.report.stats import Stat
 
 if TYPE_CHECKING:
-    from groundstation.offline.report.results import LoopsSummary, RobustRow, StepSummary, YawStepSummary
+    from groundstation.offline.report.summary_types import LoopsSummary, RobustRow, StepSummary, YawStepSummary
 
 CLOSE_PERCENT = 5.0
 MARGIN_TOL_DEG = 1.0
