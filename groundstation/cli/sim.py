@@ -3,9 +3,7 @@
 from __future__ import annotations
 
 import argparse
-import math
 import sys
-import time
 from typing import TYPE_CHECKING
 
 from groundstation.cli.common import DEFAULT_PORT, Subparsers, add_bus_arguments, bus_config, number_in
@@ -61,6 +59,7 @@ def run(args: argparse.Namespace) -> int:
     with StopOnSignals() as stop:
         from groundstation.ground.fleet import VehicleIdTaken, claim_vehicle_id
         from groundstation.infra.bus import open_session
+        from groundstation.vehicle.runner import wait_until_stopped
         from groundstation.vehicle.sim_node import SimNode
 
         cfg = bus_config(args)
@@ -76,9 +75,7 @@ def run(args: argparse.Namespace) -> int:
                 raise UsageError(str(e)) from None
             with claim, node:
                 print(f"boxfish sim: vehicle {args.vehicle_id} {bus_summary(cfg)}", flush=True)
-                end = time.monotonic() + args.duration if args.duration > 0 else math.inf
-                while not stop.is_set() and time.monotonic() < end:
-                    stop.wait(min(0.5, max(0.0, end - time.monotonic())))
+                wait_until_stopped(stop, args.duration if args.duration > 0 else None)
             s = node.stats()
     print(f"boxfish sim: stopped after {s['ticks']} ticks, {s['rejected']} rejected, "
           f"{s['commands']} commands, {s['overruns']} overruns", file=sys.stderr, flush=True)

@@ -1,18 +1,18 @@
 """Run the simulated boxfish (sim.Vehicle) in real time, or scaled, on the zenoh bus.
 
-One loop thread ticks at the telemetry rate (50 Hz) on absolute deadlines, so the rate does not drift:
-each tick it applies the queued commands, checks the link, advances the vehicle by speed x 20 ms of
-simulated time and publishes ``tel/state`` and the tick's IMU batch on ``tel/imu``. What the vehicle
-serves on the bus (setpoint and sim-command subscriptions, the ground-station watch, the parameter and
-info queryables, the counters) is the shared groundstation.vehicle.endpoint.VehicleEndpoint; commands arrive on
-zenoh threads and are queued (a deque) for the loop thread; parameter queries take the vehicle lock
-briefly so that a set is answered with the value really applied.
+The loop is groundstation.vehicle.runner's `RealTimeRunner`, turning at the telemetry rate (50 Hz): each
+turn applies the queued commands, checks the link, advances the vehicle by the ticks the scaled clock
+owes (speed x 20 ms of simulated time) and publishes ``tel/state`` and the turn's IMU batch on
+``tel/imu``. What the vehicle serves on the bus (setpoint and sim-command subscriptions, the
+ground-station watch, the parameter and info queryables, the counters) is the shared
+groundstation.vehicle.endpoint.VehicleEndpoint; commands arrive on zenoh threads and are queued (a deque)
+for the loop thread; parameter queries take the vehicle lock briefly so that a set is answered with the
+value really applied.
 """
 
 from __future__ import annotations
 
 import collections
-import copy
 import logging
 import math
 import threading
@@ -24,12 +24,14 @@ from typing import TYPE_CHECKING
 
 from groundstation.infra import protocol
 from groundstation.infra.bus import Bus
-from groundstation.infra.protocol import Flags, ProtocolError
 from groundstation.vehicle.endpoint import ParamSpecLike, VehicleEndpoint
+from groundstation.vehicle.runner import RealTimeRunner
+from groundstation.vehicle.telemetry_out import TelemetryOut, state_flags
 
 if TYPE_CHECKING:
     from sim.params import TankParams
-    from sim.vehicle import Vehicle, VehicleSnapshot
+    from sim.snapshot import VehicleSnapshot
+    from sim.vehicle import Vehicle
 
 log = logging.getLogger(__name__)
 
@@ -103,8 +105,6 @@ class SimNode:
                  start: Start | None = None) -> None:
         if not protocol.is_valid_vid(vid):
             raise ValueError(f"invalid vehicle id {vid!r}")
-        if not 0.1 <= speed <= 10.0:
-            raise ValueError("speed must be in [0.1, 10]")
         if vehicle is None:
             from sim.params import PRESETS
             from sim.vehicle import Vehicle, VehicleConfig
@@ -120,20 +120,18 @@ class SimNode:
         self.vehicle = vehicle
         self.tel_hz = float(tel_hz)
         self._imu_hz = float(vehicle.config.imu_hz)
-        self._speed = float(speed)
         if failsafe_s is not None:
             vehicle.set_param("FAILSAFE_S", float(failsafe_s))  # validated by the vehicle's range
         self.lock = threading.Lock()  # guards the vehicle
         self._queue: collections.deque[protocol.Setpoint | protocol.SimCommand] = collections.deque(maxlen=1024)
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
+        self.runner = RealTimeRunner(vehicle, self._tick, turn_s=1.0 / self.tel_hz, speed=speed,
+                                     max_lag_s=RESYNC_AFTER_S, warm_up=True, lock=self.lock, name=f"sim-{vid}")
+        self.tel = TelemetryOut(bus, vid)
+        self._started = False
         self.endpoint = VehicleEndpoint(bus, vid, _VehicleParams(self), on_setpoint=self._queue_setpoint,
                                         on_sim_command=self._queue_sim, info=self.info)
-        self._paused = False
-        self._credit = 0.0
         self._start_mode = start.mode if start is not None else None  # pending until applied or overridden
-        # seq and imu_seq of the next State / Imu batch, loop ticks, overruns, telemetry not published
-        self.n: collections.Counter[str] = collections.Counter()
+        self.turns = 0  # loop turns, one State each (a State the contract refuses is counted in tel.errors)
 
     # -- properties ---------------------------------------------------------------------------------
     @property
@@ -142,11 +140,11 @@ class SimNode:
 
     @property
     def speed(self) -> float:
-        return self._speed
+        return self.runner.speed
 
     @property
     def paused(self) -> bool:
-        return self._paused
+        return self.runner.paused
 
     @property
     def rejected(self) -> int:
@@ -170,30 +168,25 @@ class SimNode:
     def stats(self) -> dict[str, float]:
         rejected, commands, _ = self.endpoint.counters()
         with self.lock:
-            return {"seq": self.n["seq"], "ticks": self.n["ticks"], "overruns": self.n["overruns"],
-                    "rejected": rejected, "commands": commands, "tel_errors": self.n["tel_errors"],
+            return {"seq": self.tel.seq, "ticks": self.turns, "overruns": self.runner.overruns,
+                    "rejected": rejected, "commands": commands, "tel_errors": self.tel.errors + self.runner.errors,
                     "t": self.vehicle.t}
 
     # -- lifetime -------------------------------------------------------------------------------------
     def start(self) -> SimNode:
-        if self._thread is not None:
+        if self._started:
             raise RuntimeError("SimNode already started")
-        self._state_pub = self.bus.publisher(protocol.state_key(self.vid))
-        self._imu_pub = self.bus.publisher(protocol.imu_key(self.vid))
+        self._started = True
+        self.tel.start()
         self.endpoint.start()
         self.endpoint.set_alive(True)
-        self._thread = threading.Thread(target=self._run, name=f"sim-{self.vid}", daemon=True)
-        self._thread.start()
+        self.runner.start()
         return self
 
     def stop(self) -> None:
-        self._stop.set()
-        if self._thread is not None and self._thread is not threading.current_thread():
-            self._thread.join(timeout=5.0)
+        self.runner.stop()
         self.endpoint.stop()
-        for pub in (getattr(self, "_state_pub", None), getattr(self, "_imu_pub", None)):
-            if pub is not None:
-                self.bus.undeclare(pub)
+        self.tel.stop()
 
     def __enter__(self) -> SimNode:
         return self.start()
@@ -208,52 +201,21 @@ class SimNode:
     def _queue_sim(self, cmd: protocol.SimCommand) -> None:
         self._queue.append(cmd)
 
-    # -- the loop thread ------------------------------------------------------------------------------------
-    def _warm_up(self) -> None:
-        """Advance a throw-away copy once, so that compiling (or loading) the compiled plant kernels
-        happens before the first deadline rather than as a stall in the middle of the telemetry."""
-        try:
-            with self.lock:
-                scratch = copy.deepcopy(self.vehicle)
-            scratch.advance(1.0 / self._imu_hz)
-        except Exception:
-            log.debug("warm-up skipped", exc_info=True)
-
-    def _run(self) -> None:
-        self._warm_up()
-        period = 1.0 / self.tel_hz
-        next_t = time.monotonic()
-        while not self._stop.is_set():
-            try:
-                self._tick(period)
-            except Exception:
-                self.n["tel_errors"] += 1
-                self.bus.rlog.log(logging.ERROR, "sim-tick", "sim tick failed", exc_info=True)
-            next_t += period
-            delay = next_t - time.monotonic()
-            if delay < -RESYNC_AFTER_S:
-                self.n["overruns"] += 1
-                next_t = time.monotonic()
-            elif delay > 0:
-                self._stop.wait(delay)
-
-    def _tick(self, period: float) -> None:
+    # -- the loop thread: one runner turn ----------------------------------------------------------------
+    def _tick(self) -> None:
         now = time.monotonic()
         self._apply_commands()
         self._watch_link(now)
         with self.lock:
-            if not self._paused:
-                self._credit += self._speed * self._imu_hz * period
-                n = int(self._credit)
-                self._credit -= n
-                if n:
-                    self.vehicle.advance(n / self._imu_hz)
+            ticks = self.runner.owed_ticks()
+            if ticks:
+                self.vehicle.advance(ticks / self._imu_hz)
             snap = self.vehicle.snapshot()
             if self._start_mode is not None and not snap.calibrating:
                 self._take_start_mode()
                 snap = self.vehicle.snapshot()
             samples = self.vehicle.drain_imu()
-            self.n["ticks"] += 1
+            self.turns += 1
         self._publish_state(snap, self.endpoint.watch.link_lost(now))
         self._publish_imu(samples, snap.gyro_bias)
 
@@ -279,23 +241,12 @@ class SimNode:
                         self.vehicle.set_setpoint(flight_setpoint(setpoint))
                         self._start_mode = None  # a ground station commands: no start behaviour
                     elif isinstance(msg, protocol.SimCommand):
-                        self._apply_sim(msg)
+                        self.runner.sim_command(msg)
             except (ValueError, KeyError) as e:
                 self.endpoint.count_reject()
                 self.bus.rlog.log(logging.WARNING, f"cmd:{kind}", f"{kind} command refused: {e}")
                 continue
             self.endpoint.accepted(setpoint)
-
-    def _apply_sim(self, cmd: protocol.SimCommand) -> None:
-        a = cmd.action
-        if a == "pause":
-            self._paused = True
-        elif a == "resume":
-            self._paused = False
-        elif a == "speed":
-            self._speed = float(cmd.value)
-        else:
-            self.vehicle.apply_sim_action(a, cmd.value, cmd.preset)
 
     def _watch_link(self, now: float) -> None:
         watch = self.endpoint.watch
@@ -311,17 +262,13 @@ class SimNode:
             log.warning("vehicle %s: failsafe: %s", self.vid, reason)
 
     def _publish_state(self, snap: VehicleSnapshot, link_lost: bool) -> None:
-        flags = Flags(0)
-        for on, bit in ((snap.failsafe, Flags.FAILSAFE), (snap.calibrating, Flags.CALIBRATING),
-                        (snap.in_contact, Flags.CONTACT), (self._paused, Flags.PAUSED),
-                        (snap.saturated, Flags.SATURATED), (link_lost, Flags.LINK_LOST),
-                        (self.endpoint.watch.ttl_expired, Flags.TTL_EXPIRED)):
-            if on:
-                flags |= bit
+        flags = state_flags(failsafe=snap.failsafe, calibrating=snap.calibrating, contact=snap.in_contact,
+                            paused=self.runner.paused, saturated=snap.saturated, link_lost=link_lost,
+                            ttl_expired=self.endpoint.watch.ttl_expired)
         rejected, commands, last_from = self.endpoint.counters()
-        msg = protocol.State(
-            vid=self.vid, source="sim", seq=self.n["seq"], t=float(snap.t), stamp_ns=time.time_ns(), mode=snap.mode,
-            flags=int(flags), roll=snap.est_roll, pitch=snap.est_pitch, yaw=snap.est_yaw,
+        self.tel.put_state(protocol.State(
+            vid=self.vid, source="sim", seq=self.tel.seq, t=float(snap.t), stamp_ns=time.time_ns(), mode=snap.mode,
+            flags=flags, roll=snap.est_roll, pitch=snap.est_pitch, yaw=snap.est_yaw,
             p=snap.est_p, q=snap.est_q, r=snap.est_r, roll_ref=snap.roll_ref, yaw_ref=snap.yaw_ref,
             u=snap.u, u_exc=snap.u_exc, beta_l=snap.beta_l, beta_r=snap.beta_r, amp_l=snap.amp_l,
             amp_r=snap.amp_r, speed=snap.speed, rejected=rejected, commands=commands, last_cmd_from=last_from,
@@ -329,28 +276,15 @@ class SimNode:
             true_p=snap.true_p, true_q=snap.true_q, true_r=snap.true_r, x=snap.x, y=snap.y, z=snap.z,
             u_applied=snap.u_applied, collective=snap.collective,
             depth=snap.depth if math.isfinite(snap.depth) else None,
-        )
-        try:
-            self._state_pub.put(msg)
-        except ProtocolError as e:  # a diverged simulation: say so, keep the loop alive
-            self.n["tel_errors"] += 1
-            self.bus.rlog.log(logging.ERROR, "state", f"state not published: {e}")
-            return
-        self.n["seq"] += 1
+        ))  # a diverged simulation is said (and counted) there, and the loop stays alive
 
     def _publish_imu(self, samples: Sequence[tuple[float, Sequence[float], Sequence[float]]],
                      bias: tuple[float, float, float]) -> None:
         dt = 1.0 / self._imu_hz
         for i in range(0, len(samples), protocol.MAX_IMU_SAMPLES):
             chunk = samples[i:i + protocol.MAX_IMU_SAMPLES]
-            msg = protocol.Imu(vid=self.vid, seq=self.n["imu_seq"], t0=float(chunk[0][0]), dt=dt,
-                               gyro=[(float(g[0]), float(g[1]), float(g[2])) for _, g, _ in chunk],
-                               accel=[(float(a[0]), float(a[1]), float(a[2])) for _, _, a in chunk],
-                               gyro_bias=(float(bias[0]), float(bias[1]), float(bias[2])))
-            try:
-                self._imu_pub.put(msg)
-            except ProtocolError as e:
-                self.n["tel_errors"] += 1
-                self.bus.rlog.log(logging.ERROR, "imu", f"imu batch not published: {e}")
-                continue
-            self.n["imu_seq"] += 1
+            self.tel.put_imu(protocol.Imu(
+                vid=self.vid, seq=self.tel.imu_seq, t0=float(chunk[0][0]), dt=dt,
+                gyro=[(float(g[0]), float(g[1]), float(g[2])) for _, g, _ in chunk],
+                accel=[(float(a[0]), float(a[1]), float(a[2])) for _, _, a in chunk],
+                gyro_bias=(float(bias[0]), float(bias[1]), float(bias[2]))))

@@ -41,12 +41,12 @@ from typing import TYPE_CHECKING
 
 from groundstation.infra import protocol
 from groundstation.infra.bus import Bus, BusConfig, open_session
-from groundstation.infra.protocol import Flags, ProtocolError
 from groundstation.vehicle.endpoint import VehicleEndpoint, flight_setpoint
 from groundstation.vehicle.mavlink import dialect as d
 from groundstation.vehicle.mavlink import vocab as v
 from groundstation.vehicle.mavlink.link import MavLink, Received
 from groundstation.vehicle.mavlink.param_client import RemoteParams
+from groundstation.vehicle.telemetry_out import TelemetryOut, state_flags
 
 if TYPE_CHECKING:
     from sim.flight import FlightComputer
@@ -126,9 +126,8 @@ class Bridge:
         self._acks: dict[int, int] = {}
         self._failsafe_sent = -math.inf
         self.failsafe_commands = 0
-        self.seq = 0
-        self.imu_seq = 0
-        self.tel_errors = 0
+        self.tel = TelemetryOut(bus, self.vid, level=logging.WARNING)
+        self.handler_errors = 0
         self._last_hb_sent = -math.inf
 
     def _ground_flight_computer(self) -> FlightComputer:
@@ -158,16 +157,13 @@ class Bridge:
 
     # -- lifetime -----------------------------------------------------------------------------------
     def start_bus(self) -> None:
-        self._state_pub = self.bus.publisher(protocol.state_key(self.vid))
-        self._imu_pub = self.bus.publisher(protocol.imu_key(self.vid))
+        self.tel.start()
         self.endpoint.start()
 
     def close(self) -> None:
         self._set_link(False, STOPPING)
         self.endpoint.stop()
-        for pub in (getattr(self, "_state_pub", None), getattr(self, "_imu_pub", None)):
-            if pub is not None:
-                self.bus.undeclare(pub)
+        self.tel.stop()
         self.link.close()
 
     def run(self, stop: threading.Event | None = None, duration: float | None = None,
@@ -185,7 +181,7 @@ class Bridge:
                     try:
                         self._on_mavlink(r)
                     except Exception:  # one odd message must not stop the bridge
-                        self.tel_errors += 1
+                        self.handler_errors += 1
                         self.bus.rlog.log(logging.ERROR, "mav", f"handling {r.msg.get_type()} failed", exc_info=True)
                 self._periodic(time.monotonic())
         finally:
@@ -333,12 +329,8 @@ class Bridge:
                 u, u_exc = fc.u, ctl.u_exc
                 calibrating, saturated = fc.calibrating, bool(ctl.saturated)
         watch = self.endpoint.watch
-        flags = Flags(0)
-        for on, bit in ((failsafe, Flags.FAILSAFE), (calibrating, Flags.CALIBRATING), (contact, Flags.CONTACT),
-                        (saturated, Flags.SATURATED), (watch.ttl_expired, Flags.TTL_EXPIRED),
-                        (watch.link_lost(now), Flags.LINK_LOST)):
-            if on:
-                flags |= bit
+        flags = state_flags(failsafe=failsafe, calibrating=calibrating, contact=contact, saturated=saturated,
+                            ttl_expired=watch.ttl_expired, link_lost=watch.link_lost(now))
         roll, pitch, yaw, p, q, r = est
         truth: tuple[float | None, ...] = (None,) * 6  # roll, pitch, yaw, p, q, r: sim truth when fresh
         if self._sim is not None and now - self._sim_t < SIM_STATE_FRESH_S:
@@ -351,36 +343,23 @@ class Bridge:
             cp = math.cos(pitch)
             speed = pos.vx * math.cos(yaw) * cp + pos.vy * math.sin(yaw) * cp - pos.vz * math.sin(pitch)
         rejected, commands, last_from = self.endpoint.counters()
-        msg = protocol.State(
-            vid=self.vid, source="mavlink", seq=self.seq, t=float(t), stamp_ns=time.time_ns(), mode=mode,
-            flags=int(flags), roll=roll, pitch=pitch, yaw=yaw, p=p, q=q, r=r, roll_ref=roll_ref, yaw_ref=yaw_ref,
+        self.tel.put_state(protocol.State(
+            vid=self.vid, source="mavlink", seq=self.tel.seq, t=float(t), stamp_ns=time.time_ns(), mode=mode,
+            flags=flags, roll=roll, pitch=pitch, yaw=yaw, p=p, q=q, r=r, roll_ref=roll_ref, yaw_ref=yaw_ref,
             u=u, u_exc=u_exc, beta_l=act[v.ACT_BETA_L], beta_r=act[v.ACT_BETA_R], amp_l=act[v.ACT_AMP_L],
             amp_r=act[v.ACT_AMP_R], speed=speed, rejected=rejected, commands=commands, last_cmd_from=last_from,
             u_applied=u_applied, collective=collective, depth=self._depth, true_roll=truth[0],
             true_pitch=truth[1], true_yaw=truth[2], true_p=truth[3], true_q=truth[4], true_r=truth[5],
-            x=xyz[0], y=xyz[1], z=xyz[2])
-        try:
-            self._state_pub.put(msg)
-        except ProtocolError as e:  # e.g. a NaN from the vehicle: never published
-            self.tel_errors += 1
-            self.bus.rlog.log(logging.WARNING, "state", f"state not published: {e}")
-            return
-        self.seq += 1
+            x=xyz[0], y=xyz[1], z=xyz[2]))  # e.g. a NaN from the vehicle: counted there, never published
 
     def _publish_imu(self, bias: tuple[float, ...] | None) -> None:
         samples, self._imu = self._imu, []
         if not samples:
             return
-        msg = protocol.Imu(vid=self.vid, seq=self.imu_seq, t0=samples[0][0], dt=min(1.0, max(1e-5, self._imu_dt)),
-                           gyro=[s[1] for s in samples], accel=[s[2] for s in samples],
-                           gyro_bias=None if bias is None else (float(bias[0]), float(bias[1]), float(bias[2])))
-        try:
-            self._imu_pub.put(msg)
-        except ProtocolError as e:
-            self.tel_errors += 1
-            self.bus.rlog.log(logging.WARNING, "imu", f"imu batch not published: {e}")
-            return
-        self.imu_seq += 1
+        self.tel.put_imu(protocol.Imu(
+            vid=self.vid, seq=self.tel.imu_seq, t0=samples[0][0], dt=min(1.0, max(1e-5, self._imu_dt)),
+            gyro=[s[1] for s in samples], accel=[s[2] for s in samples],
+            gyro_bias=None if bias is None else (float(bias[0]), float(bias[1]), float(bias[2]))))
 
     # -- periodic ------------------------------------------------------------------------------------------
     def _periodic(self, now: float) -> None:
@@ -455,7 +434,6 @@ class Bridge:
         self.endpoint.accepted(sp)
         self.link.send(shape, mode, target)
 
-
     def _on_sim_command(self, cmd: protocol.SimCommand) -> None:
         """cmd/sim -> COMMAND_LONG CMD_SIM (vocab.CMD_SIM); a vehicle that is no simulator refuses it."""
         if not self.link_up:
@@ -499,5 +477,5 @@ def run_bridge(cfg: BridgeConfig, stop: threading.Event | None = None, duration:
             bridge.run(stop, duration, on_ready)
     finally:
         link.close()  # closing twice is harmless: the bridge closes it on its way out too
-    log.info("bridge stopped: %d states, %d failsafe commands, link %s", bridge.seq, bridge.failsafe_commands,
+    log.info("bridge stopped: %d states, %d failsafe commands, link %s", bridge.tel.seq, bridge.failsafe_commands,
              bridge.link.stats())
