@@ -1,11 +1,13 @@
 """Connect to a running vehicle over zenoh, step its roll setpoint and time how long it takes to get there.
 
-Shows the bus API: `groundstation.infra.bus.open_session` joins, `Bus.announce_ground_station` makes the script a
-ground station the vehicle's link-loss failsafe sees, the first `protocol.State` on `protocol.STATE_SELECTOR`
-finds the vehicle, a validated `protocol.Setpoint` (roll_hold, this gs_id, a rising seq, a 1 s ttl re-sent at
-5 Hz: a script that dies leaves the vehicle in failsafe within a second, docs/design.md "Failsafe") commands it;
-at the end and on Ctrl-C, idle until the State confirms it. It watches the vehicle's own roll estimate (a robot
-has no truth), so it runs the same against `boxfish sim` and `boxfish bridge`. With `boxfish sim` running:
+Shows the public API: `groundstation.infra.bus.open_session` joins the bus, `groundstation.ground.client.GroundClient`
+makes the script a ground station the vehicle's link-loss failsafe sees (the client the dashboard and `boxfish tune`
+use), the first `protocol.State` on `protocol.STATE_SELECTOR` finds the vehicle, a `protocol.Setpoint` (roll_hold, a
+1 s ttl re-sent at 5 Hz: a script that dies leaves the vehicle in failsafe within a second, docs/design.md
+"Failsafe") goes out through `GroundClient.send_setpoint`, which stamps this station's id and a rising seq and
+validates it; at the end and on Ctrl-C, STOP (idle) until the State confirms it. It watches the vehicle's own roll
+estimate (a robot has no truth), so it runs the same against `boxfish sim` and `boxfish bridge`. With `boxfish sim`
+running:
 
     .venv/bin/python examples/step_roll_on_a_live_vehicle.py --connect tcp/127.0.0.1:7447 --roll-deg 20
 
@@ -16,7 +18,6 @@ get there within --timeout; 130 on Ctrl-C. The vehicle is left idle in every cas
 from __future__ import annotations
 
 import argparse
-import itertools
 import math
 import sys
 import threading
@@ -24,8 +25,9 @@ import time
 
 from groundstation.cli.common import endpoint, number_in
 from groundstation.cli.signals import StopOnSignals
+from groundstation.ground.client import GroundClient
 from groundstation.infra import protocol
-from groundstation.infra.bus import Bus, BusConfig, new_gs_id, open_session
+from groundstation.infra.bus import Bus, BusConfig, open_session
 
 RESEND_S = 0.2  # the hold is re-sent this often ...
 TTL_S = 1.0  # ... and expires after this long without a refresh (the vehicle then enters failsafe)
@@ -33,16 +35,13 @@ TOLERANCE_DEG = 3.0  # "reached": the State's roll within this of the setpoint
 FIND_S = 10.0  # how long to wait for the vehicle's first State
 
 
-class Link:
-    """The newest State of each vehicle (written on zenoh's threads); setpoints out as one ground station."""
+class Latest:
+    """The newest State of each vehicle (written on zenoh's threads)."""
 
-    def __init__(self, bus: Bus, gs_id: str) -> None:
-        self.bus, self.gs_id = bus, gs_id
-        self._seq = itertools.count(1)
+    def __init__(self, bus: Bus) -> None:
         self._lock = threading.Lock()
         self._latest: dict[str, protocol.State] = {}
         bus.subscribe(protocol.STATE_SELECTOR, protocol.State, self._on_state)
-        bus.announce_ground_station(gs_id)
 
     def _on_state(self, msg: protocol.State, key: str) -> None:
         with self._lock:
@@ -53,28 +52,24 @@ class Link:
         with self._lock:
             return self._latest.get(vid) if vid else next(iter(self._latest.values()), None)
 
-    def send(self, vid: str, sp: protocol.Setpoint) -> None:
-        """Stamp `sp` with this station's id, the next seq and the wall clock; publish it (put validates)."""
-        sp.gs_id, sp.seq, sp.stamp_ns = self.gs_id, next(self._seq), time.time_ns()
-        self.bus.put(protocol.setpoint_key(vid), sp)
 
-    def obeys(self, vid: str, mode: str, roll: float | None = None) -> bool:
-        """Whether `vid`'s newest State shows this station's `mode` (not a failsafe's), at `roll` if given."""
-        s = self.state(vid)
-        return (s is not None and s.last_cmd_from == self.gs_id and s.mode == mode
-                and not s.flags & protocol.Flags.FAILSAFE
-                and (roll is None or abs(s.roll - roll) <= math.radians(TOLERANCE_DEG)))
+def obeys(s: protocol.State | None, gs_id: str, mode: str, roll: float | None = None) -> bool:
+    """Whether State `s` shows station `gs_id`'s `mode` (not a failsafe's), at `roll` if given."""
+    return (s is not None and s.last_cmd_from == gs_id and s.mode == mode
+            and not s.flags & protocol.Flags.FAILSAFE
+            and (roll is None or abs(s.roll - roll) <= math.radians(TOLERANCE_DEG)))
 
 
-def command(link: Link, vid: str, sp: protocol.Setpoint, timeout: float, stop: threading.Event) -> float | None:
+def command(gs: GroundClient, latest: Latest, vid: str, sp: protocol.Setpoint, timeout: float,
+            stop: threading.Event) -> float | None:
     """Send `sp` every RESEND_S until the State shows it (roll_hold: the roll within TOLERANCE_DEG): seconds taken."""
     t0, last_send = time.monotonic(), -math.inf
     roll = sp.roll_ref if sp.mode == "roll_hold" else None
     while time.monotonic() - t0 < timeout and not stop.is_set():
         if time.monotonic() - last_send >= RESEND_S:
-            link.send(vid, sp)
+            gs.send_setpoint(vid, sp)
             last_send = time.monotonic()
-        if link.obeys(vid, sp.mode, roll):
+        if obeys(latest.state(vid), gs.gs_id, sp.mode, roll):
             return time.monotonic() - t0
         time.sleep(0.01)
     return None
@@ -93,9 +88,10 @@ def main(argv: list[str] | None = None) -> int:
         protocol.validate(hold)  # a roll outside [-90, 90] deg or NaN: the contract's own reason, nothing sent
     except protocol.ProtocolError as e:
         parser.error(str(e))
-    with StopOnSignals() as stop, open_session(BusConfig(listen=(), connect=(args.connect,))) as bus:
-        link, end = Link(bus, new_gs_id("example")), time.monotonic() + FIND_S
-        while (first := link.state(args.vehicle_id)) is None and time.monotonic() < end and not stop.wait(0.05):
+    with (StopOnSignals() as stop, open_session(BusConfig(listen=(), connect=(args.connect,))) as bus,
+          GroundClient(bus, prefix="example") as gs):
+        latest, end = Latest(bus), time.monotonic() + FIND_S
+        while (first := latest.state(args.vehicle_id)) is None and time.monotonic() < end and not stop.wait(0.05):
             pass
         if first is None:
             print("interrupted" if stop.is_set() else
@@ -103,14 +99,15 @@ def main(argv: list[str] | None = None) -> int:
             return 130 if stop.is_set() else 1
         vid = first.vid
         print(f"vehicle {vid} ({first.source}, {first.mode}, roll {math.degrees(first.roll):+.1f} deg); "
-              f"ground station {link.gs_id}: roll hold {args.roll_deg:+.1f} deg", flush=True)
-        took = command(link, vid, hold, args.timeout, stop)
+              f"ground station {gs.gs_id}: roll hold {args.roll_deg:+.1f} deg", flush=True)
+        took = command(gs, latest, vid, hold, args.timeout, stop)
         if took is not None:
             print(f"reached roll {args.roll_deg:+.1f} deg (within {TOLERANCE_DEG:g} deg) in {took:.2f} s")
         elif not stop.is_set():
             print(f"did not reach roll {args.roll_deg:+.1f} deg within {args.timeout:g} s")
         # idle is persistent (no ttl); StopOnSignals ends the process 1.8 s after a signal: a shorter wait then
-        confirmed = command(link, vid, protocol.Setpoint(mode="idle"), 1.0 if stop.is_set() else 2.0, threading.Event())
+        stop_s = 1.0 if stop.is_set() else 2.0
+        confirmed = command(gs, latest, vid, protocol.Setpoint(mode="idle"), stop_s, threading.Event())
         print("sent idle: vehicle idle" if confirmed is not None else "sent idle: not confirmed", flush=True)
         return 130 if stop.is_set() else (0 if took is not None else 1)
 

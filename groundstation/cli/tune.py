@@ -41,10 +41,12 @@ def _wait_for_telemetry(tuner: Tuner, timeout: float, stop: threading.Event) -> 
 
 def run(args: argparse.Namespace) -> int:
     with StopOnSignals() as stop:
+        from groundstation.ground.client import GroundClient
         from groundstation.ground.tune import FREE_SWIMMING_RISK, HOLDER_REMEDY, NotOnHolder, TuneAborted, Tuner
         from groundstation.infra.bus import open_session
 
-        with open_session(bus_config(args)) as bus, Tuner(bus, args.vehicle_id) as tuner:
+        with (open_session(bus_config(args)) as bus, GroundClient(bus, prefix="tune") as client,
+              Tuner(client, args.vehicle_id) as tuner):
             try:
                 _wait_for_telemetry(tuner, args.connect_timeout, stop)
                 previous = tuner.gains()

@@ -11,15 +11,15 @@ the same record.
 Safety:
 - Holder first: the excitation rolls the fish up to 45 deg and lets it swim, so a free-swimming fish meets
   a wall or tumbles. identify() refuses to start unless the vehicle reports that it sits on the 2-DoF
-  holder (VehicleInfo.tethered, its `info` queryable: `boxfish sim --tethered`, the SimNode of a tethered
-  Vehicle) or the caller passes free=True (`boxfish tune --free`, the Auto-tune tab's confirm step). A
-  vehicle that does not answer `info` (or a MAVLink robot, whose bridge cannot know) counts as free.
+  holder (VehicleInfo.tethered, its `info` queryable, GroundClient.on_holder: `boxfish sim --tethered`, the
+  SimNode of a tethered Vehicle) or the caller passes free=True (`boxfish tune --free`, the Auto-tune tab's
+  confirm step). A vehicle that does not answer `info` (or a MAVLink robot, whose bridge cannot know) counts as free.
 - During the run the excitation setpoint is re-sent every 0.2 s with a 1 s ttl (a crashed tuner lets the
   vehicle failsafe); the tuner announces itself as a ground station; |roll| > 45 deg, FAILSAFE or CONTACT
-  aborts, and |roll| past 60 % of that halves the excitation first (down to a quarter), so poor gains are
-  tuned, not refused.
+  aborts, and |roll| (or where the roll rate takes it in 0.5 s) past 60 % of that halves the excitation first
+  (down to a quarter), so poor gains are tuned, not refused.
 - A successful run restores the setpoint the vehicle reported before (mode and references, from State).
-- Any abort (safety limit, lost telemetry, operator, an exception in the tuner) puts the vehicle in its
+- Every abort (safety limit, lost telemetry, operator, an exception in the tuner) puts the vehicle in its
   safe state instead, never back into the mode it flew: `safe_stop` ends in idle (u = 0: the fins beat
   symmetrically, no excitation) and watches the State until the mode is idle and |roll| and |pitch|
   (estimate, and truth where the simulator sends it) stay within UPRIGHT_RAD for UPRIGHT_HOLD_S, within
@@ -43,16 +43,16 @@ import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass
 
-import numpy as np
-import numpy.typing as npt
+import msgspec
 
+from groundstation.ground.client import INFO_TIMEOUT_S, GroundClient, ParamResult
+from groundstation.ground.id_record import Excitation, check_identify
 from groundstation.infra import protocol
-from groundstation.infra.bus import Bus, Entity, Reply, new_gs_id
+from groundstation.infra.bus import Entity
 from groundstation.infra.protocol import Flags
-from sim.closed_loop_id import DEFAULT_BEAT_HZ, Identification, Proposal, fit_record, propose
+from sim.closed_loop_id import DEFAULT_BEAT_HZ, Identification, Proposal, propose
 from sim.control import DEFAULT_DELAY_S
 
-Array = npt.NDArray[np.float64]
 Progress = Callable[[float, str], None]  # (fraction 0..1, what is happening)
 
 DEFAULT_SIGMA = 0.15  # u units: half the paper's 0.3, which rolls a Kp/3 fish past 45 deg on the holder
@@ -62,6 +62,7 @@ MAX_ROLL_RAD = math.radians(45.0)
 BACKOFF_AT = 0.6  # |roll| past this share of the limit halves the excitation (a poorly damped loop wanders)
 BACKOFF_MIN = 0.25  # ... down to this share of the requested sigma, at most once per BACKOFF_EVERY_S
 BACKOFF_EVERY_S = 1.0  # s of vehicle time
+BACKOFF_LEAD_S = 0.5  # s of vehicle time the back-off looks ahead along the roll rate (_heading_roll)
 RESEND_S = 0.2  # wall s between excitation setpoints
 SETPOINT_TTL_S = 1.0
 STALL_S = 3.0  # wall s without a State before giving up
@@ -70,8 +71,7 @@ UPRIGHT_RAD = math.radians(20.0)  # |roll| and |pitch| within this: upright agai
 UPRIGHT_HOLD_S = 0.5  # s of vehicle time upright and idle before the recovery counts as done
 IDLE_RIGHTING_S = 8.0  # s of vehicle time idle may take to right a free fish before a roll hold helps
 RECOVERY_S = 15.0  # s of vehicle time the recovery may take before it is reported as failed
-INFO_TIMEOUT_S = 2.0  # wall s to wait for the vehicle's info (is it on the holder?) ...
-INFO_TRIES = 3  # ... asked this many times: a busy vehicle (or a query right after connecting) may miss one
+PARAM_TIMEOUT_S = 3.0  # wall s to wait for a parameter's confirmation
 
 
 @dataclass(frozen=True)
@@ -104,27 +104,6 @@ class TuneAborted(RuntimeError):
         super().__init__(reason)
         self.reason = reason
         self.recovery = recovery
-
-
-def vehicle_on_holder(bus: Bus, vid: str, timeout: float = INFO_TIMEOUT_S) -> tuple[bool, str]:
-    """(on the holder, why), from the vehicle's own VehicleInfo.tethered (its `info` queryable). Every
-    experiment that moves the vehicle asks this first: a vehicle that does not say it is on the holder (a
-    MAVLink robot cannot) counts as free-swimming."""
-    for _ in range(INFO_TRIES):
-        try:
-            replies = bus.get(protocol.info_key(vid), timeout=timeout)
-        except Exception as e:  # a bus that cannot ask: as unknown
-            return False, f"its info could not be read: {e}"
-        for r in replies:
-            if r.ok:
-                try:
-                    info = r.decode(protocol.VehicleInfo)
-                except Exception:
-                    continue
-                if info.tethered:
-                    return True, "its info says tethered"
-                return False, "its info says tethered: no"
-    return False, "it does not report whether it is tethered"
 
 
 # Why an experiment that moves the fish asks first, in one wording for the CLI and the dashboard's tabs.
@@ -160,18 +139,18 @@ class HistoryEntry:
 
 
 class Tuner:
-    """Identify -> propose -> apply / undo on vehicle `vid` over `bus`.
+    """Identify -> propose -> apply / undo on vehicle `vid` through the ground-station `client` (its setpoints,
+    parameters and presence: the dashboard passes its own, `boxfish tune` one of its own).
 
     Thread use: identify() blocks (run it on a worker thread in a UI); abort() from any thread.
-    start() subscribes to the vehicle's State and announces the tuner as a ground station."""
+    start() subscribes to the vehicle's State."""
 
-    def __init__(self, bus: Bus, vid: str, gs_id: str | None = None, *, announce: bool = True) -> None:
+    def __init__(self, client: GroundClient, vid: str) -> None:
         if not protocol.is_valid_vid(vid):
             raise ValueError(f"invalid vehicle id {vid!r}")
-        self.bus = bus
+        self.client = client
+        self.bus = client.bus
         self.vid = vid
-        self.gs_id = gs_id or new_gs_id("tune")
-        self._announce = announce
         self._lock = threading.Lock()
         self._cond = threading.Condition(self._lock)
         self._state: protocol.State | None = None
@@ -179,7 +158,6 @@ class Tuner:
         self._recording: list[protocol.State] | None = None
         self._entities: list[Entity] = []
         self._abort = threading.Event()
-        self._seq = 0
         self.history: list[HistoryEntry] = []
         self._undo_stack: list[dict[str, float]] = []
         self.running = False
@@ -187,8 +165,6 @@ class Tuner:
     # -- lifetime ---------------------------------------------------------------------------------
     def start(self) -> Tuner:
         self._entities.append(self.bus.subscribe(protocol.state_key(self.vid), protocol.State, self._on_state))
-        if self._announce:
-            self._entities.append(self.bus.announce_ground_station(self.gs_id))
         return self
 
     def close(self) -> None:
@@ -227,22 +203,17 @@ class Tuner:
                 self._cond.wait(left)
 
     # -- parameters ---------------------------------------------------------------------------------------
-    def get_param(self, name: str, timeout: float = 3.0) -> float:
-        replies = self.bus.get(protocol.param_key(self.vid, name), timeout=timeout)
-        return self._one(name, replies).value
+    def get_param(self, name: str, timeout: float = PARAM_TIMEOUT_S) -> float:
+        return self._confirmed(self.client.get_param(self.vid, name, timeout))
 
-    def set_param(self, name: str, value: float, timeout: float = 3.0) -> float:
+    def set_param(self, name: str, value: float, timeout: float = PARAM_TIMEOUT_S) -> float:
         """Set and return the value the vehicle confirmed (ValueError with its reason if refused)."""
-        replies = self.bus.get(protocol.param_key(self.vid, name),
-                               payload=protocol.ParamSet(value=float(value), gs_id=self.gs_id), timeout=timeout)
-        return self._one(name, replies).value
+        return self._confirmed(self.client.set_param(self.vid, name, value, timeout))
 
-    def _one(self, name: str, replies: list[Reply]) -> protocol.ParamValue:
-        ok = [r for r in replies if r.ok]
-        if not ok:
-            reason = "; ".join(str(r.error) for r in replies) or "no reply"
-            raise ValueError(f"parameter {name} of {self.vid}: {reason}")
-        return ok[0].decode(protocol.ParamValue)
+    def _confirmed(self, result: ParamResult) -> float:
+        if result.value is None:
+            raise ValueError(f"parameter {result.name} of {self.vid}: {result.error}")
+        return result.value
 
     def gains(self) -> dict[str, float]:
         return {n: self.get_param(n) for n in GAINS}
@@ -252,17 +223,13 @@ class Tuner:
 
     # -- setpoints ------------------------------------------------------------------------------------------
     def _send(self, sp: protocol.Setpoint) -> None:
-        self._seq += 1
-        sp.seq, sp.gs_id, sp.stamp_ns = self._seq, self.gs_id, time.time_ns()
-        self.bus.put(protocol.setpoint_key(self.vid), sp)
+        self.client.send_setpoint(self.vid, sp)
 
     @staticmethod
     def setpoint_from_state(s: protocol.State) -> protocol.Setpoint:
         """The setpoint that puts the vehicle back where State says it was (mode and references; the
         sine shape is not in State: defaults). A failsafe's hold is restored as roll_hold 0."""
-        ref = max(-math.pi / 2, min(math.pi / 2, s.roll_ref))
-        yaw = max(-2 * math.pi, min(2 * math.pi, s.yaw_ref))
-        return protocol.Setpoint(mode=s.mode, roll_ref=ref, yaw_ref=yaw)
+        return protocol.clamp_setpoint(protocol.Setpoint(mode=s.mode, roll_ref=s.roll_ref, yaw_ref=s.yaw_ref))
 
     def abort(self) -> None:
         """Ask a running identify() to stop; it puts the vehicle in its safe state and raises TuneAborted."""
@@ -271,7 +238,7 @@ class Tuner:
     # -- safety ------------------------------------------------------------------------------------------
     def holder(self, timeout: float = INFO_TIMEOUT_S) -> tuple[bool, str]:
         """(on the holder, why): from the vehicle's own VehicleInfo.tethered (the `info` queryable)."""
-        return vehicle_on_holder(self.bus, self.vid, timeout)
+        return self.client.on_holder(self.vid, timeout)
 
     def check_holder(self, free: bool = False) -> bool:
         """Whether the vehicle reports the holder; NotOnHolder if it does not and the caller did not accept a
@@ -296,7 +263,7 @@ class Tuner:
         hold = protocol.Setpoint(mode="roll_hold", roll_ref=0.0, ttl_s=SETPOINT_TTL_S)
         phase = hold if on_holder else idle
         held = on_holder
-        self._send(msgspec_copy(phase))
+        self._send(phase)
         wall = last_send = time.monotonic()
         t0: float | None = None
         t_phase: float | None = None
@@ -307,7 +274,7 @@ class Tuner:
                 s, seen = self._state, self._state_wall
             now = time.monotonic()
             if now - last_send >= RESEND_S:
-                self._send(msgspec_copy(phase))
+                self._send(phase)
                 last_send = now
             if s is None or now - max(seen, wall) > STALL_S:
                 return _recovery(False, 0.0 if t0 is None or s is None else s.t - t0, s, held,
@@ -322,15 +289,15 @@ class Tuner:
                 if phase is idle:
                     return _recovery(True, since - t0, s, held)
                 phase, t_phase, since = idle, None, None  # upright on the hold: now idle
-                self._send(msgspec_copy(phase))
+                self._send(phase)
                 last_send = now
             elif phase is idle and not up and s.t - t_phase > IDLE_RIGHTING_S:
                 phase, t_phase, since, held = hold, None, None, True  # idle has not righted it: help
-                self._send(msgspec_copy(phase))
+                self._send(phase)
                 last_send = now
             if s.t - t0 > recover_s:
                 if phase is not idle:
-                    self._send(msgspec_copy(idle))  # giving up: leave it idle, not on a hold that will expire
+                    self._send(idle)  # giving up: leave it idle, not on a hold that will expire
                 why = ("not idle" if s.mode != "idle" else
                        f"not upright (|roll|, |pitch| within {math.degrees(upright):.0f} deg)")
                 return _recovery(False, s.t - t0, s, held, f"{why} after {recover_s:g} s")
@@ -344,12 +311,7 @@ class Tuner:
 
         NotOnHolder (nothing sent) unless the vehicle reports the holder or free=True. Raises TuneAborted
         on abort, a safety limit or lost telemetry, after safe_stop (its Recovery on the exception)."""
-        if not 0.0 < sigma <= 0.5:
-            raise ValueError("sigma must be in (0, 0.5]")
-        if not duration > 0.0:
-            raise ValueError("duration must be positive")
-        if not abs(roll_ref) <= math.radians(30.0):
-            raise ValueError("roll_ref of the identification hold must be within +-30 deg")
+        check_identify(sigma, duration, roll_ref)
         report = progress or (lambda f, msg: None)
         self._abort.clear()
         on_holder = self.check_holder(free)
@@ -364,75 +326,78 @@ class Tuner:
         except ValueError:
             beat_hz = DEFAULT_BEAT_HZ
         self.running = True
-        exc = protocol.Setpoint(mode="roll_hold", roll_ref=float(roll_ref), excitation_sigma=float(sigma),
-                                ttl_s=SETPOINT_TTL_S)
-        rec: list[protocol.State] = []
-        reason = ""
-        finished = False
+        run = Excitation(sigma=float(sigma), sigma_now=float(sigma), settle_s=settle_s, duration=duration,
+                          max_roll=max_roll)
         recovery: Recovery | None = None
         try:
-            self._send(msgspec_copy(exc))
-            t_start = self.wait_state(5.0, lambda s: s.mode == "roll_hold").t
-            with self._lock:
-                self._recording = rec
-            t_rec, t_end = t_start + settle_s, t_start + settle_s + duration
-            last_send = time.monotonic()
-            report(0.0, f"exciting: sigma {sigma:g}, {duration:g} s")
-            sigma_now, t_backoff, backed = float(sigma), -math.inf, ""
-            while True:
-                if self._abort.is_set() or (abort_event is not None and abort_event.is_set()):
-                    reason = "aborted by the operator"
-                    break
-                now = time.monotonic()
-                if now - last_send >= RESEND_S:
-                    self._send(msgspec_copy(exc))
-                    last_send = now
-                with self._cond:
-                    self._cond.wait(0.05)
-                    s, wall = self._state, self._state_wall
-                if s is None or time.monotonic() - wall > STALL_S:
-                    reason = f"no telemetry for {STALL_S:g} s"
-                    break
-                reason = self._unsafe(s, max_roll)
-                if reason:
-                    break
-                if s.t >= t_end:
-                    break
-                if (_roll_of(s) > BACKOFF_AT * max_roll and sigma_now > BACKOFF_MIN * sigma * 1.0001
-                        and s.t - t_backoff >= BACKOFF_EVERY_S):
-                    # Back off before the safety limit: the fit uses the excitation each State reports
-                    # (u_exc), so a record with a smaller sigma from here on identifies the same plant.
-                    sigma_now, t_backoff = max(BACKOFF_MIN * sigma, 0.5 * sigma_now), s.t
-                    exc = msgspec_copy(exc, excitation_sigma=sigma_now)
-                    self._send(msgspec_copy(exc))
-                    last_send = now
-                    backed = f", backed off at {math.degrees(_roll_of(s)):.0f} deg roll"
-                report(max(0.0, min(1.0, (s.t - t_start) / (t_end - t_start))),
-                       f"exciting (sigma {sigma_now:g}{backed if sigma_now < sigma else ''})")
-            finished = not reason
+            self._excite(run, float(roll_ref), report, abort_event)
         finally:
             with self._lock:
                 self._recording = None
-            if finished:
-                self._send(msgspec_copy(previous_sp))
+            if run.finished:
+                self._send(previous_sp)
             else:  # an abort, or an exception on its way out: never back into a mode that moves the fish
                 try:  # the progress callback may be what raised: it must not keep the vehicle from its safe state
-                    report(1.0, f"aborted: {reason or 'tuner error'}; stopping the vehicle and waiting for it to "
-                                "be idle and upright")
+                    report(1.0, f"aborted: {run.reason or 'tuner error'}; stopping the vehicle and waiting for it "
+                                "to be idle and upright")
                 except Exception:
                     pass
                 recovery = self.safe_stop(recover_s, on_holder=on_holder)
             self.running = False
-        if reason:
+        if run.reason:
             self._restore_gains(previous_gains)
-            report(1.0, f"aborted: {reason}; {recovery.describe() if recovery else ''}")
-            raise TuneAborted(reason, recovery)
-        data = [m for m in rec if t_rec <= m.t <= t_end and m.mode == "roll_hold"]
+            report(1.0, f"aborted: {run.reason}; {recovery.describe() if recovery else ''}")
+            raise TuneAborted(run.reason, recovery)
         report(1.0, "fitting")
-        cols = np.array([(m.t, m.p, m.u, m.u_exc, *_applied_amplitudes(m)) for m in data], dtype=float).reshape(-1, 6)
-        rolls = [abs(m.true_roll if m.true_roll is not None else m.roll) for m in data] or [0.0]
-        # sigma: the smallest the record used (the requested one unless the excitation backed off)
-        return fit_record(*cols.T, beat_hz=beat_hz, sigma=sigma_now, max_roll_deg=math.degrees(max(rolls)))
+        return run.fit(beat_hz)
+
+    def _excite(self, run: Excitation, roll_ref: float, report: Progress,
+                abort_event: threading.Event | None) -> None:
+        """The excitation itself: hold `roll_ref` with white noise on u, record the State until `run.t_end`
+        (vehicle time), re-send every RESEND_S, back off before the safety limit; `run` says how it ended."""
+        sigma = run.sigma
+        exc = protocol.Setpoint(mode="roll_hold", roll_ref=roll_ref, excitation_sigma=sigma, ttl_s=SETPOINT_TTL_S)
+        self._send(exc)
+        t_start = self.wait_state(5.0, lambda s: s.mode == "roll_hold").t
+        with self._lock:
+            self._recording = run.record
+        run.t_rec, run.t_end = t_start + run.settle_s, t_start + run.settle_s + run.duration
+        t_end, max_roll = run.t_end, run.max_roll
+        last_send = time.monotonic()
+        report(0.0, f"exciting: sigma {sigma:g}, {run.duration:g} s")
+        sigma_now, t_backoff, backed = sigma, -math.inf, ""
+        reason = ""
+        while True:
+            if self._abort.is_set() or (abort_event is not None and abort_event.is_set()):
+                reason = "aborted by the operator"
+                break
+            now = time.monotonic()
+            if now - last_send >= RESEND_S:
+                self._send(exc)
+                last_send = now
+            with self._cond:
+                self._cond.wait(0.05)
+                s, wall = self._state, self._state_wall
+            if s is None or time.monotonic() - wall > STALL_S:
+                reason = f"no telemetry for {STALL_S:g} s"
+                break
+            reason = self._unsafe(s, max_roll)
+            if reason:
+                break
+            if s.t >= t_end:
+                break
+            if (_heading_roll(s) > BACKOFF_AT * max_roll and sigma_now > BACKOFF_MIN * sigma * 1.0001
+                    and s.t - t_backoff >= BACKOFF_EVERY_S):
+                # Back off before the safety limit: the fit uses the excitation each State reports
+                # (u_exc), so a record with a smaller sigma from here on identifies the same plant.
+                sigma_now, t_backoff = max(BACKOFF_MIN * sigma, 0.5 * sigma_now), s.t
+                exc = msgspec.structs.replace(exc, excitation_sigma=sigma_now)
+                self._send(exc)
+                last_send = now
+                backed = f", backed off at {math.degrees(_roll_of(s)):.0f} deg roll"
+            report(max(0.0, min(1.0, (s.t - t_start) / (t_end - t_start))),
+                   f"exciting (sigma {sigma_now:g}{backed if sigma_now < sigma else ''})")
+        run.reason, run.sigma_now, run.finished = reason, sigma_now, not reason
 
     @staticmethod
     def _unsafe(s: protocol.State, max_roll: float) -> str:
@@ -486,16 +451,18 @@ class Tuner:
         return [asdict(h) for h in self.history]
 
 
-def msgspec_copy(sp: protocol.Setpoint, **changes: object) -> protocol.Setpoint:
-    """A fresh Setpoint with the same fields but `changes` (each send stamps its own seq)."""
-    import msgspec
-
-    return msgspec.structs.replace(sp, **changes)
-
-
 def _roll_of(s: protocol.State) -> float:
     """|roll| the safety limit looks at: the larger of the estimate and (in the simulator) the truth."""
     return max(abs(s.roll), abs(s.true_roll) if s.true_roll is not None else 0.0)
+
+
+def _heading_roll(s: protocol.State) -> float:
+    """|roll| the excitation back-off looks at: the larger of _roll_of and where the estimated roll rate takes
+    the estimate in BACKOFF_LEAD_S. A poorly damped swing covers the last 18 deg to the 45 deg limit in about
+    a quarter of a second of vehicle time, about as long as a State takes to reach the tuner and the smaller
+    excitation to reach the vehicle (four times that at a 4x simulator): judged by where the roll is, the
+    back-off can come after the abort."""
+    return max(_roll_of(s), abs(s.roll + BACKOFF_LEAD_S * s.p))
 
 
 def _pitch_of(s: protocol.State) -> float:
@@ -507,16 +474,3 @@ def _recovery(ok: bool, seconds: float, s: protocol.State | None, held: bool, wh
     if s is None:
         return Recovery(False, seconds, "", math.nan, math.nan, held, why)
     return Recovery(ok, seconds, s.mode, math.degrees(_roll_of(s)), math.degrees(_pitch_of(s)), held, why)
-
-
-# ----------------------------------------------------------------------------------------------------
-# `boxfish tune`
-
-
-def _applied_amplitudes(m: protocol.State) -> tuple[float, float]:
-    """The differential amplitudes of the input the fins applied: from State.u_applied when the vehicle
-    reports it (amplitudes (0.5 +- u), Eq. 8), else the reported amplitudes (the fit reads u back)."""
-    if m.u_applied is not None:
-        return 0.5 + m.u_applied, 0.5 - m.u_applied
-    return m.amp_l, m.amp_r
-

@@ -21,6 +21,7 @@ from collections.abc import Iterator
 import numpy as np
 import pytest
 
+from groundstation.ground.client import GroundClient
 from groundstation.ground.tune import TuneAborted, Tuner
 from groundstation.infra import protocol
 from groundstation.infra.bus import Bus, BusConfig, open_session, wait_for
@@ -179,7 +180,7 @@ def test_abort_mid_run_leaves_the_vehicle_idle_and_restores_gains(rig: Rig) -> N
     rig.setpoint(mode="roll_hold", roll_ref=0.2)
     rig.wait_vehicle_time(0.5)
     gains = {"ROLL_KP": rig.param("ROLL_KP"), "ROLL_KD": rig.param("ROLL_KD")}
-    with Tuner(rig.bus, VID) as tuner:
+    with GroundClient(rig.bus, prefix="tune") as gs, Tuner(gs, VID) as tuner:
         done: dict[str, object] = {}
         progress: list[tuple[float, str]] = []
 
@@ -218,7 +219,8 @@ def test_an_error_in_the_tuner_still_leaves_the_vehicle_idle(rig: Rig) -> None:
         if msg.startswith("exciting") and f > 0.05:
             raise RuntimeError("the display went away")
 
-    with Tuner(rig.bus, VID) as tuner, pytest.raises(RuntimeError, match="display"):
+    with (GroundClient(rig.bus, prefix="tune") as gs, Tuner(gs, VID) as tuner,
+          pytest.raises(RuntimeError, match="display")):
         tuner.identify(sigma=0.15, duration=30.0, progress=progress)
     last = rig.last()
     assert last.mode == "idle" and last.u_exc == 0.0 and abs(last.true_roll) < math.radians(20.0), last
@@ -226,7 +228,10 @@ def test_an_error_in_the_tuner_still_leaves_the_vehicle_idle(rig: Rig) -> None:
 
 def test_the_excitation_backs_off_before_the_roll_limit(rig: Rig) -> None:
     """sigma 0.2 on a Kp/3 fish rolls it past 45 deg in about a third of 38 s runs (simulated, 40 seeds): the
-    tuner halves the excitation when |roll| passes 60 % of the limit (27 deg), and still identifies."""
+    tuner halves the excitation when |roll|, or where the roll rate takes it in 0.5 s of vehicle time, passes
+    60 % of the limit (27 deg), and still identifies. Judged by |roll| alone the back-off comes too late in about
+    one run in seven beside a CPU-bound process: a swing covers 27 -> 45 deg in ~0.25 s of vehicle time, about
+    the State's and the setpoint's way through the bus at this 4x simulator."""
     rig.param("ROLL_KP", DEFAULT_KP / 3.0)
     rig.setpoint(mode="roll_hold", roll_ref=0.0)
     rig.wait_vehicle_time(1.0)
@@ -245,7 +250,8 @@ def test_roll_limit_aborts_automatically(rig: Rig) -> None:
     rig.setpoint(mode="idle")
     rig.wait_vehicle_time(0.5)
     limit = math.radians(10.0)
-    with Tuner(rig.bus, VID) as tuner, pytest.raises(TuneAborted, match="roll"):
+    with (GroundClient(rig.bus, prefix="tune") as gs, Tuner(gs, VID) as tuner,
+          pytest.raises(TuneAborted, match="roll")):
         tuner.identify(sigma=0.4, duration=60.0, max_roll=limit)
     assert wait_for(lambda: rig.last().mode == "idle" and rig.last().u_exc == 0.0, 5.0)
     assert rig.param("ROLL_KP") == pytest.approx(0.05)
@@ -256,7 +262,7 @@ def test_apply_undo_history(rig: Rig) -> None:
                            n_samples=0, fs=50.0, offset=0.0, sigma=0.15, duration_s=0.0, max_roll_deg=0.0)
     rig.param("ROLL_KP", 0.3)
     rig.param("ROLL_KD", 0.05)
-    with Tuner(rig.bus, VID) as tuner:
+    with GroundClient(rig.bus, prefix="tune") as gs, Tuner(gs, VID) as tuner:
         prop = tuner.propose(ident, pm_deg=50.0, wc=3.0)
         assert prop.current_kp == pytest.approx(0.3) and prop.current_kd == pytest.approx(0.05)
         assert prop.phase_margin_deg == pytest.approx(50.0, abs=0.1)

@@ -24,6 +24,7 @@ from typing import Any
 
 import pytest
 
+from groundstation.ground.client import GroundClient
 from groundstation.ground.tune import UPRIGHT_RAD, NotOnHolder, Recovery, TuneAborted, Tuner
 from groundstation.infra import protocol
 from groundstation.infra.bus import Bus, BusConfig, open_session, wait_for
@@ -104,7 +105,7 @@ def test_abort_past_125_deg_leaves_the_fish_idle_and_upright(rig: Rig) -> None:
     rig.wait_vehicle_time(2.0)
     gains_before: dict[str, float] = {}
     done: dict[str, Any] = {}
-    with Tuner(rig.bus, VID) as tuner:
+    with GroundClient(rig.bus, prefix="tune") as gs, Tuner(gs, VID) as tuner:
         gains_before = tuner.gains()
 
         def work() -> None:
@@ -162,7 +163,7 @@ def test_identify_refuses_a_free_swimming_vehicle(free_sim: Rig) -> None:
     """No --free: nothing is sent, the vehicle goes on as it was; the CLI says so in one line naming --free."""
     free_sim.setpoint(mode="roll_hold", roll_ref=0.1)
     assert wait_for(lambda: free_sim.latest().mode == "roll_hold", 10.0)
-    with Tuner(free_sim.bus, VID) as tuner:
+    with GroundClient(free_sim.bus, prefix="tune") as gs, Tuner(gs, VID) as tuner:
         assert tuner.holder() == (False, "its info says tethered: no")
         t0 = free_sim.latest().t
         with pytest.raises(NotOnHolder, match="not on the holder"):
@@ -186,7 +187,7 @@ def test_a_tethered_sim_reports_the_holder() -> None:
     with start_sim(port, "--tethered", vid=VID):
         bus = client(port)
         try:
-            with Tuner(bus, VID, announce=False) as tuner:
+            with GroundClient(bus, prefix="tune", announce=False) as gs, Tuner(gs, VID) as tuner:
                 tuner.wait_state(30.0)  # TimeoutError if no telemetry
                 assert tuner.holder() == (True, "its info says tethered")
                 tuner.check_holder()  # no NotOnHolder

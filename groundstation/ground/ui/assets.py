@@ -12,7 +12,6 @@ import json
 from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import numpy.typing as npt
@@ -37,23 +36,43 @@ class BoxfishAssets:
     length: float
 
 
+Json = dict[str, "Json"] | list["Json"] | str | int | float | bool | None
+
+
 @lru_cache(maxsize=1)
-def palette() -> dict[str, Any]:
-    return json.loads((ASSET_DIR / "colours.json").read_text())
+def palette() -> dict[str, Json]:
+    """web_assets/colours.json: the one palette of the page, the plots and the Foxglove channels."""
+    loaded: dict[str, Json] = json.loads((ASSET_DIR / "colours.json").read_text())
+    return loaded
+
+
+def _node(path: tuple[str, ...]) -> Json:
+    node: Json = palette()
+    for key in path:
+        if not isinstance(node, dict):
+            raise KeyError(f"colours.json: {'/'.join(path)} is not a colour")
+        node = node[key]
+    return node
 
 
 def rgb(*path: str) -> tuple[int, int, int]:
-    node: Any = palette()
-    for key in path:
-        node = node[key]
-    return (int(node[0]), int(node[1]), int(node[2]))
+    node = _node(path)
+    channels = [int(x) for x in node if isinstance(x, (int, float))] if isinstance(node, list) else []
+    if len(channels) != 3 or not isinstance(node, list) or len(node) != 3:
+        raise KeyError(f"colours.json: {'/'.join(path)} is not an RGB triple")
+    return channels[0], channels[1], channels[2]
 
 
 def css(*path: str) -> str:
-    node: Any = palette()
-    for key in path:
-        node = node[key]
-    return str(node)
+    return str(_node(path))
+
+
+def plot_colours() -> dict[str, str]:
+    """The chart colours by series name (roll, pitch, yaw, setpoint, u, ...), CSS strings."""
+    plot = _node(("plot",))
+    if not isinstance(plot, dict):
+        raise KeyError("colours.json: plot is not a table of colours")
+    return {name: str(colour) for name, colour in plot.items()}
 
 
 @lru_cache(maxsize=1)

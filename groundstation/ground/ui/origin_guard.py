@@ -1,6 +1,6 @@
 """Same-origin guard for the dashboard's websocket (viser has no Origin check of its own).
 
-Why: the dashboard commands a real robot. Any web page the user visits could otherwise open a
+Why: the dashboard commands a real robot. Every web page the user visits could otherwise open a
 websocket to http://127.0.0.1:8080 and move the fins (cross-site websocket hijacking), and a DNS
 rebinding page could even make its own origin look local. So every HTTP request and websocket
 upgrade is checked during the opening handshake, before viser sees it:

@@ -207,7 +207,7 @@ class Plots:
     """Owns the three uPlot handles; `update(rows)` pushes a new window (call inside server.atomic())."""
 
     def __init__(self, gui: viser.GuiApi, height: int = 165) -> None:
-        self._palette: dict[str, str] = dict(assets.palette()["plot"])
+        self._palette = assets.plot_colours()
         common: dict[str, Any] = {"legend": {"show": True, "live": True}, "cursor": {"drag": {"x": True, "y": False}},
                                   "height": height, "padding": PADDING}
         self.roll = gui.add_uplot(

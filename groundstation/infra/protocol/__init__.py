@@ -74,9 +74,11 @@ from groundstation.infra.protocol.messages import (
     MAX_TEXT,
     MESSAGE_TYPES,
     MODES,
+    PAPER_SYSID_SIGMA,
     PRESET_NAMES,
     REPLAY_ACTIONS,
     SCHEMA_VERSION,
+    SETPOINT_RANGES,
     SIM_ACTIONS,
     SOURCES,
     Flags,
@@ -92,18 +94,17 @@ from groundstation.infra.protocol.messages import (
     State,
     VehicleInfo,
 )
-from groundstation.infra.protocol.rules import INT64_MAX, SIM_VALUE_RANGES, validate
+from groundstation.infra.protocol.rules import INT64_MAX, SIM_VALUE_RANGES, clamp_setpoint, validate
 
 __all__ = [
-    "DEFAULT_VID", "GS", "GS_ALIVE_SELECTOR", "GS_HB_SELECTOR", "ID_PATTERN", "INT64_MAX", "MAX_IMU_SAMPLES",
-    "MAX_PAYLOAD", "MAX_REPLAY_SPEED", "MAX_TEXT", "MESSAGE_TYPES", "MODES", "OWNER", "OWNER_SELECTOR",
-    "PARAM_PATTERN", "PRESET_NAMES", "REPLAY_ACTIONS", "ROOT", "SCHEMA_VERSION", "SIM_ACTIONS",
-    "SIM_VALUE_RANGES", "SOURCES", "STATE_SELECTOR", "VEHICLE_ALIVE_SELECTOR", "Flags", "GsHeartbeat",
-    "Imu", "M", "Message", "OwnerRecord", "ParamSet", "ParamValue", "ProtocolError", "ReplayCommand",
-    "ReplayStatus", "Setpoint", "SimCommand", "State", "VehicleInfo", "check_gsid", "check_vid",
+    "DEFAULT_VID", "Flags", "GS", "GS_ALIVE_SELECTOR", "GS_HB_SELECTOR", "GsHeartbeat", "ID_PATTERN", "INT64_MAX",
+    "Imu", "M", "MAX_IMU_SAMPLES", "MAX_PAYLOAD", "MAX_REPLAY_SPEED", "MAX_TEXT", "MESSAGE_TYPES", "MODES",
+    "Message", "OWNER", "OWNER_SELECTOR", "OwnerRecord", "PAPER_SYSID_SIGMA", "PARAM_PATTERN", "PRESET_NAMES",
+    "ParamSet", "ParamValue", "ProtocolError", "REPLAY_ACTIONS", "ROOT", "ReplayCommand", "ReplayStatus",
+    "SCHEMA_VERSION", "SETPOINT_RANGES", "SIM_ACTIONS", "SIM_VALUE_RANGES", "SOURCES", "STATE_SELECTOR", "Setpoint",
+    "SimCommand", "State", "VEHICLE_ALIVE_SELECTOR", "VehicleInfo", "check_gsid", "check_vid", "clamp_setpoint",
     "cmd_selector", "decode", "encode", "error_text", "gs_alive_key", "gs_hb_key", "imu_key", "info_key",
     "is_valid_id", "is_valid_param_name", "is_valid_vid", "key_chunk", "owner_selector", "param_key",
-    "param_list_selector", "parse_gsid", "parse_owner_key", "parse_param_name", "parse_vid",
-    "replay_cmd_key", "replay_status_key", "setpoint_key", "sim_cmd_key", "state_key", "validate",
-    "vehicle_alive_key",
+    "param_list_selector", "parse_gsid", "parse_owner_key", "parse_param_name", "parse_vid", "replay_cmd_key",
+    "replay_status_key", "setpoint_key", "sim_cmd_key", "state_key", "validate", "vehicle_alive_key",
 ]

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import re
 from functools import cache
-from typing import Any, TypeVar
+from typing import TypeVar
 
 import msgspec
 
@@ -30,7 +30,7 @@ class _Version(msgspec.Struct):
 
 
 @cache
-def _decoder(cls: type[Any]) -> msgspec.msgpack.Decoder[Any]:
+def _decoder(cls: type[M]) -> msgspec.msgpack.Decoder[M]:
     return msgspec.msgpack.Decoder(cls, strict=True)
 
 
@@ -54,7 +54,7 @@ def _peek_version(payload: bytes | bytearray | memoryview) -> object:
     return None
 
 
-def _readable(cls: type[Any], message: str) -> str:
+def _readable(cls: type[msgspec.Struct], message: str) -> str:
     """Replace array positions ($[3]) of array-like structs by field names."""
     fields = cls.__struct_fields__
 

@@ -30,6 +30,21 @@ SOURCES = ("sim", "mavlink", "replay")
 SIM_ACTIONS = ("reset", "pause", "resume", "speed", "preset", "kick", "noise", "aoa")
 REPLAY_ACTIONS = ("play", "pause", "toggle", "seek", "speed")
 
+# (minimum, maximum), inclusive, of the Setpoint's ranged fields: `rules.validate` refuses a Setpoint outside
+# them and `rules.clamp_setpoint` brings an operator's request inside them (the dashboard's sliders span them).
+SETPOINT_RANGES: dict[str, tuple[float, float]] = {
+    "roll_ref": (-math.pi / 2, math.pi / 2), "yaw_ref": (-2 * math.pi, 2 * math.pi), "sine_amp": (0.0, math.pi / 2),
+    "sine_freq": (0.0, 2.0), "excitation_sigma": (0.0, 0.5), "sysid_sigma": (0.0, 0.5), "ttl_s": (0.0, 60.0),
+}
+PAPER_SYSID_SIGMA = 0.3  # u units: the paper's open-loop excitation u ~ N(0, 0.3) (Fig. 3), the operator's start
+
+
+class _Message(msgspec.Struct, forbid_unknown_fields=True):
+    """What every message starts with: ``v``, the schema version (positional: first on the wire, also in the
+    array-encoded ones; the fields of each message are keyword-only and follow it). Unknown fields are refused."""
+
+    v: int = SCHEMA_VERSION
+
 
 class Flags(enum.IntFlag):
     """Bits of `State.flags`."""
@@ -43,7 +58,7 @@ class Flags(enum.IntFlag):
     TTL_EXPIRED = 64  # the last setpoint's ttl ran out without a refresh
 
 
-class State(msgspec.Struct, array_like=True, forbid_unknown_fields=True, kw_only=True):
+class State(_Message, array_like=True, kw_only=True):
     """Vehicle state at one telemetry tick (``tel/state``, 50 Hz). Array-encoded: order is the contract.
 
     Estimated attitude/rates are what the onboard complementary filter knows; ``true_*`` and ``x/y/z``
@@ -54,7 +69,6 @@ class State(msgspec.Struct, array_like=True, forbid_unknown_fields=True, kw_only
     and ``depth`` the depth sensor's reading; None where the vehicle does not report them.
     """
 
-    v: int = SCHEMA_VERSION
     vid: str
     source: str  # one of SOURCES
     seq: int  # +1 per published State: gaps show losses
@@ -94,13 +108,12 @@ class State(msgspec.Struct, array_like=True, forbid_unknown_fields=True, kw_only
     depth: float | None = None  # m, positive down: the vehicle's depth sensor (None: it has none)
 
 
-class Imu(msgspec.Struct, array_like=True, forbid_unknown_fields=True, kw_only=True):
+class Imu(_Message, array_like=True, kw_only=True):
     """Raw IMU samples since the previous batch (``tel/imu``): sample i was taken at t0 + i dt.
 
     gyro in rad/s, accel (specific force) in m/s^2, both body frame.
     """
 
-    v: int = SCHEMA_VERSION
     vid: str
     seq: int
     t0: float  # s, vehicle time of the first sample
@@ -110,30 +123,29 @@ class Imu(msgspec.Struct, array_like=True, forbid_unknown_fields=True, kw_only=T
     gyro_bias: tuple[float, float, float] | None = None  # rad/s, the estimator's current bias estimate
 
 
-class Setpoint(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
+class Setpoint(_Message, kw_only=True):
     """What a ground station asks the vehicle to do (``cmd/setpoint``).
 
     ttl_s = 0: persistent. ttl_s > 0: the vehicle enters failsafe if no fresh setpoint arrives within
     ttl_s (wall clock). excitation_sigma > 0 adds white-noise excitation of that std to roll_hold
     (closed-loop identification); sysid_sigma is the std of the open-loop "sysid" mode (None: the
-    vehicle's SYSID_SIGMA parameter).
+    vehicle's SYSID_SIGMA parameter). The ranges of the numeric fields are SETPOINT_RANGES.
     """
 
-    v: int = SCHEMA_VERSION
     seq: int = 0
     gs_id: str = ""
     mode: str = "idle"  # one of MODES
-    roll_ref: float = 0.0  # rad, roll_hold, in [-pi/2, pi/2]
-    yaw_ref: float = 0.0  # rad, yaw_hold, in [-2 pi, 2 pi]
-    sine_amp: float = math.pi / 2  # rad, roll_sine amplitude (Eq. 12), in [0, pi/2]
-    sine_freq: float = 0.2  # Hz, roll_sine frequency (Eq. 12), in [0, 2]
-    excitation_sigma: float = 0.0  # u units, in [0, 0.5]
-    sysid_sigma: float | None = None  # u units, in [0, 0.5]
-    ttl_s: float = 0.0  # s, in [0, 60]
+    roll_ref: float = 0.0  # rad, roll_hold
+    yaw_ref: float = 0.0  # rad, yaw_hold
+    sine_amp: float = math.pi / 2  # rad, roll_sine amplitude (Eq. 12: the paper's pi/2 ...)
+    sine_freq: float = 0.2  # Hz, roll_sine frequency (Eq. 12: ... at 0.2 Hz)
+    excitation_sigma: float = 0.0  # u units
+    sysid_sigma: float | None = None  # u units
+    ttl_s: float = 0.0  # s
     stamp_ns: int = 0
 
 
-class SimCommand(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
+class SimCommand(_Message, kw_only=True):
     """A simulator command (``cmd/sim``); a real vehicle refuses it.
 
     reset | pause | resume: no value. speed: real-time factor in [0.1, 10]. preset: ``preset`` names a
@@ -141,7 +153,6 @@ class SimCommand(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     noise: sensor noise scale in [0, 10]. aoa: fin angle of attack in rad, [0, pi/2].
     """
 
-    v: int = SCHEMA_VERSION
     action: str
     value: float = 0.0
     preset: str = ""
@@ -149,10 +160,9 @@ class SimCommand(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     seq: int = 0
 
 
-class ParamValue(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
+class ParamValue(_Message, kw_only=True):
     """One onboard parameter with its unit and inclusive range: the reply of a param get/set/list."""
 
-    v: int = SCHEMA_VERSION
     name: str
     value: float
     unit: str
@@ -162,36 +172,32 @@ class ParamValue(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
     description: str = ""
 
 
-class ParamSet(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
+class ParamSet(_Message, kw_only=True):
     """Query payload that sets ``param/<NAME>`` to ``value``."""
 
-    v: int = SCHEMA_VERSION
     value: float
     gs_id: str = ""
 
 
-class GsHeartbeat(msgspec.Struct, forbid_unknown_fields=True, kw_only=True):
+class GsHeartbeat(_Message, kw_only=True):
     """A ground station's 10 Hz sign of life (``boxfish/gs/<gsid>/hb``)."""
 
-    v: int = SCHEMA_VERSION
     gs_id: str
     seq: int
     stamp_ns: int
 
 
-class ReplayCommand(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):
+class ReplayCommand(_Message, kw_only=True):
     """Dashboard -> replay (``boxfish/<vid>/cmd/replay``): action play | pause | toggle | seek | speed."""
 
-    v: int = SCHEMA_VERSION
     action: str
     position_s: float = 0.0  # seek: seconds from the start of the recording
     speed: float = 1.0  # speed: time scale, 0 = as fast as possible
 
 
-class ReplayStatus(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):
+class ReplayStatus(_Message, kw_only=True):
     """Replay -> dashboard (``boxfish/<vid>/tel/replay``), 5 Hz and on every change."""
 
-    v: int = SCHEMA_VERSION
     position_s: float
     duration_s: float
     playing: bool
@@ -201,11 +207,10 @@ class ReplayStatus(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):
     messages_sent: int
 
 
-class VehicleInfo(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):
+class VehicleInfo(_Message, kw_only=True):
     """What a vehicle is (the reply of the ``boxfish/<vid>/info`` queryable): the dashboard draws the
     vehicle's own tank and labels it. Empty strings / None where the vehicle does not know."""
 
-    v: int = SCHEMA_VERSION
     vid: str
     source: str  # one of SOURCES
     firmware: str = ""  # e.g. "boxfish-sim 0.1.0", or what MAVLink AUTOPILOT_VERSION says

@@ -11,6 +11,8 @@ import math
 from collections.abc import Callable
 from typing import Any
 
+import msgspec
+
 from groundstation.infra.protocol import messages as msgs
 from groundstation.infra.protocol.errors import ProtocolError
 from groundstation.infra.protocol.keys import is_valid_id, is_valid_param_name, is_valid_vid
@@ -24,10 +26,7 @@ _RANGES: dict[type, dict[str, tuple[float, float]]] = {
             "rejected": (0, INT64_MAX), "commands": (0, INT64_MAX), "u": (-1.0, 1.0),
             "u_exc": (-1.0, 1.0), "u_applied": (-1.0, 1.0), "collective": (0.0, 2.0), "depth": (-10.0, 1.1e4)},
     msgs.Imu: {"seq": (0, INT64_MAX), "dt": (1e-5, 1.0)},
-    msgs.Setpoint: {"seq": (0, INT64_MAX), "roll_ref": (-math.pi / 2, math.pi / 2),
-               "yaw_ref": (-2 * math.pi, 2 * math.pi), "sine_amp": (0.0, math.pi / 2),
-               "sine_freq": (0.0, 2.0), "excitation_sigma": (0.0, 0.5), "sysid_sigma": (0.0, 0.5),
-               "ttl_s": (0.0, 60.0), "stamp_ns": (0, INT64_MAX)},
+    msgs.Setpoint: {"seq": (0, INT64_MAX), "stamp_ns": (0, INT64_MAX), **msgs.SETPOINT_RANGES},
     msgs.SimCommand: {"seq": (0, INT64_MAX)},
     msgs.ParamValue: {},
     msgs.ParamSet: {},
@@ -44,7 +43,18 @@ _ID_FIELDS: dict[str, Callable[[object], bool]] = {"vid": is_valid_vid, "gs_id":
                                                    "last_cmd_from": is_valid_id}
 
 
-def _check_finite(cls_name: str, name: str, value: Any) -> None:
+def clamp_setpoint(sp: msgs.Setpoint) -> msgs.Setpoint:
+    """`sp` with every ranged float brought inside SETPOINT_RANGES: what an operator's slider or key asks for
+    is sent as the nearest setpoint the contract allows instead of being refused."""
+    changes: dict[str, float] = {}
+    for name, (lo, hi) in msgs.SETPOINT_RANGES.items():
+        value = getattr(sp, name)
+        if value is not None:
+            changes[name] = max(lo, min(hi, value))
+    return msgspec.structs.replace(sp, **changes)
+
+
+def _check_finite(cls_name: str, name: str, value: object) -> None:
     if isinstance(value, float):
         if not math.isfinite(value):
             raise ProtocolError(f"{cls_name}.{name}: not a finite number ({value})")

@@ -57,11 +57,26 @@ class AutotunePanel:
         self.last_error = ""
         self.needs_confirm: str | None = None  # vehicle whose free-swimming run waits for the operator's confirm
         self.last_confirmed: dict[str, float] = {}
-        c = assets.palette()["plot"]
+        c = assets.plot_colours()
         gui = ctx.server.gui
         self.status = gui.add_html(_SMALL.format("Identify the roll plant of the selected vehicle. It runs on "
                                                  "the holder; a free-swimming fish asks for a confirm first (it "
                                                  "is excited in roll and swims). An abort leaves it idle."))
+        self._build_identify(c)
+        self._build_design(c)
+        self._build_apply()
+        self.identify_btn.on_click(lambda _e: self.start_identify())
+        self.confirm_btn.on_click(lambda _e: self.start_identify(free=True))
+        self.abort_btn.on_click(lambda _e: self.abort())
+        self.pm.on_update(lambda _e: self._schedule_design())
+        self.wc.on_update(lambda _e: self._schedule_design())
+        self.apply_btn.on_click(lambda _e: self.ctx.submit(self.apply))
+        self.undo_btn.on_click(lambda _e: self.ctx.submit(self.undo))
+        ctx.selection.on_change(lambda _vid: self._show_vehicle())
+
+    def _build_identify(self, c: dict[str, str]) -> None:
+        """Step 1: the excitation's sliders, the buttons that start, confirm and abort it, its fit."""
+        gui = self.ctx.server.gui
         with gui.add_folder("1. Identify (closed loop, Fig. 3)"):
             self.sigma = gui.add_slider("Excitation std [u]", 0.05, 0.3, 0.01, DEFAULT_SIGMA,
                                         hint="white noise added to u onboard on a roll hold at 0 deg")
@@ -85,6 +100,10 @@ class AutotunePanel:
                 axes=({"size": 26}, {"size": 40}),
                 scales={"x": {"time": False}, "y": {"auto": True}},
                 legend={"show": True, "live": False}, height=150)
+
+    def _build_design(self, c: dict[str, str]) -> None:
+        """Step 2: the design targets and the predicted step and open-loop Bode of the proposal."""
+        gui = self.ctx.server.gui
         with gui.add_folder("2. Design (Bode, Fig. 4)"):
             self.pm = gui.add_slider("Phase margin [deg]", 20.0, 80.0, 1.0, DEFAULT_PM_DEG)
             self.wc = gui.add_slider("Crossover [rad/s]", 1.0, 12.0, 0.1, DEFAULT_WC)
@@ -114,6 +133,10 @@ class AutotunePanel:
                       {"side": 1, "scale": "deg", "size": 44, "grid": {"show": False}, "label": "deg"}),
                 scales={"x": {"time": False, "distr": 3}, "y": {"auto": True}, "deg": {"auto": True}},
                 legend={"show": True, "live": False}, height=160)
+
+    def _build_apply(self) -> None:
+        """Step 3: apply / undo and what the vehicle confirmed."""
+        gui = self.ctx.server.gui
         with gui.add_folder("3. Apply"):
             self.apply_btn = gui.add_button("Apply", color="green", disabled=True,
                                             hint="write ROLL_KP / ROLL_KD to the vehicle")
@@ -121,21 +144,13 @@ class AutotunePanel:
                                            hint="restore the gains the last Apply replaced")
             self.applied_html = gui.add_html("")
             self.history_html = gui.add_html("")
-        self.identify_btn.on_click(lambda _e: self.start_identify())
-        self.confirm_btn.on_click(lambda _e: self.start_identify(free=True))
-        self.abort_btn.on_click(lambda _e: self.abort())
-        self.pm.on_update(lambda _e: self._schedule_design())
-        self.wc.on_update(lambda _e: self._schedule_design())
-        self.apply_btn.on_click(lambda _e: self.ctx.submit(self.apply))
-        self.undo_btn.on_click(lambda _e: self.ctx.submit(self.undo))
-        ctx.selection.on_change(lambda _vid: self._show_vehicle())
 
     # -- tuners -------------------------------------------------------------------------------------
     def tuner(self, vid: str) -> Tuner:
         with self._lock:
             t = self._tuners.get(vid)
             if t is None:
-                t = self._tuners[vid] = Tuner(self.ctx.link.bus, vid, self.ctx.link.gs_id, announce=False).start()
+                t = self._tuners[vid] = Tuner(self.ctx.link, vid).start()
             return t
 
     def close(self) -> None:

@@ -8,7 +8,8 @@ sine". The readout underneath shows what the vehicle itself reports, not what we
 operator commands anything, the Mode list follows the vehicle's own mode (the in-process simulator
 starts circling the tank by itself, docs/design.md "The first minute"), so it never claims "Idle"
 while the fish loops. The System ID excitation moves the fish as the Auto-tune tab's does: on a vehicle that
-does not report the holder it is sent only after the operator confirms (groundstation.ground.tune.vehicle_on_holder).
+does not report the holder it is sent only after the operator confirms (GroundClient.on_holder). The setpoint is
+the contract's `protocol.Setpoint`; what is sent is clamped into its ranges (`protocol.clamp_setpoint`).
 """
 
 from __future__ import annotations
@@ -16,12 +17,16 @@ from __future__ import annotations
 import html
 import math
 import threading
-from typing import Any
+
+import msgspec
 
 from groundstation.ground.telemetry import TelemetrySnapshot, references
-from groundstation.ground.tune import FREE_SWIMMING_RISK, HOLDER_REMEDY, vehicle_on_holder
+from groundstation.ground.tune import FREE_SWIMMING_RISK, HOLDER_REMEDY
 from groundstation.ground.ui.context import UiContext
-from groundstation.ground.ui.gateway import Desired
+from groundstation.infra import protocol
+from groundstation.infra.protocol import SETPOINT_RANGES, Setpoint
+
+SetpointChange = str | float  # a mode name or a reference value: the fields a slider or key changes
 
 MODE_LABELS: dict[str, str] = {
     "idle": "Idle (fins beat symmetrically: swims straight)",
@@ -34,6 +39,12 @@ MODE_LABELS: dict[str, str] = {
 LABEL_MODES = {v: k for k, v in MODE_LABELS.items()}
 
 
+def _deg_range(field: str) -> tuple[float, float]:
+    """The contract's range of a setpoint angle in whole degrees: the slider spans exactly what is sent."""
+    lo, hi = SETPOINT_RANGES[field]
+    return float(round(math.degrees(lo))), float(round(math.degrees(hi)))
+
+
 def _deg(rad: float) -> str:
     return f"{math.degrees(rad):+.1f}&deg;" if math.isfinite(rad) else "none in this mode"
 
@@ -42,7 +53,9 @@ class ControlPanel:
     def __init__(self, ctx: UiContext) -> None:
         self.ctx = ctx
         self._lock = threading.Lock()
-        self._desired = Desired()
+        # The operator's setpoint, from the contract's defaults; System ID starts at the paper's sigma.
+        self._desired = Setpoint(sysid_sigma=protocol.PAPER_SYSID_SIGMA)
+        initial = self._desired
         self._quiet = threading.local()  # set while we write GUI values ourselves
         self._touched = False  # has this operator commanded the selected vehicle yet?
         gui = ctx.server.gui
@@ -52,17 +65,20 @@ class ControlPanel:
         self.free_btn = gui.add_button("Start excitation free-swimming", color="orange", visible=False,
                                        hint="send the System ID excitation to a fish that is not on the holder")
         self._free_ok: str | None = None  # the vehicle whose free-swimming excitation the operator confirmed
-        self.roll = gui.add_slider("Roll setpoint [deg]", -90.0, 90.0, 1.0, 0.0,
+        roll_lo, roll_hi = _deg_range("roll_ref")
+        self.roll = gui.add_slider("Roll setpoint [deg]", roll_lo, roll_hi, 1.0, 0.0,
                                    marks=((-90, "-90"), (-45, "-45"), (0, "0"), (45, "45"), (90, "90")),
                                    hint="Roll hold reference; moving it selects Roll hold")
         self.yaw = gui.add_slider("Yaw setpoint [deg]", -180.0, 180.0, 1.0, 0.0,
                                   marks=((-180, "-180"), (-90, "-90"), (0, "0"), (90, "90"), (180, "180")),
                                   hint="Heading reference reached by banking (Fig. 13); selects Yaw hold")
         with gui.add_folder("Sine reference (Eq. 12)", expand_by_default=True):
-            self.sine_amp = gui.add_slider("Amplitude [deg]", 0.0, 90.0, 1.0, 90.0)
-            self.sine_freq = gui.add_slider("Frequency [Hz]", 0.0, 2.0, 0.01, 0.2)
+            self.sine_amp = gui.add_slider("Amplitude [deg]", *_deg_range("sine_amp"), 1.0,
+                                           float(round(math.degrees(initial.sine_amp))))
+            self.sine_freq = gui.add_slider("Frequency [Hz]", *SETPOINT_RANGES["sine_freq"], 0.01, initial.sine_freq)
         with gui.add_folder("Identification (Fig. 3)", expand_by_default=False):
-            self.sysid_sigma = gui.add_slider("White-noise sigma [u]", 0.0, 0.5, 0.01, 0.3,
+            self.sysid_sigma = gui.add_slider("White-noise sigma [u]", *SETPOINT_RANGES["sysid_sigma"], 0.01,
+                                              protocol.PAPER_SYSID_SIGMA,
                                               hint="std of u in System ID mode (paper: 0.3)")
         self.readout = gui.add_html(self._readout_html(None))
         self._last_readout = ""
@@ -80,17 +96,17 @@ class ControlPanel:
             self._on_select(ctx.vid)
 
     @property
-    def desired(self) -> Desired:
+    def desired(self) -> Setpoint:
         with self._lock:
             return self._desired
 
-    def _changed(self, **changes: Any) -> None:
+    def _changed(self, **changes: SetpointChange) -> None:
         """A GUI value changed (browser or Python): update the desired setpoint and publish it."""
         if getattr(self._quiet, "on", False):
             return
         vid = self.ctx.vid
         with self._lock:
-            d = self._desired.with_(**changes)
+            d = msgspec.structs.replace(self._desired, **changes)
             starts_excitation = d.mode == "sysid" and self._desired.mode != "sysid"
         if starts_excitation and vid is not None and not self._may_excite(vid):
             self._show_mode(self.desired.mode)  # nothing sent: the list shows what the vehicle still does
@@ -100,7 +116,7 @@ class ControlPanel:
             self._touched = True
         self._show_mode(d.mode)
         if vid is not None:
-            self.ctx.link.send_setpoint(vid, d)
+            self.ctx.link.send_setpoint(vid, protocol.clamp_setpoint(d))
 
     def _show_mode(self, mode: str) -> None:
         label = MODE_LABELS[mode]
@@ -116,7 +132,7 @@ class ControlPanel:
         a free-swimming run of it. If not, the risk and the confirm button are shown."""
         if self._free_ok == vid:
             return True
-        on, why = vehicle_on_holder(self.ctx.link.bus, vid, timeout=1.0)
+        on, why = self.ctx.link.on_holder(vid, timeout=1.0)
         if on:
             return True
         self.free_note.content = (
@@ -146,14 +162,15 @@ class ControlPanel:
             d = self._desired
         if axis == "roll":
             base = math.degrees(d.roll_ref) if d.mode == "roll_hold" else 0.0
-            value = float(max(-90.0, min(90.0, round(base + deg))))
-            slider, change = self.roll, {"roll_ref": math.radians(value), "mode": "roll_hold"}
+            lo, hi = _deg_range("roll_ref")
+            value = float(max(lo, min(hi, round(base + deg))))
+            field, mode, slider = "roll_ref", "roll_hold", self.roll
         elif axis == "yaw":
             track = self.ctx.fleet.get(self.ctx.vid)
             s = track.latest if track is not None else None
             base = math.degrees(d.yaw_ref) if d.mode == "yaw_hold" or s is None else math.degrees(s.yaw)
             value = float(round(math.remainder(base + deg, 360.0)))
-            slider, change = self.yaw, {"yaw_ref": math.radians(value), "mode": "yaw_hold"}
+            field, mode, slider = "yaw_ref", "yaw_hold", self.yaw
         else:
             raise ValueError(f"nudge axis must be roll or yaw, not {axis!r}")
         self._quiet.on = True
@@ -161,6 +178,7 @@ class ControlPanel:
             slider.value = value
         finally:
             self._quiet.on = False
+        change: dict[str, SetpointChange] = {field: math.radians(value), "mode": mode}
         self._changed(**change)
 
     def _on_select(self, vid: str | None) -> None:
@@ -177,11 +195,11 @@ class ControlPanel:
         if s is None:
             return
         with self._lock:
-            d = self._desired.with_(mode=s.mode)
+            d = msgspec.structs.replace(self._desired, mode=s.mode)
             if s.mode == "roll_hold":
-                d = d.with_(roll_ref=s.roll_ref)
+                d = msgspec.structs.replace(d, roll_ref=s.roll_ref)
             if s.mode == "yaw_hold":
-                d = d.with_(yaw_ref=s.yaw_ref)
+                d = msgspec.structs.replace(d, yaw_ref=s.yaw_ref)
             self._desired = d
         self._quiet.on = True
         try:

@@ -25,9 +25,9 @@ from typing import Any
 
 import numpy as np
 
+from groundstation.ground.client import ParamResult
 from groundstation.ground.ui import assets
 from groundstation.ground.ui.context import UiContext
-from groundstation.ground.ui.gateway import ParamResult
 from groundstation.infra.protocol import ParamValue
 from sim.design import loop_margins, step_metrics, step_response
 from sim.flight import param_specs
@@ -160,7 +160,7 @@ class GainsPanel:
     # -- construction -------------------------------------------------------------------------------
     def _build_prediction(self, gui: Any) -> None:
         with gui.add_folder("Predicted roll step (linear model)", expand_by_default=True):
-            c = assets.palette()["plot"]
+            c = assets.plot_colours()
             self.step_plot = gui.add_uplot(
                 data=(STEP_T, np.zeros_like(STEP_T), np.ones_like(STEP_T)),
                 series=({"label": "t [s]"},
