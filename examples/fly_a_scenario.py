@@ -1,10 +1,10 @@
 """Fly a scenario in the simulator, judge it on the truth and plot it.
 
-Shows the batch API behind `boxfish run`: `sim.experiments.scenarios.roll_step` flies the paper's roll step (Fig. 10-11)
-on the full vehicle (plant, IMU, complementary filter, PD roll loop) on the 2-DoF holder, as fast as the
-machine allows; `sim.metrics.step_metrics` measures overshoot, settling and final error on the simulator's
-true roll (the estimate is what the controller sees, the truth what the fish did). The figure shows true roll,
-the onboard estimate and the reference.
+Shows the public API of the simulator (sim/__init__.py), the one behind `boxfish run`: `sim.roll_step` flies the
+paper's roll step (Fig. 10-11) on the full vehicle (plant, IMU, complementary filter, PD roll loop) on the 2-DoF
+holder, as fast as the machine allows; `sim.step_metrics` measures overshoot, settling and final error on the
+simulator's true roll (the estimate is what the controller sees, the truth what the fish did). The figure shows true
+roll, the onboard estimate and the reference.
 
 Run it from the repository root (or anywhere with the project installed in the venv):
 
@@ -23,8 +23,7 @@ from pathlib import Path
 import matplotlib
 import numpy as np
 
-from sim.experiments.scenarios import CALIBRATION_S, ScenarioResult, roll_step
-from sim.metrics import StepMetrics, step_metrics
+from sim import CALIBRATION_S, ScenarioResult, StepMetrics, roll_step, step_metrics
 
 
 def fly(target_deg: float, duration_s: float, seed: int) -> ScenarioResult:

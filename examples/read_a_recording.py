@@ -1,9 +1,9 @@
 """Read a recording made by `boxfish record`: its channels, how many messages each, and the range of the roll.
 
-Shows the recording API that `boxfish export` and `boxfish replay` use: `groundstation.offline.recording.read_messages`
-yields the bus messages of an MCAP file in log-time order (the Foxglove channels the recorder derived for its
-3D panel are left out), and `RecordedMessage.message()` decodes one back to the contract's type
-(`protocol.State`, `protocol.Imu`, ...). An unfinished file (a killed recorder) is read up to its last complete
+Shows the recording API that `boxfish export` and `boxfish replay` use (groundstation/__init__.py):
+`groundstation.read_messages` yields the bus messages of an MCAP file in log-time order (the Foxglove channels the
+recorder derived for its 3D panel are left out), and `RecordedMessage.message()` decodes one back to the contract's
+type (`protocol.State`, `protocol.Imu`, ...). An unfinished file (a killed recorder) is read up to its last complete
 record, with a warning. With a vehicle on the bus (`boxfish sim`, say):
 
     boxfish record --out run.mcap --duration 10
@@ -21,8 +21,7 @@ import sys
 from collections import Counter
 from pathlib import Path
 
-from groundstation.infra import protocol
-from groundstation.offline.recording import RecordingError, Unfinished, read_messages
+from groundstation import RecordingError, Unfinished, protocol, read_messages
 
 
 def warn(info: Unfinished) -> None:

@@ -1,13 +1,12 @@
 """Connect to a running vehicle over zenoh, step its roll setpoint and time how long it takes to get there.
 
-Shows the public API: `groundstation.infra.bus.open_session` joins the bus, `groundstation.ground.client.GroundClient`
-makes the script a ground station the vehicle's link-loss failsafe sees (the client the dashboard and `boxfish tune`
-use), the first `protocol.State` on `protocol.STATE_SELECTOR` finds the vehicle, a `protocol.Setpoint` (roll_hold, a
-1 s ttl re-sent at 5 Hz: a script that dies leaves the vehicle in failsafe within a second, docs/design.md
-"Failsafe") goes out through `GroundClient.send_setpoint`, which stamps this station's id and a rising seq and
-validates it; at the end and on Ctrl-C, STOP (idle) until the State confirms it. It watches the vehicle's own roll
-estimate (a robot has no truth), so it runs the same against `boxfish sim` and `boxfish bridge`. With `boxfish sim`
-running:
+Shows the public API (groundstation/__init__.py): `open_session` joins the bus, `GroundClient` makes the script a
+ground station the vehicle's link-loss failsafe sees (the client the dashboard and `boxfish tune` use), the first
+`protocol.State` on `protocol.STATE_SELECTOR` finds the vehicle, a `protocol.Setpoint` (roll_hold, a 1 s ttl re-sent
+at 5 Hz: a script that dies leaves the vehicle in failsafe within a second, docs/design.md "Failsafe") goes out
+through `GroundClient.send_setpoint`, which stamps this station's id and a rising seq and validates it; at the end
+and on Ctrl-C, STOP (idle) until the State confirms it. It watches the vehicle's own roll estimate (a robot has no
+truth), so it runs the same against `boxfish sim` and `boxfish bridge`. With `boxfish sim` running:
 
     .venv/bin/python examples/step_roll_on_a_live_vehicle.py --connect tcp/127.0.0.1:7447 --roll-deg 20
 
@@ -23,11 +22,16 @@ import sys
 import threading
 import time
 
-from groundstation.cli.common import endpoint, number_in
-from groundstation.cli.signals import StopOnSignals
-from groundstation.ground.client import GroundClient
-from groundstation.infra import protocol
-from groundstation.infra.bus import Bus, BusConfig, open_session
+from groundstation import (
+    Bus,
+    BusConfig,
+    GroundClient,
+    StopOnSignals,
+    number_in,
+    open_session,
+    protocol,
+    zenoh_endpoint,
+)
 
 RESEND_S = 0.2  # the hold is re-sent this often ...
 TTL_S = 1.0  # ... and expires after this long without a refresh (the vehicle then enters failsafe)
@@ -77,7 +81,7 @@ def command(gs: GroundClient, latest: Latest, vid: str, sp: protocol.Setpoint, t
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description="Step the roll setpoint of a live vehicle and time it.")
-    parser.add_argument("--connect", type=endpoint, default="tcp/127.0.0.1:7447", help="the vehicle's endpoint")
+    parser.add_argument("--connect", type=zenoh_endpoint, default="tcp/127.0.0.1:7447", help="the vehicle's endpoint")
     parser.add_argument("--vehicle-id", default=None, help="vehicle id (default: the first vehicle heard)")
     parser.add_argument("--roll-deg", type=float, default=20.0, help="roll hold, deg, in [-90, 90]")
     parser.add_argument("--timeout", type=number_in(0.1, 600.0, what="--timeout"), default=20.0,

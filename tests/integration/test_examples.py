@@ -135,8 +135,17 @@ def test_step_roll_example_refuses_a_roll_out_of_range_and_sends_nothing(vehicle
     assert got is not None and (got[1].commands, got[1].rejected) == (before.commands, before.rejected)
 
 
+def away_from_the_paused_roll(log: StateLog) -> float:
+    """A roll setpoint (deg) at least 20 deg from where the paused fish stays (an earlier test may have left it
+    near +20 deg, within the example's 3 deg of a +20 deg hold)."""
+    latest = log.latest()
+    assert latest is not None
+    return -20.0 if latest.roll > 0.0 else 20.0
+
+
 def pause(bus: Bus, log: StateLog, paused: bool) -> None:
-    """The simulator paused (its State keeps coming, its roll stays): the example cannot reach its roll."""
+    """The simulator paused (its State keeps coming, its roll stays): the example cannot reach a roll away from
+    the one it stays at."""
     bus.put(P.sim_cmd_key(VID), P.SimCommand(action="pause" if paused else "resume"))
     assert log.wait(lambda s: bool(s.flags & P.Flags.PAUSED) == paused, 10.0) is not None
 
@@ -145,12 +154,13 @@ def test_step_roll_example_that_cannot_get_there_says_so_and_leaves_the_vehicle_
     port, bus, log = vehicle
     pause(bus, log, True)
     try:
-        r = run_example("step_roll_on_a_live_vehicle.py", "--connect", f"tcp/127.0.0.1:{port}", "--roll-deg", "20",
-                        "--timeout", "1", cwd=tmp_path)
+        target = away_from_the_paused_roll(log)
+        r = run_example("step_roll_on_a_live_vehicle.py", "--connect", f"tcp/127.0.0.1:{port}", "--roll-deg",
+                        f"{target:g}", "--timeout", "1", cwd=tmp_path)
     finally:
         pause(bus, log, False)
     assert r.returncode == 1, r.stdout + r.stderr
-    assert "did not reach roll +20.0 deg within 1 s" in r.stdout and "sent idle: vehicle idle" in r.stdout
+    assert f"did not reach roll {target:+.1f} deg within 1 s" in r.stdout and "sent idle: vehicle idle" in r.stdout
     mine = commanded(log, gs_of(r.stdout))
     assert mine and mine[-1].mode == "idle"
 
@@ -159,8 +169,9 @@ def test_step_roll_example_stops_on_ctrl_c_and_leaves_the_vehicle_idle(vehicle) 
     port, bus, log = vehicle
     pause(bus, log, True)
     try:
+        target = away_from_the_paused_roll(log)
         with Child([PYTHON, str(EXAMPLES / "step_roll_on_a_live_vehicle.py"), "--connect",
-                    f"tcp/127.0.0.1:{port}", "--roll-deg", "20", "--timeout", "600"], "example:ctrl-c") as ex:
+                    f"tcp/127.0.0.1:{port}", "--roll-deg", f"{target:g}", "--timeout", "600"], "example:ctrl-c") as ex:
             gs = gs_of(ex.wait_line("roll hold"))
             assert log.wait(lambda s: s.last_cmd_from == gs and s.mode == "roll_hold", 10.0) is not None
             ex.signal(signal.SIGINT)
