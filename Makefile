@@ -5,7 +5,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed-stamp
 
-.PHONY: run test bench lint browser clean
+.PHONY: run test bench lint browser mcap-ts clean
 
 $(STAMP): pyproject.toml
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
@@ -24,6 +24,17 @@ browser:
 	  (apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium) || \
 	  echo "chromium not installed: browser tests will be skipped"; }
 
+# Foxglove's TypeScript MCAP reader (@mcap/core, pinned by tools/mcap-ts/package-lock.json) for the recording
+# tests; without npm, or if npm ci fails, those tests skip and say why.
+MCAP_TS := tools/mcap-ts/node_modules/.package-lock.json
+$(MCAP_TS): tools/mcap-ts/package-lock.json
+	@if command -v npm >/dev/null 2>&1; then \
+	  npm ci --prefix tools/mcap-ts --no-audit --no-fund --loglevel=error && touch $@ || \
+	  echo "npm ci in tools/mcap-ts failed: the TypeScript MCAP reader tests will be skipped"; \
+	else echo "npm not found: the TypeScript MCAP reader tests will be skipped"; fi
+
+mcap-ts: $(MCAP_TS)
+
 run: $(STAMP)
 	$(VENV)/bin/boxfish
 
@@ -31,7 +42,7 @@ lint: $(STAMP)
 	$(VENV)/bin/ruff check .
 	$(VENV)/bin/mypy
 
-test: $(STAMP) browser lint
+test: $(STAMP) browser mcap-ts lint
 	$(VENV)/bin/python -m pytest -q -rs
 
 bench: $(STAMP)

@@ -4,7 +4,7 @@
 read with the plain `mcap` Python reader (tests/support/foxglove_check.py) and with Foxglove's own
 TypeScript reader, @mcap/core with a zstd handler (tools/mcap-ts/read.mjs, which also checks every
 foxglove.* channel against the @foxglove/schemas package). The TypeScript tests need `node` and
-tools/mcap-ts/node_modules (`npm ci --prefix tools/mcap-ts`, done by .ci/run); without them they are
+tools/mcap-ts/node_modules (`npm ci --prefix tools/mcap-ts`, done by `make test`); without them they are
 skipped, saying so.
 """
 
@@ -38,7 +38,7 @@ def _ts_missing() -> str | None:
     if NODE is None:
         return "node is not installed: the TypeScript MCAP reader (tools/mcap-ts) cannot run"
     if not (TS_DIR / "node_modules" / "@mcap" / "core").is_dir():
-        return "tools/mcap-ts/node_modules is missing: run `npm ci --prefix tools/mcap-ts`"
+        return "tools/mcap-ts/node_modules is missing: run `make mcap-ts` (npm ci --prefix tools/mcap-ts)"
     return None
 
 
