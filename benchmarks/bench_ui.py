@@ -28,8 +28,6 @@ the pose at 25 Hz and draws a scene of lines and ~2k triangles (so a frame takes
 from __future__ import annotations
 
 import os
-import re
-import signal
 import statistics
 import sys
 import tempfile
@@ -42,17 +40,12 @@ from typing import TYPE_CHECKING
 if TYPE_CHECKING:
     from playwright.sync_api import Page, Worker
 
-from tests.support.child import Child
-from tests.support.ports import free_port
+from benchmarks.dashboard_rig import CHROMIUM, CHROMIUM_ARGS, sim_and_dashboard
+from benchmarks.repeat import median_of_runs
 
-CHROMIUM = "/usr/bin/chromium"
-CHROMIUM_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-                 "--disable-background-networking", "--disable-component-update", "--disable-sync",
-                 "--enable-unsafe-swiftshader"]
 RUNS = 3
 MEASURE_S = 10.0
 PRESSES = 15
-URL_RE = re.compile(r"boxfish dashboard: (http://127\.0\.0\.1:\d+)")
 
 # Page-side stamps (installed before viser's code runs): the key's input time and handler time, and the
 # hand-over of each GUI update to viser's websocket worker; the main thread's long tasks.
@@ -148,32 +141,18 @@ def run_once() -> dict[str, float]:
     from playwright.sync_api import sync_playwright
 
     from groundstation.infra import protocol
-    from groundstation.infra.bus import BusConfig, open_session, wait_for
+    from groundstation.infra.bus import wait_for
 
-    zenoh_ep = f"tcp/127.0.0.1:{free_port()}"
-    sim = Child.boxfish("sim", "--listen", zenoh_ep)
-    ui = None
-    bus = None
-    try:
-        sim.wait_line("boxfish sim: vehicle", 120.0)
-        ui = Child.boxfish("ui", "--connect", zenoh_ep, "--port", str(free_port()))
-        url = ui.wait_match(URL_RE, 120.0).group(1)
-        bus = open_session(BusConfig(connect=(zenoh_ep,)))
-        lock = threading.Lock()
-        setpoints: list[tuple[float, float]] = []  # (wall time received, roll_ref)
+    with sim_and_dashboard() as rig:
+        lock, setpoints, ui = rig.lock, rig.setpoints, rig.ui
         refs: list[tuple[float, float]] = []  # (wall time, State.roll_ref) on changes
-
-        def on_sp(m: protocol.Setpoint, _k: str) -> None:
-            with lock:
-                setpoints.append((time.time(), m.roll_ref))
 
         def on_state(m: protocol.State, _k: str) -> None:
             with lock:
                 if not refs or refs[-1][1] != m.roll_ref:
                     refs.append((time.time(), m.roll_ref))
 
-        bus.subscribe(protocol.setpoint_key("boxfish1"), protocol.Setpoint, on_sp)
-        bus.subscribe(protocol.state_key("boxfish1"), protocol.State, on_state)
+        rig.bus.subscribe(protocol.state_key("boxfish1"), protocol.State, on_state)
         if not wait_for(lambda: bool(refs), 30.0):
             raise RuntimeError("no telemetry from the simulator")
         time.sleep(2.0)
@@ -186,7 +165,7 @@ def run_once() -> dict[str, float]:
             page = ctx.new_page()
             workers: list[Worker] = []
             page.on("worker", workers.append)
-            page.goto(url)
+            page.goto(rig.url)
             page.locator("[data-link]").first.wait_for(timeout=120_000)
             time.sleep(3.0)  # first replay and shader compiles done
             hooked = bool(workers) and bool(workers[0].evaluate(WORKER_HOOK))
@@ -219,25 +198,11 @@ def run_once() -> dict[str, float]:
             "page_long_task_ms_max": max(long_tasks) if long_tasks else 0.0,
             "slider_samples": float(len(stages["input_bus"])),
         }
-    finally:
-        if bus is not None:
-            bus.close()
-        if ui is not None:
-            ui.stop(sig=signal.SIGINT, timeout=15.0, until_exit=True)
-        sim.stop(sig=signal.SIGINT, timeout=15.0, until_exit=True)
 
 
 def run(runs: int = RUNS) -> dict[str, float]:
     """`runs` independent runs; the medians of every figure (each run printed as it ends)."""
-    results = []
-    for k in range(runs):
-        r = run_once()
-        results.append(r)
-        shown = ", ".join(f"{key} {value:.3g}" for key, value in r.items())
-        print(f"   run {k + 1}/{runs} (load {os.getloadavg()[0]:.1f}): {shown}", flush=True)
-    out = {key: statistics.median(r[key] for r in results) for key in results[0]}
-    out["runs"] = float(runs)
-    return out
+    return median_of_runs(run_once, runs)
 
 
 if __name__ == "__main__":

@@ -27,6 +27,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "groundstation.cli.mavlink",  # sitl, bridge
     "groundstation.cli.router",  # router
     "groundstation.cli.recording",  # record, replay, export
+    "groundstation.cli.foxglove",  # foxglove
     "groundstation.cli.run",  # run
     "groundstation.cli.sweep",  # sweep
     "groundstation.cli.design",  # sysid, design

@@ -32,6 +32,7 @@ from groundstation.ground.ui.panels.autotune import AutotunePanel
 from groundstation.ground.ui.panels.control import ControlPanel
 from groundstation.ground.ui.panels.fleet import FleetPanel
 from groundstation.ground.ui.panels.gains import GainsPanel
+from groundstation.ground.ui.panels.gamepad import GamepadPanel
 from groundstation.ground.ui.panels.quick import QuickPanel, nudge_of
 from groundstation.ground.ui.panels.recording import RecordPanel
 from groundstation.ground.ui.panels.simtab import SimPanel
@@ -153,12 +154,15 @@ class Dashboard:
             self.sim = SimPanel(ctx)
         with tabs.add_tab("View"):
             self.view = ViewPanel(ctx, self.scene)
+        with tabs.add_tab("Gamepad"):
+            self.gamepad = GamepadPanel(ctx, self.control)
         self.tabs = tabs
         self.extra: dict[str, object] = {label: self.add_tab(label, build) for label, build in EXTRA_TABS}
         self.tuning.on_confirmed(self._on_param)
         self.sim.on_action.append(self._on_sim_action)
         self.selection.on_change(self._on_select)
-        self.page_script = page_script.install(server, light_button=(self.view.rate, RATE_LIGHT))
+        self.page_script = page_script.install(server, light_button=(self.view.rate, RATE_LIGHT),
+                                               pad_channel=self.gamepad.channel)
 
         @server.on_client_connect
         def _(client: viser.ClientHandle) -> None:
@@ -215,6 +219,8 @@ class Dashboard:
                 self._on_param(name, result.value)
 
     def _on_param(self, name: str, value: float) -> None:
+        if name == "ROLL_SAT":
+            self.gamepad.set_roll_limit(value)
         if name == "FIN_AOA":
             self.scene.set_fin_aoa(value)
             self.sim.show_aoa(math.degrees(value))
@@ -306,6 +312,7 @@ class Dashboard:
         self._stop.set()
         if self._thread is not None:
             self._thread.join(timeout=3.0)
+        self.gamepad.close()
         for panel in self.extra.values():  # e.g. abort a running identification before waiting on it
             close = getattr(panel, "close", None)
             if close is not None:

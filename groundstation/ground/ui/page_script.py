@@ -1,5 +1,5 @@
-"""The small script every dashboard page runs: operator keys, the page title, and a lighter 3D view
-for browsers that render WebGL in software.
+"""The small script every dashboard page runs: operator keys, gamepads, the page title, and a lighter
+3D view for browsers that render WebGL in software.
 
 Why a script: viser 1.1 tells the server about GUI events (clicks, slider moves) but not about key
 presses, it does not set the page's title, and the render resolution is the browser's choice. Operators
@@ -15,6 +15,13 @@ Keys (the help line on the main panel says the same):
   Shift+Left / Right roll setpoint -/+ NUDGE_ROLL_DEG (Roll hold)
 The arrows are left to a focused slider, tab list or menu (their own keyboard use) and otherwise taken
 from viser's keyboard camera (which orbits with them); W/A/S/D/Q/E still move the camera.
+
+Gamepads: the Gamepad API has no change events, so the script polls the pads every PAD_POLL_MS (as a
+user-blocking task of the browser's scheduler where it has one: on a page busy with software-WebGL
+frames an ordinary timer ran 2x later, benchmarks/bench_gamepad.py) and reports them (index, name,
+mapping, axes, buttons; NaN axes as null) as JSON, on change and at most REPORT_HZ, as the value of the
+Gamepad tab's hidden button group, through viser's page object as for the light 3D rate; what a report
+means is decided on the server (groundstation/ground/ui/gamepad_map.py).
 
 Software WebGL (SwiftShader, llvmpipe: no GPU, a VM, a remote desktop): the script presses the View
 tab's "3D updates: Light" for this browser (the button's own GUI message, sent through viser's page
@@ -38,7 +45,12 @@ from __future__ import annotations
 
 import json
 import logging
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+from groundstation.ground.ui import gamepad_map
+
+if TYPE_CHECKING:
+    import viser
 
 log = logging.getLogger(__name__)
 
@@ -46,6 +58,7 @@ STOP_LABEL = "STOP: idle now"
 SOFTWARE_DPR = 0.5  # render scale of the 3D view under software WebGL
 NUDGE_YAW_DEG = 10.0
 NUDGE_ROLL_DEG = 5.0
+PAD_POLL_MS = 10  # the Gamepad API has no change events: the page polls the pads this often
 NUDGES: dict[str, str] = {  # key -> nudge button label (the button group on the main panel)
     "ArrowLeft": f"yaw -{NUDGE_YAW_DEG:g}°",
     "ArrowRight": f"yaw +{NUDGE_YAW_DEG:g}°",
@@ -59,6 +72,7 @@ _SCRIPT = """
 (() => {
   if (window.__boxfishPage) return;  // once per page: the message is replayed on every reconnect
   const STOP = %(stop)s, NUDGES = %(nudges)s, DPR = %(dpr)s, LIGHT = %(light)s;  // LIGHT: [uuid, value]
+  const PAD = %(pad)s, PADCFG = %(padcfg)s;
   const WIDGET = "[role=slider],[role=tab],[role=tablist],[role=combobox],[role=listbox],[role=option],"
     + "[role=menu],[role=menuitem],input,textarea,select,[contenteditable=true]";
   const typing = (el) => !!el && (el.isContentEditable || el.tagName === "TEXTAREA"
@@ -125,27 +139,68 @@ _SCRIPT = """
     history.replaceState(history.state, "", url);
     window.__boxfishPage.softwareDpr = DPR;
   }, 500);
-  window.__boxfishPage = {pressed: [], softwareDpr: null};
+  window.__boxfishPage = {pressed: [], softwareDpr: null, padSent: []};
+  // Gamepads: the pads' state as the value of a hidden button group (PAD: [uuid]), on change, at most
+  // every PAD_MS; also while the deadman is held with the heading stick out (the heading setpoint moves).
+  if (PAD && navigator.getGamepads) {
+    const tok = Math.random().toString(36).slice(2, 10);
+    const round = (v) => (typeof v === "number" && Number.isFinite(v)) ? Math.round(v * 1000) / 1000 : null;
+    let last = "[]", lastSent = -1e9, seq = 0;
+    const poll = () => {
+      const m = window.__viserMutable;
+      if (!m || !m.sendMessage) return;
+      let list;
+      try { list = navigator.getGamepads() || []; } catch (e) { return; }
+      const pads = [];
+      for (const p of list) {
+        if (!p || !p.connected || pads.length >= 8) continue;
+        pads.push({i: p.index, id: String(p.id).slice(0, 200), m: String(p.mapping || "").slice(0, 40),
+                   a: Array.from(p.axes || [], round).slice(0, 32),
+                   b: Array.from(p.buttons || [], (b) => (b && b.pressed) ? "1" : "0").join("").slice(0, 64)});
+      }
+      const body = JSON.stringify(pads), now = performance.now();
+      const moving = pads.some((p) => p.b[PADCFG.deadman] === "1" && Math.abs(p.a[PADCFG.yaw] || 0) > PADCFG.deadzone);
+      if ((body === last && !moving) || now - lastSent < PADCFG.ms) return;
+      last = body; lastSent = now; seq += 1;
+      m.sendMessage({type: "GuiUpdateMessage", uuid: PAD[0],
+                     updates: {value: JSON.stringify({tok, seq, t: now, pads})}});
+      const sent = window.__boxfishPage.padSent;
+      sent.push([seq, Date.now()]);
+      if (sent.length > 200) sent.splice(0, 100);
+    };
+    // A busy page (software-WebGL frames) runs ordinary timers late; a user-blocking task runs first.
+    const sch = window.scheduler;
+    const post = sch && sch.postTask ? sch.postTask.bind(sch) : null;
+    const loop = () => { try { poll(); } finally { post(loop, {priority: "user-blocking", delay: PADCFG.poll}); } };
+    if (post) post(loop, {priority: "user-blocking", delay: PADCFG.poll}); else setInterval(poll, PADCFG.poll);
+  }
 })();
 """
 
 
-def script(light: tuple[str, str] | None = None) -> str:
+def script(light: tuple[str, str] | None = None, pad: str | None = None) -> str:
     """The page script with the dashboard's labels filled in. `light`: (uuid, value) of the button group
-    option that asks for light 3D updates for this browser (None: the script does not ask)."""
+    option that asks for light 3D updates for this browser (None: the script does not ask). `pad`: the
+    uuid of the Gamepad tab's hidden channel (None: the script reads no gamepad)."""
+    cfg = {"deadman": gamepad_map.DEADMAN, "yaw": gamepad_map.YAW_AXIS, "deadzone": gamepad_map.DEADZONE,
+           "ms": 1000.0 / gamepad_map.REPORT_HZ, "poll": PAD_POLL_MS}
     return _SCRIPT % {"stop": json.dumps(STOP_LABEL), "nudges": json.dumps(NUDGES, ensure_ascii=False),
                       "dpr": json.dumps(SOFTWARE_DPR),
-                      "light": json.dumps(list(light) if light else None, ensure_ascii=False)}
+                      "light": json.dumps(list(light) if light else None, ensure_ascii=False),
+                      "pad": json.dumps([pad] if pad else None), "padcfg": json.dumps(cfg)}
 
 
-def install(server: Any, light_button: tuple[Any, str] | None = None) -> bool:
+def install(server: Any, light_button: tuple[Any, str] | None = None,
+            pad_channel: viser.GuiButtonGroupHandle | None = None) -> bool:
     """Queue the script for every page of `server` (current and future). `light_button`: (button group
-    handle, option) pressed for a software-WebGL browser. False if this viser cannot run page scripts."""
+    handle, option) pressed for a software-WebGL browser; `pad_channel`: the hidden button group the
+    gamepad reports go to. False if this viser cannot run page scripts."""
     try:
         from viser import _messages
 
         light = (str(light_button[0]._impl.uuid), light_button[1]) if light_button is not None else None
-        message = _messages.RunJavascriptMessage(source=script(light))
+        pad = str(pad_channel._impl.uuid) if pad_channel is not None else None
+        message = _messages.RunJavascriptMessage(source=script(light, pad))
         server.gui._websock_interface.queue_message(message)
     except (ImportError, AttributeError, TypeError) as e:
         log.warning("dashboard keys unavailable (viser has no RunJavascriptMessage: %s); use the buttons", e)

@@ -83,11 +83,13 @@ def topic(vid: str, leaf: str) -> str:
 
 @dataclass(frozen=True)
 class Derived:
-    """One derived message: its topic, Foxglove schema name and JSON bytes."""
+    """One derived message: its topic, Foxglove schema name and JSON bytes. `latched`: derived once (a
+    scene, the tank frame), so a live viewer that subscribes later is sent the last one again."""
 
     topic: str
     schema: str
     data: bytes
+    latched: bool = False
 
 
 # -- small Foxglove values --------------------------------------------------------------------------
@@ -233,8 +235,13 @@ class FoxgloveDeriver:
         """The vehicle's scenes, written once, with its first State."""
         tank = (self._tank_of(vid) if self._tank_of is not None else None) or DEFAULT_TANK
         self._tanks[vid] = tank
-        return [Derived(topic(vid, "tank"), SCENE_UPDATE, _enc(tank_scene(t_ns, vid, tank))),
-                Derived(topic(vid, "model"), SCENE_UPDATE, _enc(model_scene(t_ns, vid, truth)))]
+        return [Derived(topic(vid, "tank"), SCENE_UPDATE, _enc(tank_scene(t_ns, vid, tank)), latched=True),
+                Derived(topic(vid, "model"), SCENE_UPDATE, _enc(model_scene(t_ns, vid, truth)), latched=True)]
+
+    def forget(self, vid: str) -> None:
+        """Drop a vehicle that left the bus (the live server): its scenes are derived again with its next
+        State, as for a vehicle seen for the first time."""
+        self._tanks.pop(vid, None)
 
     def derive(self, state: Mapping[str, object], t_ns: int) -> list[Derived]:
         """Derived messages of one State at time t_ns (its stamp); [] for a State without a usable
@@ -248,7 +255,8 @@ class FoxgloveDeriver:
         if not self._tank_tf_sent:
             self._tank_tf_sent = True
             out.append(Derived(TANK_TF_TOPIC, FRAME_TRANSFORM,
-                               _enc(frame_transform(t_ns, WORLD_FRAME, TANK_FRAME, _vec(0, 0, 0), _HALF_TURN_X))))
+                               _enc(frame_transform(t_ns, WORLD_FRAME, TANK_FRAME, _vec(0, 0, 0), _HALF_TURN_X)),
+                               latched=True))
         if vid not in self._tanks:
             out.extend(self._first_state(vid, t_ns, truth is not None))
         xyz = _floats(state, "x", "y", "z")

@@ -181,6 +181,18 @@ class ControlPanel:
         change: dict[str, SetpointChange] = {field: math.radians(value), "mode": mode}
         self._changed(**change)
 
+    def command(self, mode: str, value: float) -> None:
+        """Another input's (the gamepad's) Roll hold or Yaw hold reference `value` (rad): its slider shows
+        it and it goes out as that slider's move does."""
+        field, slider = ("roll_ref", self.roll) if mode == "roll_hold" else ("yaw_ref", self.yaw)
+        self._quiet.on = True
+        try:
+            slider.value = float(round(math.degrees(math.remainder(value, 2 * math.pi))))
+        finally:
+            self._quiet.on = False
+        change: dict[str, SetpointChange] = {field: value, "mode": mode}
+        self._changed(**change)
+
     def _on_select(self, vid: str | None) -> None:
         """A new vehicle: show its current setpoint (from its telemetry) without commanding anything."""
         self._touched = False
