@@ -120,14 +120,15 @@ def test_tune_identify_apply_undo(tune_rig):
     assert f"{prop.kp:.4f}" in panel.proposal_html.content
 
     panel.apply_btn.value = True
-    assert wait_for(lambda: abs(watch.param("tunefish", "ROLL_KP") - prop.kp) < 1e-9, 10.0)
-    assert watch.param("tunefish", "ROLL_KD") == pytest.approx(prop.kd)
+    # the panel sets ROLL_KP, then ROLL_KD, each confirmed: wait for both, not for the first
+    assert wait_for(lambda: abs(watch.param("tunefish", "ROLL_KP") - prop.kp) < 1e-9
+                    and abs(watch.param("tunefish", "ROLL_KD") - prop.kd) < 1e-9, 10.0)
     assert wait_for(lambda: "confirmed" in panel.applied_html.content and not panel.undo_btn.disabled, 5.0)
     assert panel.last_confirmed == {"ROLL_KP": pytest.approx(prop.kp), "ROLL_KD": pytest.approx(prop.kd)}
 
     panel.undo_btn.value = True
-    assert wait_for(lambda: abs(watch.param("tunefish", "ROLL_KP") - before["ROLL_KP"]) < 1e-9, 10.0)
-    assert watch.param("tunefish", "ROLL_KD") == pytest.approx(before["ROLL_KD"])
+    assert wait_for(lambda: abs(watch.param("tunefish", "ROLL_KP") - before["ROLL_KP"]) < 1e-9
+                    and abs(watch.param("tunefish", "ROLL_KD") - before["ROLL_KD"]) < 1e-9, 10.0)
     assert wait_for(lambda: panel.history_html.content.count("<tr>") == 2, 5.0)  # apply, undo rows
 
 
